@@ -1,0 +1,2 @@
+//! The orthonav service: threads, channels, the fixed-rate loop, reports and plots.
+#![deny(missing_docs)]

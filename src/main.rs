@@ -1,0 +1,5 @@
+//! `orthonav`: the command line.
+
+fn main() {
+    println!("orthonav");
+}

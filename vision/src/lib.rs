@@ -1,0 +1,2 @@
+//! Geo-referenced orthophoto maps, the camera model, preprocessing and matchers of orthonav.
+#![deny(missing_docs)]
