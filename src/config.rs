@@ -1,0 +1,185 @@
+//! The service configuration (`--config CFG.toml`): every field optional, every unit in its name.
+
+use crate::error::{Result, ServiceError};
+use orthonav_filter::config::FilterConfig;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Everything a replay needs besides the log.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServiceConfig {
+    /// Filter noise model, gates and delay horizon.
+    pub filter: FilterConfig,
+    /// Aiding by GPS and baro, and the start-up alignment.
+    pub aiding: AidingConfig,
+    /// The vision aiding source.
+    pub vision: VisionConfig,
+    /// What is written and how often.
+    pub output: OutputConfig,
+    /// Test and evaluation hooks; all off by default.
+    pub faults: FaultConfig,
+}
+
+/// GPS and baro aiding, and how the filter is started.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AidingConfig {
+    /// GPS aids the filter until this many seconds after the log starts; after it GPS is only the
+    /// reference of the error figures. `None`: denied right after the start-up alignment.
+    pub gps_denied_after_s: Option<f64>,
+    /// In-flight alignment: how long GPS aids the filter after initialisation before it may be
+    /// denied (s). Heading becomes observable from GPS only through accelerations.
+    pub alignment_s: f64,
+    /// IMU averaging time before the first GPS fix for coarse levelling (s).
+    pub leveling_s: f64,
+    /// Initial 1σ attitude error about north/east (rad).
+    pub init_sigma_tilt_rad: f64,
+    /// Initial 1σ heading error (rad).
+    pub init_sigma_yaw_rad: f64,
+    /// Initial 1σ velocity error (m/s).
+    pub init_sigma_vel_m_s: f64,
+    /// Initial 1σ accelerometer bias (m/s²).
+    pub init_sigma_accel_bias_m_s2: f64,
+    /// Fuse baro height.
+    pub use_baro: bool,
+    /// 1σ of one baro sample after offset calibration (m).
+    pub baro_sigma_m: f64,
+    /// Floor on the GPS horizontal 1σ used in the filter (m).
+    pub gps_min_sigma_m: f64,
+}
+
+impl Default for AidingConfig {
+    fn default() -> Self {
+        AidingConfig {
+            gps_denied_after_s: None,
+            alignment_s: 20.0,
+            leveling_s: 0.5,
+            init_sigma_tilt_rad: 2f64.to_radians(),
+            init_sigma_yaw_rad: 10f64.to_radians(),
+            init_sigma_vel_m_s: 1.0,
+            init_sigma_accel_bias_m_s2: 0.05,
+            use_baro: true,
+            baro_sigma_m: 1.0,
+            gps_min_sigma_m: 0.5,
+        }
+    }
+}
+
+/// The vision aiding source.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VisionConfig {
+    /// Use camera frames at all.
+    pub enabled: bool,
+    /// Navigation map (GeoTIFF). Relative paths are relative to the config file; default: the one
+    /// named by the log's scenario, else `data/naip_2018.tif`.
+    pub map: Option<PathBuf>,
+    /// Ground elevation above the ellipsoid (m), when the log does not carry it.
+    pub ground_alt_m: Option<f64>,
+    /// Search window half-size as a multiple of the predicted horizontal 1σ.
+    pub search_k_sigma: f64,
+    /// Smallest search radius (m).
+    pub min_radius_m: f64,
+    /// Largest search radius (m).
+    pub max_radius_m: f64,
+    /// A frame's fix is fused this long after its exposure, at its exposure time (s). In replay
+    /// the INS thread waits for it there; in real time a fix not ready by then is dropped late.
+    pub fusion_delay_s: f64,
+    /// Use every n-th camera frame (1: all).
+    pub frame_decimation: u32,
+    /// Floor on the fix 1σ used in the filter (m).
+    pub min_sigma_m: f64,
+}
+
+impl Default for VisionConfig {
+    fn default() -> Self {
+        VisionConfig {
+            enabled: true,
+            map: None,
+            ground_alt_m: None,
+            search_k_sigma: 4.0,
+            min_radius_m: 40.0,
+            max_radius_m: 400.0,
+            fusion_delay_s: 0.25,
+            frame_decimation: 1,
+            min_sigma_m: 1.0,
+        }
+    }
+}
+
+/// Outputs.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OutputConfig {
+    /// Rate of the published navigation state (Hz); at most the IMU rate.
+    pub state_rate_hz: f64,
+    /// Write PNG plots.
+    pub plots: bool,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        OutputConfig { state_rate_hz: 50.0, plots: true }
+    }
+}
+
+/// Fault injection for tests and robustness evaluation.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FaultConfig {
+    /// Fraction (0..1) of vision fixes replaced by fixes 50–500 m off.
+    pub wrong_fix_fraction: f64,
+    /// Camera outage: frames with exposure in `[start, start + duration)` (s) are dropped.
+    pub camera_outage_start_s: Option<f64>,
+    /// Length of the camera outage (s).
+    pub camera_outage_s: f64,
+    /// Largest random wall-clock delay added to each vision result (ms): timing must not change
+    /// the output.
+    pub vision_jitter_max_ms: u64,
+    /// Seed of the fault injection.
+    pub seed: u64,
+}
+
+impl ServiceConfig {
+    /// Reads a TOML configuration; relative paths in it are resolved against its folder.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| ServiceError::input(path, format!("cannot read: {e}")))?;
+        let mut cfg: ServiceConfig =
+            toml::from_str(&text).map_err(|e| ServiceError::input(path, format!("invalid config: {e}")))?;
+        if let Some(map) = &cfg.vision.map {
+            if map.is_relative() {
+                let base = path.parent().unwrap_or(Path::new("."));
+                cfg.vision.map = Some(base.join(map));
+            }
+        }
+        cfg.validate().map_err(|what| ServiceError::input(path, what))?;
+        Ok(cfg)
+    }
+
+    /// Checks ranges that serde cannot; says which field is wrong.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let a = &self.aiding;
+        let v = &self.vision;
+        let checks: [(bool, &str); 9] = [
+            (a.alignment_s >= 0.0 && a.alignment_s.is_finite(), "aiding.alignment_s must be ≥ 0"),
+            (a.leveling_s > 0.0 && a.leveling_s.is_finite(), "aiding.leveling_s must be > 0"),
+            (a.baro_sigma_m > 0.0, "aiding.baro_sigma_m must be > 0"),
+            (a.gps_denied_after_s.is_none_or(|s| s >= 0.0 && s.is_finite()), "aiding.gps_denied_after_s must be ≥ 0"),
+            (v.search_k_sigma > 0.0 && v.search_k_sigma.is_finite(), "vision.search_k_sigma must be > 0"),
+            (v.min_radius_m > 0.0 && v.max_radius_m >= v.min_radius_m, "vision.min_radius_m must be > 0 and ≤ max_radius_m"),
+            (v.fusion_delay_s >= 0.0 && v.fusion_delay_s < self.filter.delay_horizon_s, "vision.fusion_delay_s must be ≥ 0 and shorter than filter.delay_horizon_s"),
+            (v.frame_decimation >= 1, "vision.frame_decimation must be ≥ 1"),
+            (self.output.state_rate_hz > 0.0 && self.output.state_rate_hz.is_finite(), "output.state_rate_hz must be > 0"),
+        ];
+        for (ok, what) in checks {
+            if !ok {
+                return Err(what.to_string());
+            }
+        }
+        if !(0.0..=1.0).contains(&self.faults.wrong_fix_fraction) {
+            return Err("faults.wrong_fix_fraction must be in 0..=1".into());
+        }
+        Ok(())
+    }
+}

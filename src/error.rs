@@ -1,0 +1,70 @@
+//! The service's error type and the exit codes of the command line.
+//!
+//! Exit codes: 0 success; 1 the run finished but a stated bound failed; 2 bad input or usage.
+
+use std::path::{Path, PathBuf};
+
+/// Everything that can stop a command.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// A file or argument was not what was expected; the message names the file and the place.
+    #[error("{file}: {what}")]
+    Input {
+        /// The file (or argument) at fault.
+        file: PathBuf,
+        /// What was wrong, and where in the file.
+        what: String,
+    },
+    /// The command line itself was wrong.
+    #[error("usage: {0}")]
+    Usage(String),
+    /// An output could not be written.
+    #[error("{file}: cannot write: {source}")]
+    Output {
+        /// The output file.
+        file: PathBuf,
+        /// The underlying I/O error.
+        source: std::io::Error,
+    },
+    /// A worker thread failed; the outputs written so far stay valid.
+    #[error("{thread} thread failed: {what}")]
+    Worker {
+        /// Which thread.
+        thread: &'static str,
+        /// What happened.
+        what: String,
+    },
+    /// The run finished but a stated bound failed.
+    #[error("bound failed: {0}")]
+    BoundFailed(String),
+}
+
+impl ServiceError {
+    /// Bad input in `file`: `what` says what was wrong and where.
+    pub fn input(file: impl AsRef<Path>, what: impl std::fmt::Display) -> Self {
+        ServiceError::Input {
+            file: file.as_ref().to_path_buf(),
+            what: what.to_string(),
+        }
+    }
+
+    /// An output file that could not be written.
+    pub fn output(file: impl AsRef<Path>, source: std::io::Error) -> Self {
+        ServiceError::Output {
+            file: file.as_ref().to_path_buf(),
+            source,
+        }
+    }
+
+    /// The process exit code for this error (see the module docs).
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            ServiceError::BoundFailed(_) => 1,
+            ServiceError::Input { .. } | ServiceError::Usage(_) => 2,
+            ServiceError::Output { .. } | ServiceError::Worker { .. } => 2,
+        }
+    }
+}
+
+/// Result of a service command.
+pub type Result<T> = std::result::Result<T, ServiceError>;

@@ -1,0 +1,150 @@
+//! Error statistics of a run: RMS, percentiles and NEES against a reference (truth or GPS).
+
+use serde::Serialize;
+
+/// Summary of a series of non-negative errors (m).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ErrorStats {
+    /// Root mean square (m).
+    pub rms: f64,
+    /// 95th percentile (m), nearest-rank.
+    pub p95: f64,
+    /// Largest (m).
+    pub max: f64,
+    /// Last value of the series (m).
+    pub last: f64,
+    /// Number of epochs.
+    pub count: usize,
+}
+
+impl ErrorStats {
+    /// Statistics of `errors` (in time order); all zeros for an empty series.
+    pub fn of(errors: &[f64]) -> Self {
+        if errors.is_empty() {
+            return ErrorStats::default();
+        }
+        let n = errors.len();
+        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / n as f64).sqrt();
+        let mut sorted = errors.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        ErrorStats {
+            rms,
+            p95: percentile_sorted(&sorted, 0.95),
+            max: sorted[n - 1],
+            last: errors[n - 1],
+            count: n,
+        }
+    }
+}
+
+/// Nearest-rank percentile of an ascending, non-empty slice (`q` in 0..=1).
+pub fn percentile_sorted(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[rank - 1]
+}
+
+/// The error figures of `report.json` for one quantity.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ErrorReport {
+    /// RMS (m).
+    pub rms: f64,
+    /// 95th percentile (m).
+    pub p95: f64,
+    /// Maximum (m).
+    pub max: f64,
+    /// At the end of the run (m).
+    #[serde(rename = "final")]
+    pub final_m: f64,
+}
+
+impl From<ErrorStats> for ErrorReport {
+    fn from(s: ErrorStats) -> Self {
+        ErrorReport {
+            rms: s.rms,
+            p95: s.p95,
+            max: s.max,
+            final_m: s.last,
+        }
+    }
+}
+
+/// Upper 95 % point of the χ² distribution for 1..=12 degrees of freedom.
+pub const CHI2_95: [f64; 12] = [
+    3.841, 5.991, 7.815, 9.488, 11.070, 12.592, 14.067, 15.507, 16.919, 18.307, 19.675, 21.026,
+];
+
+/// Running NEES statistics: mean and the fraction of epochs inside the 95 % χ² bound.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NeesAccumulator {
+    sum: f64,
+    inside: usize,
+    count: usize,
+    dof: usize,
+}
+
+impl NeesAccumulator {
+    /// An accumulator for `dof` degrees of freedom (1..=12).
+    pub fn new(dof: usize) -> Self {
+        NeesAccumulator {
+            dof: dof.clamp(1, 12),
+            ..Default::default()
+        }
+    }
+
+    /// Adds one epoch's NEES value (non-finite values are not counted).
+    pub fn push(&mut self, nees: f64) {
+        if !nees.is_finite() {
+            return;
+        }
+        self.sum += nees;
+        self.count += 1;
+        if nees <= CHI2_95[self.dof - 1] {
+            self.inside += 1;
+        }
+    }
+
+    /// Mean NEES (NaN when empty).
+    pub fn mean(&self) -> f64 {
+        self.sum / self.count as f64
+    }
+
+    /// Fraction of epochs with NEES inside the 95 % bound (NaN when empty).
+    pub fn frac_within_95(&self) -> f64 {
+        self.inside as f64 / self.count as f64
+    }
+
+    /// Degrees of freedom.
+    pub fn dof(&self) -> usize {
+        self.dof
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_of_a_known_series() {
+        let s = ErrorStats::of(&[3.0, 4.0, 0.0, 5.0]);
+        assert!((s.rms - (50.0f64 / 4.0).sqrt()).abs() < 1e-12);
+        assert_eq!(s.max, 5.0);
+        assert_eq!(s.p95, 5.0);
+        assert_eq!(s.last, 5.0);
+        let p = percentile_sorted(&(1..=100).map(f64::from).collect::<Vec<_>>(), 0.95);
+        assert_eq!(p, 95.0);
+    }
+
+    #[test]
+    fn nees_fraction_counts_the_bound() {
+        let mut acc = NeesAccumulator::new(3);
+        for v in [1.0, 2.0, 7.0, 9.0] {
+            acc.push(v);
+        }
+        acc.push(f64::NAN);
+        assert_eq!(acc.frac_within_95(), 0.75);
+        assert!((acc.mean() - 4.75).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,311 @@
+//! PNG plots: error against time (as the thesis' figures 5.1–5.9), the track over the map, and
+//! latency histograms. Text uses the embedded DejaVu Sans, so plots render on any machine.
+
+use crate::error::{Result, ServiceError};
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::Once;
+
+static FONT: &[u8] = include_bytes!("assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        // The font is embedded and known to parse; a failure would only lose the labels.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+fn plot_err(path: &Path, e: impl std::fmt::Display) -> ServiceError {
+    ServiceError::output(path, std::io::Error::other(e.to_string()))
+}
+
+/// One line of an error-vs-time plot.
+pub struct Series<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// `(time s, value)` points.
+    pub points: &'a [(f64, f64)],
+    /// Line colour.
+    pub color: RGBColor,
+}
+
+/// Error against time with optional bound lines and event marks (accepted / rejected fixes).
+pub fn error_vs_time(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+    accepted_fix_times_s: &[f64],
+    rejected_fix_times_s: &[f64],
+) -> Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, (1200, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+    let t_max = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .fold(1.0f64, f64::max);
+    let t_min = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .fold(t_max, f64::min);
+    let y_max = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .filter(|v| v.is_finite())
+        .fold(1.0f64, f64::max)
+        * 1.05;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(t_min..t_max.max(t_min + 1.0), 0.0..y_max)
+        .map_err(|e| plot_err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc(y_label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| plot_err(path, e))?;
+    for s in series {
+        let color = s.color;
+        chart
+            .draw_series(LineSeries::new(
+                s.points.iter().copied(),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| plot_err(path, e))?
+            .label(s.label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    let mark = y_max * 0.02;
+    if !accepted_fix_times_s.is_empty() {
+        chart
+            .draw_series(
+                accepted_fix_times_s
+                    .iter()
+                    .map(|&t| Circle::new((t, mark), 2, GREEN.filled())),
+            )
+            .map_err(|e| plot_err(path, e))?
+            .label("fix fused")
+            .legend(|(x, y)| Circle::new((x + 10, y), 3, GREEN.filled()));
+    }
+    if !rejected_fix_times_s.is_empty() {
+        chart
+            .draw_series(
+                rejected_fix_times_s
+                    .iter()
+                    .map(|&t| Cross::new((t, mark * 3.0), 3, RED)),
+            )
+            .map_err(|e| plot_err(path, e))?
+            .label("fix refused / rejected")
+            .legend(|(x, y)| Cross::new((x + 10, y), 3, RED));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|e| plot_err(path, e))?;
+    root.present().map_err(|e| plot_err(path, e))?;
+    Ok(())
+}
+
+/// A gray background raster in map coordinates: `value(col,row)` in 0..1, with the map extent.
+pub struct Background<'a> {
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// Gray value (0..1) at a pixel.
+    pub value: &'a dyn Fn(u32, u32) -> f32,
+    /// East of the left edge (m).
+    pub min_east: f64,
+    /// North of the top edge (m).
+    pub max_north: f64,
+    /// Pixel size (m).
+    pub pixel_m: f64,
+}
+
+/// One track over the map: `(east m, north m)` points.
+pub struct Track<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// Points in map coordinates (m).
+    pub points: &'a [(f64, f64)],
+    /// Colour.
+    pub color: RGBColor,
+    /// Draw as dots (fixes) rather than a line.
+    pub dots: bool,
+}
+
+/// Tracks over a map background, axes in map metres.
+pub fn track_over_map(
+    path: &Path,
+    title: &str,
+    bg: &Background<'_>,
+    tracks: &[Track<'_>],
+) -> Result<()> {
+    register_font();
+    let mut min_e = f64::INFINITY;
+    let mut max_e = f64::NEG_INFINITY;
+    let mut min_n = f64::INFINITY;
+    let mut max_n = f64::NEG_INFINITY;
+    for p in tracks.iter().flat_map(|t| t.points.iter()) {
+        min_e = min_e.min(p.0);
+        max_e = max_e.max(p.0);
+        min_n = min_n.min(p.1);
+        max_n = max_n.max(p.1);
+    }
+    if !min_e.is_finite() {
+        return Ok(());
+    }
+    let pad = 0.1 * (max_e - min_e).max(max_n - min_n) + 200.0;
+    let (min_e, max_e, min_n, max_n) = (min_e - pad, max_e + pad, min_n - pad, max_n + pad);
+    let aspect = (max_n - min_n) / (max_e - min_e);
+    let w = 1000u32;
+    let h = ((w as f64) * aspect).clamp(300.0, 1400.0) as u32 + 60;
+    let root = BitMapBackend::new(path, (w + 80, h)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(80)
+        .build_cartesian_2d(min_e..max_e, min_n..max_n)
+        .map_err(|e| plot_err(path, e))?;
+    // Background: the map, block-averaged to at most ~250 cells across the view.
+    let cell_m = ((max_e - min_e) / 250.0).max(bg.pixel_m);
+    let step = (cell_m / bg.pixel_m).round().max(1.0) as u32;
+    let c0 = (((min_e - bg.min_east) / bg.pixel_m).floor().max(0.0) as u32).min(bg.width);
+    let c1 = (((max_e - bg.min_east) / bg.pixel_m).ceil().max(0.0) as u32).min(bg.width);
+    let r0 = (((bg.max_north - max_n) / bg.pixel_m).floor().max(0.0) as u32).min(bg.height);
+    let r1 = (((bg.max_north - min_n) / bg.pixel_m).ceil().max(0.0) as u32).min(bg.height);
+    let mut cells = Vec::new();
+    for r in (r0..r1).step_by(step as usize) {
+        for c in (c0..c1).step_by(step as usize) {
+            let mut sum = 0.0;
+            let mut n = 0.0;
+            for rr in r..(r + step).min(bg.height) {
+                for cc in c..(c + step).min(bg.width) {
+                    sum += (bg.value)(cc, rr);
+                    n += 1.0;
+                }
+            }
+            let v = (255.0 * (sum / n).clamp(0.0, 1.0)) as u8;
+            let e0 = bg.min_east + c as f64 * bg.pixel_m;
+            let n0 = bg.max_north - r as f64 * bg.pixel_m;
+            let e1 = e0 + step as f64 * bg.pixel_m;
+            let n1 = n0 - step as f64 * bg.pixel_m;
+            cells.push(Rectangle::new(
+                [(e0, n0), (e1, n1)],
+                RGBColor(v, v, v).filled(),
+            ));
+        }
+    }
+    chart.draw_series(cells).map_err(|e| plot_err(path, e))?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("east (m, map CRS)")
+        .y_desc("north (m, map CRS)")
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| plot_err(path, e))?;
+    for t in tracks {
+        let color = t.color;
+        if t.dots {
+            chart
+                .draw_series(t.points.iter().map(|&p| Circle::new(p, 2, color.filled())))
+                .map_err(|e| plot_err(path, e))?
+                .label(t.label)
+                .legend(move |(x, y)| Circle::new((x + 10, y), 3, color.filled()));
+        } else {
+            chart
+                .draw_series(LineSeries::new(
+                    t.points.iter().copied(),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| plot_err(path, e))?
+                .label(t.label)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| plot_err(path, e))?;
+    root.present().map_err(|e| plot_err(path, e))?;
+    Ok(())
+}
+
+/// A histogram of `values` in `bins` equal bins, log-scaled counts, with a label for the x axis.
+pub fn histogram(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    values: &[f64],
+    bins: usize,
+) -> Result<()> {
+    register_font();
+    let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    if finite.is_empty() {
+        return Ok(());
+    }
+    let lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = finite
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max)
+        .max(lo + 1e-9);
+    let bins = bins.max(1);
+    let width = (hi - lo) / bins as f64;
+    let mut counts = vec![0u64; bins];
+    for v in &finite {
+        let i = (((v - lo) / width) as usize).min(bins - 1);
+        counts[i] += 1;
+    }
+    let max_count = counts.iter().copied().max().unwrap_or(1).max(1);
+    let root = BitMapBackend::new(path, (1000, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(lo..hi, (0.8f64..(max_count as f64 * 2.0)).log_scale())
+        .map_err(|e| plot_err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc("count")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| plot_err(path, e))?;
+    chart
+        .draw_series(
+            counts
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| **c > 0)
+                .map(|(i, &c)| {
+                    let x0 = lo + i as f64 * width;
+                    Rectangle::new([(x0, 0.8), (x0 + width, c as f64)], BLUE.mix(0.7).filled())
+                }),
+        )
+        .map_err(|e| plot_err(path, e))?;
+    root.present().map_err(|e| plot_err(path, e))?;
+    Ok(())
+}

@@ -1,0 +1,707 @@
+//! The INS thread: fixed-rate mechanization and prediction on every IMU sample, GPS and baro
+//! aiding, vision requests at exposure times and fusion of their fixes at a deterministic point.
+
+use super::vision::{VisionLink, VisionOutcome, VisionRequest};
+use super::{Input, Output, Pacing};
+use crate::config::ServiceConfig;
+use crate::metrics::{ErrorStats, NeesAccumulator};
+use crossbeam_channel::Sender;
+use nalgebra::{Matrix2, Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
+use orthonav_filter::earth::{Geodetic, LocalFrame};
+use orthonav_filter::state::{NominalState, POS, VEL};
+use orthonav_filter::{InitialState, Navigator, TimeNs, coarse_level};
+use orthonav_replay::{
+    CameraCalibration, CameraFrame, FixEvent, GpsFix, LogOrigin, NavState, Stamped, TruthPose,
+};
+use orthonav_vision::camera::{CameraPose, Intrinsics};
+use orthonav_vision::crs::Crs;
+use orthonav_vision::locate::SearchWindow;
+use serde::Serialize;
+use std::collections::VecDeque;
+
+/// Counters of everything the INS thread saw, accepted or refused.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Counters {
+    /// IMU samples integrated.
+    pub imu_steps: u64,
+    /// IMU samples refused: NaN, infinite or out of range.
+    pub imu_invalid: u64,
+    /// IMU samples refused because their stamp did not advance.
+    pub imu_out_of_order: u64,
+    /// IMU gaps longer than the configured maximum (propagated with covariance growth, flagged).
+    pub imu_gaps: u64,
+    /// GPS fixes fused (before denial).
+    pub gps_fused: u64,
+    /// GPS fixes rejected by the gate.
+    pub gps_rejected: u64,
+    /// GPS or baro samples refused as invalid (NaN, out of range, stamp going backwards).
+    pub aiding_invalid: u64,
+    /// Baro samples fused.
+    pub baro_fused: u64,
+    /// Baro samples rejected by the gate.
+    pub baro_rejected: u64,
+    /// Camera frames seen after initialisation.
+    pub frames: u64,
+    /// Fixes fused.
+    pub fixes_accepted: u64,
+    /// Frames the matcher refused (reason in `/nav/fix`).
+    pub fixes_refused: u64,
+    /// Fixes the filter's gate rejected.
+    pub fixes_gated: u64,
+    /// Fixes not ready at their fusion time (real-time mode only).
+    pub fixes_dropped_late: u64,
+    /// Frames skipped before initialisation, by decimation, or in an injected outage.
+    pub frames_skipped: u64,
+    /// Wrong fixes injected (fault injection).
+    pub wrong_fixes_injected: u64,
+    /// Injected wrong fixes that the filter fused.
+    pub wrong_fixes_fused: u64,
+}
+
+/// One epoch of the error time series (for plots and the report).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ErrorSample {
+    /// Log time (s).
+    pub t_s: f64,
+    /// Horizontal error of the aided estimate (m).
+    pub horizontal_m: f64,
+    /// Vertical error of the aided estimate (m).
+    pub vertical_m: f64,
+    /// 3σ horizontal bound of the aided estimate (m): 3·sqrt(σN² + σE²).
+    pub bound_3sigma_m: f64,
+    /// Horizontal error of the INS-only run (m).
+    pub ins_only_horizontal_m: f64,
+    /// Vertical error of the INS-only run (m).
+    pub ins_only_vertical_m: f64,
+}
+
+/// What the INS thread hands back at the end of the run.
+#[derive(Debug, Clone, Default)]
+pub struct InsSummary {
+    /// Counters.
+    pub counters: Counters,
+    /// Error series after denial against the reference.
+    pub errors: Vec<ErrorSample>,
+    /// Whether the reference is simulated truth (else GPS).
+    pub reference_is_truth: bool,
+    /// Position NEES (3 DOF) after denial.
+    pub nees: NeesAccumulator,
+    /// Log time of GPS denial (s), if it happened.
+    pub gps_denied_at_s: Option<f64>,
+    /// First and last IMU stamps.
+    pub time_range: Option<(TimeNs, TimeNs)>,
+    /// Exposure times of fused fixes, and of refused/rejected ones (s), and fix positions.
+    pub fix_marks: Vec<(f64, bool, [f64; 2])>,
+    /// Local frame origin used.
+    pub origin: Option<LogOrigin>,
+    /// Track of the aided estimate, INS-only and reference, local north/east (m), at the state rate.
+    pub tracks: Vec<([f64; 2], [f64; 2], Option<[f64; 2]>)>,
+    /// Why the run could not start navigating, if it never did.
+    pub not_started: Option<String>,
+}
+
+impl InsSummary {
+    /// Horizontal error statistics of the aided run.
+    pub fn horizontal(&self) -> ErrorStats {
+        ErrorStats::of(&self.errors.iter().map(|e| e.horizontal_m).collect::<Vec<_>>())
+    }
+    /// Vertical error statistics of the aided run.
+    pub fn vertical(&self) -> ErrorStats {
+        ErrorStats::of(&self.errors.iter().map(|e| e.vertical_m).collect::<Vec<_>>())
+    }
+    /// Horizontal error statistics of the INS-only run.
+    pub fn ins_only_horizontal(&self) -> ErrorStats {
+        ErrorStats::of(&self.errors.iter().map(|e| e.ins_only_horizontal_m).collect::<Vec<_>>())
+    }
+    /// Vertical error statistics of the INS-only run.
+    pub fn ins_only_vertical(&self) -> ErrorStats {
+        ErrorStats::of(&self.errors.iter().map(|e| e.ins_only_vertical_m).collect::<Vec<_>>())
+    }
+}
+
+/// The geometry the vision side needs to turn the estimate into a camera pose on the map.
+#[derive(Debug, Clone)]
+pub struct MapGeometry {
+    /// The navigation map's CRS.
+    pub crs: Crs,
+    /// Ground elevation above the ellipsoid (m) under the flight (flat ground).
+    pub ground_alt_m: Option<f64>,
+}
+
+struct PendingFix {
+    id: u64,
+    exposure: TimeNs,
+    due: TimeNs,
+    height_m: f64,
+}
+
+struct Aligned {
+    nav: Navigator,
+    ins_only: Navigator,
+    frame: LocalFrame,
+    denied_at: TimeNs,
+}
+
+/// The INS loop. Single-threaded and deterministic: [`NavLoop::handle`] consumes the log's messages
+/// in order; vision goes through a [`VisionLink`].
+pub struct NavLoop {
+    cfg: ServiceConfig,
+    pacing: Pacing,
+    geometry: Option<MapGeometry>,
+    out: Sender<Output>,
+    origin: Option<LogOrigin>,
+    intrinsics: Option<(Intrinsics, Rotation3<f64>)>,
+    state: Option<Aligned>,
+    last_imu: Option<TimeNs>,
+    first_imu: Option<TimeNs>,
+    level_sum: Vector3<f64>,
+    level_n: u32,
+    level_start: Option<TimeNs>,
+    first_gps: Option<Stamped<GpsFix>>,
+    last_gps_t: Option<TimeNs>,
+    last_baro_t: Option<TimeNs>,
+    baro_offset_sum: f64,
+    baro_offset_n: u32,
+    last_gps_alt: Option<(TimeNs, f64)>,
+    waiting_frames: VecDeque<(u64, Stamped<CameraFrame>)>,
+    pending: VecDeque<PendingFix>,
+    next_frame_id: u64,
+    frame_counter: u64,
+    next_publish: TimeNs,
+    publish_period: TimeNs,
+    reference: VecDeque<(TimeNs, Geodetic)>,
+    summary: InsSummary,
+}
+
+fn finite3(v: &[f64; 3]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// A reproducible pseudo-random number in [0, 1) from a seed and an index (SplitMix64).
+fn unit_hash(seed: u64, index: u64) -> f64 {
+    let mut z = seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 53) as f64
+}
+
+impl NavLoop {
+    /// A loop publishing to `out`; `geometry` is `None` when there is no map (no vision aiding).
+    pub fn new(cfg: ServiceConfig, pacing: Pacing, geometry: Option<MapGeometry>, out: Sender<Output>) -> Self {
+        let period = TimeNs::from_secs_f64(1.0 / cfg.output.state_rate_hz);
+        NavLoop {
+            cfg,
+            pacing,
+            geometry,
+            out,
+            origin: None,
+            intrinsics: None,
+            state: None,
+            last_imu: None,
+            first_imu: None,
+            level_sum: Vector3::zeros(),
+            level_n: 0,
+            level_start: None,
+            first_gps: None,
+            last_gps_t: None,
+            last_baro_t: None,
+            baro_offset_sum: 0.0,
+            baro_offset_n: 0,
+            last_gps_alt: None,
+            waiting_frames: VecDeque::new(),
+            pending: VecDeque::new(),
+            next_frame_id: 0,
+            frame_counter: 0,
+            next_publish: TimeNs::ZERO,
+            publish_period: period,
+            reference: VecDeque::new(),
+            summary: InsSummary { nees: NeesAccumulator::new(3), ..Default::default() },
+        }
+    }
+
+    /// Consumes one log message. Returns `false` when the output side has gone away.
+    pub fn handle(&mut self, input: Input, vision: &mut dyn VisionLink) -> bool {
+        match input {
+            Input::Origin(o) => {
+                if self.origin.is_none() {
+                    self.origin = Some(o);
+                }
+            }
+            Input::Calibration(c) => self.set_calibration(&c),
+            Input::Imu(m) => return self.imu(m, vision),
+            Input::Baro(m) => self.baro(m.t, m.msg.pressure_alt_m),
+            Input::Gps(m) => self.gps(m),
+            Input::Frame(m) => self.frame(m),
+            Input::Truth(m) => self.truth(m),
+        }
+        true
+    }
+
+    fn set_calibration(&mut self, c: &CameraCalibration) {
+        let intr = Intrinsics {
+            width: c.width,
+            height: c.height,
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            k1: c.distortion.first().copied().unwrap_or(0.0),
+            k2: c.distortion.get(1).copied().unwrap_or(0.0),
+        };
+        let [w, x, y, z] = c.mount_body_from_camera;
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        self.intrinsics = Some((intr, q.to_rotation_matrix()));
+    }
+
+    fn imu(&mut self, m: Stamped<orthonav_replay::ImuSample>, vision: &mut dyn VisionLink) -> bool {
+        let s = m.msg;
+        let plausible = finite3(&s.gyro_rad_s)
+            && finite3(&s.accel_m_s2)
+            && s.gyro_rad_s.iter().all(|w| w.abs() < 50.0)
+            && s.accel_m_s2.iter().all(|a| a.abs() < 2000.0);
+        if !plausible {
+            self.summary.counters.imu_invalid += 1;
+            return true;
+        }
+        if let Some(last) = self.last_imu
+            && m.t <= last
+        {
+            self.summary.counters.imu_out_of_order += 1;
+            return true;
+        }
+        self.first_imu.get_or_insert(m.t);
+        self.last_imu = Some(m.t);
+        let gyro = Vector3::from(s.gyro_rad_s);
+        let accel = Vector3::from(s.accel_m_s2);
+        if self.state.is_none() {
+            // Coarse levelling: average the specific force over the last `leveling_s`.
+            let window = TimeNs::from_secs_f64(self.cfg.aiding.leveling_s);
+            match self.level_start {
+                Some(t0) if m.t - t0 <= window => {}
+                _ => {
+                    self.level_start = Some(m.t);
+                    self.level_sum = Vector3::zeros();
+                    self.level_n = 0;
+                }
+            }
+            self.level_sum += accel;
+            self.level_n += 1;
+            return true;
+        }
+        self.fuse_due_fixes(m.t, vision);
+        let Some(st) = self.state.as_mut() else { return true };
+        match st.nav.predict(m.t, gyro, accel) {
+            Ok(()) => self.summary.counters.imu_steps += 1,
+            Err(e) => {
+                tracing::warn!("IMU sample at {}: {e}", m.t);
+                self.summary.counters.imu_gaps += 1;
+            }
+        }
+        let _ = st.ins_only.predict(m.t, gyro, accel);
+        self.dispatch_frames(m.t, vision);
+        self.evaluate_reference();
+        if m.t >= self.next_publish {
+            self.next_publish = m.t + self.publish_period;
+            return self.publish(m.t);
+        }
+        true
+    }
+
+    fn nav_state(frame: &LocalFrame, n: &NominalState, p: &orthonav_filter::state::Covariance) -> NavState {
+        let g = frame.to_geodetic(&n.pos_ned_m);
+        let q = n.q_ned_body.quaternion();
+        let sd = |i: usize| p[(i, i)].max(0.0).sqrt();
+        NavState {
+            lat_deg: g.lat_rad.to_degrees(),
+            lon_deg: g.lon_rad.to_degrees(),
+            alt_m: g.height_m,
+            pos_ned_m: n.pos_ned_m.into(),
+            vel_ned_m_s: n.vel_ned_m_s.into(),
+            q_ned_body: [q.w, q.i, q.j, q.k],
+            accel_bias_m_s2: n.accel_bias_m_s2.into(),
+            sigma_pos_ned_m: [sd(POS.start), sd(POS.start + 1), sd(POS.start + 2)],
+            sigma_vel_ned_m_s: [sd(VEL.start), sd(VEL.start + 1), sd(VEL.start + 2)],
+            sigma_att_rad: [sd(6), sd(7), sd(8)],
+        }
+    }
+
+    fn publish(&mut self, t: TimeNs) -> bool {
+        let Some(st) = self.state.as_ref() else { return true };
+        let state = Self::nav_state(&st.frame, st.nav.nominal(), st.nav.covariance());
+        let ins = st.ins_only.nominal().pos_ned_m;
+        let reference = self.reference.back().map(|(_, g)| {
+            let p = st.frame.to_ned(g);
+            [p.x, p.y]
+        });
+        self.summary.tracks.push(([state.pos_ned_m[0], state.pos_ned_m[1]], [ins.x, ins.y], reference));
+        self.out.send(Output::State(Stamped::new(t, state))).is_ok()
+    }
+
+    fn gps(&mut self, m: Stamped<GpsFix>) {
+        let g = m.msg;
+        let valid = g.lat_deg.is_finite()
+            && g.lon_deg.is_finite()
+            && g.alt_m.is_finite()
+            && g.lat_deg.abs() <= 90.0
+            && g.lon_deg.abs() <= 180.0
+            && g.alt_m.abs() < 100_000.0
+            && g.sigma_horizontal_m.is_finite()
+            && g.sigma_vertical_m.is_finite();
+        if !valid || self.last_gps_t.is_some_and(|t| m.t <= t) {
+            self.summary.counters.aiding_invalid += 1;
+            return;
+        }
+        self.last_gps_t = Some(m.t);
+        let geo = Geodetic::from_degrees(g.lat_deg, g.lon_deg, g.alt_m);
+        if !self.summary.reference_is_truth {
+            self.reference.push_back((m.t, geo));
+        }
+        self.last_gps_alt = Some((m.t, g.alt_m));
+        if self.state.is_none() {
+            self.try_initialise(m);
+            return;
+        }
+        let Some(st) = self.state.as_mut() else { return };
+        if m.t >= st.denied_at {
+            if self.summary.gps_denied_at_s.is_none() {
+                self.summary.gps_denied_at_s = Some(st.denied_at.as_secs_f64());
+                tracing::info!("GPS denied from {}", st.denied_at);
+            }
+            return;
+        }
+        let pos = st.frame.to_ned(&geo);
+        let sh = g.sigma_horizontal_m.max(self.cfg.aiding.gps_min_sigma_m);
+        let sv = g.sigma_vertical_m.max(self.cfg.aiding.gps_min_sigma_m);
+        let cov = Matrix3::from_diagonal(&Vector3::new(sh * sh, sh * sh, sv * sv));
+        match st.nav.fuse_position(m.t, pos, cov) {
+            Ok(r) if r.accepted => self.summary.counters.gps_fused += 1,
+            Ok(_) => self.summary.counters.gps_rejected += 1,
+            Err(e) => tracing::warn!("GPS fix at {}: {e}", m.t),
+        }
+        let _ = st.ins_only.fuse_position(m.t, pos, cov);
+    }
+
+    fn try_initialise(&mut self, m: Stamped<GpsFix>) {
+        let Some(t_imu) = self.last_imu else { return };
+        if self.level_n == 0 {
+            return;
+        }
+        let Some(first) = self.first_gps.clone() else {
+            self.first_gps = Some(m);
+            return;
+        };
+        let dt = (m.t - first.t).as_secs_f64();
+        if dt < 1.0 && m.msg.vel_ned_m_s.is_none() {
+            return;
+        }
+        let origin = *self.origin.get_or_insert(LogOrigin {
+            lat_deg: first.msg.lat_deg,
+            lon_deg: first.msg.lon_deg,
+            alt_m: first.msg.alt_m,
+            ground_alt_m: None,
+        });
+        self.summary.origin = Some(origin);
+        let frame = LocalFrame::new(Geodetic::from_degrees(origin.lat_deg, origin.lon_deg, origin.alt_m));
+        let p1 = frame.to_ned(&Geodetic::from_degrees(first.msg.lat_deg, first.msg.lon_deg, first.msg.alt_m));
+        let p2 = frame.to_ned(&Geodetic::from_degrees(m.msg.lat_deg, m.msg.lon_deg, m.msg.alt_m));
+        let vel = match m.msg.vel_ned_m_s {
+            Some(v) if finite3(&v) => Vector3::from(v),
+            _ => (p2 - p1) / dt,
+        };
+        let mean_accel = self.level_sum / f64::from(self.level_n);
+        let (roll, pitch) = coarse_level(mean_accel);
+        let speed_h = vel.x.hypot(vel.y);
+        let a = &self.cfg.aiding;
+        let (yaw, sigma_yaw) = if speed_h > 3.0 {
+            (vel.y.atan2(vel.x), a.init_sigma_yaw_rad)
+        } else {
+            (0.0, std::f64::consts::FRAC_PI_2)
+        };
+        let sh = m.msg.sigma_horizontal_m.max(a.gps_min_sigma_m);
+        let sv = m.msg.sigma_vertical_m.max(a.gps_min_sigma_m);
+        let nominal = NominalState {
+            pos_ned_m: p2,
+            vel_ned_m_s: vel,
+            q_ned_body: UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+            accel_bias_m_s2: Vector3::zeros(),
+        };
+        let init = InitialState {
+            nominal,
+            sigma_pos_ned_m: [sh, sh, sv],
+            sigma_vel_ned_m_s: [a.init_sigma_vel_m_s; 3],
+            sigma_att_rad: [a.init_sigma_tilt_rad, a.init_sigma_tilt_rad, sigma_yaw],
+            sigma_accel_bias_m_s2: [a.init_sigma_accel_bias_m_s2; 3],
+        };
+        let t0 = t_imu;
+        let denied_at = match a.gps_denied_after_s {
+            Some(s) => self.first_imu.unwrap_or(t0) + TimeNs::from_secs_f64(s),
+            None => t0 + TimeNs::from_secs_f64(a.alignment_s),
+        };
+        tracing::info!(
+            "initialised at {t0}: roll {:.2}° pitch {:.2}° yaw {:.1}° speed {:.1} m/s; GPS denied from {denied_at}",
+            roll.to_degrees(),
+            pitch.to_degrees(),
+            yaw.to_degrees(),
+            vel.norm()
+        );
+        let nav = Navigator::new(frame, t0, init.clone(), self.cfg.filter.clone());
+        let ins_only = Navigator::new(frame, t0, init, self.cfg.filter.clone());
+        self.state = Some(Aligned { nav, ins_only, frame, denied_at });
+        self.next_publish = t0;
+    }
+
+    fn baro(&mut self, t: TimeNs, alt_m: f64) {
+        if !alt_m.is_finite() || alt_m.abs() > 100_000.0 || self.last_baro_t.is_some_and(|l| t <= l) {
+            self.summary.counters.aiding_invalid += 1;
+            return;
+        }
+        self.last_baro_t = Some(t);
+        let Some(st) = self.state.as_mut() else { return };
+        // Calibrate the baro offset against GPS height while GPS aids the filter.
+        if t < st.denied_at
+            && let Some((tg, h)) = self.last_gps_alt
+            && (t - tg).as_secs_f64().abs() < 0.5
+        {
+            self.baro_offset_sum += h - alt_m;
+            self.baro_offset_n += 1;
+        }
+        if !self.cfg.aiding.use_baro || self.baro_offset_n == 0 {
+            return;
+        }
+        let offset = self.baro_offset_sum / f64::from(self.baro_offset_n);
+        let here = st.frame.to_geodetic(&st.nav.nominal().pos_ned_m);
+        let measured = Geodetic { height_m: alt_m + offset, ..here };
+        let down = st.frame.to_ned(&measured).z;
+        let var = self.cfg.aiding.baro_sigma_m.powi(2);
+        match st.nav.fuse_height(t, down, var) {
+            Ok(r) if r.accepted => self.summary.counters.baro_fused += 1,
+            Ok(_) => self.summary.counters.baro_rejected += 1,
+            Err(e) => tracing::debug!("baro at {t}: {e}"),
+        }
+        let here_ins = st.frame.to_geodetic(&st.ins_only.nominal().pos_ned_m);
+        let down_ins = st.frame.to_ned(&Geodetic { height_m: alt_m + offset, ..here_ins }).z;
+        let _ = st.ins_only.fuse_height(t, down_ins, var);
+    }
+
+    fn frame(&mut self, m: Stamped<CameraFrame>) {
+        if !self.cfg.vision.enabled || self.geometry.is_none() {
+            return;
+        }
+        if self.state.is_none() || self.intrinsics.is_none() {
+            self.summary.counters.frames_skipped += 1;
+            return;
+        }
+        self.frame_counter += 1;
+        let decimated = (self.frame_counter - 1) % u64::from(self.cfg.vision.frame_decimation) != 0;
+        let f = &self.cfg.faults;
+        let in_outage = f.camera_outage_start_s.is_some_and(|s| {
+            let t = m.t.as_secs_f64();
+            t >= s && t < s + f.camera_outage_s
+        });
+        if decimated || in_outage {
+            self.summary.counters.frames_skipped += 1;
+            return;
+        }
+        self.summary.counters.frames += 1;
+        let id = self.next_frame_id;
+        self.next_frame_id += 1;
+        self.waiting_frames.push_back((id, m));
+    }
+
+    /// Sends every frame whose exposure the filter has reached to the vision thread, with the
+    /// estimate at the exposure time.
+    fn dispatch_frames(&mut self, now: TimeNs, vision: &mut dyn VisionLink) {
+        while self.waiting_frames.front().is_some_and(|(_, f)| f.t <= now) {
+            let Some((id, frame)) = self.waiting_frames.pop_front() else { break };
+            let (Some(st), Some(geom), Some((intr, mount))) =
+                (self.state.as_ref(), self.geometry.as_ref(), self.intrinsics.as_ref())
+            else {
+                continue;
+            };
+            let Some((nominal, cov)) = st.nav.state_at(frame.t) else {
+                self.summary.counters.frames_skipped += 1;
+                continue;
+            };
+            let g = st.frame.to_geodetic(&nominal.pos_ned_m);
+            let (east, north) = geom.crs.from_geodetic(g.lat_rad, g.lon_rad);
+            let ground = geom.ground_alt_m.or(self.origin.and_then(|o| o.ground_alt_m)).unwrap_or(0.0);
+            let gamma = geom.crs.grid_convergence_rad(east, north);
+            let r_grid_local = Rotation3::from_axis_angle(&Vector3::z_axis(), -gamma)
+                * Rotation3::from_matrix_unchecked(st.frame.r_local_from_ned_at(&nominal.pos_ned_m).transpose());
+            let r_grid_cam = r_grid_local * nominal.q_ned_body.to_rotation_matrix() * mount;
+            let pose = CameraPose { east_m: east, north_m: north, height_agl_m: g.height_m - ground, r_grid_cam };
+            let sn = cov[(POS.start, POS.start)].max(0.0).sqrt();
+            let se = cov[(POS.start + 1, POS.start + 1)].max(0.0).sqrt();
+            let v = &self.cfg.vision;
+            let radius = (v.search_k_sigma * sn.max(se)).clamp(v.min_radius_m, v.max_radius_m);
+            let window = SearchWindow { sigma_east_m: se, sigma_north_m: sn, radius_m: radius };
+            let due = frame.t + TimeNs::from_secs_f64(self.cfg.vision.fusion_delay_s);
+            let request = VisionRequest { id, exposure: frame.t, frame: frame.msg, intrinsics: intr.clone(), prior: pose, window };
+            if vision.submit(request) {
+                self.pending.push_back(PendingFix { id, exposure: frame.t, due, height_m: g.height_m });
+            }
+        }
+    }
+
+    /// Fuses, at their exposure times, the fixes whose fusion time has come before `now`.
+    fn fuse_due_fixes(&mut self, now: TimeNs, vision: &mut dyn VisionLink) {
+        while self.pending.front().is_some_and(|p| p.due <= now) {
+            let Some(p) = self.pending.pop_front() else { break };
+            let wait = self.pacing == Pacing::Replay;
+            let Some(result) = vision.collect(p.id, wait) else {
+                self.summary.counters.fixes_dropped_late += 1;
+                let event = FixEvent {
+                    exposure: p.exposure,
+                    matched: false,
+                    fused: false,
+                    reason: Some("late: not ready at its fusion time".into()),
+                    north_east_m: [f64::NAN; 2],
+                    sigma_north_east_m: [f64::NAN; 2],
+                    innovation_m: [f64::NAN; 2],
+                    test_ratio: f64::NAN,
+                    score: f64::NAN,
+                };
+                self.summary.fix_marks.push((p.exposure.as_secs_f64(), false, [f64::NAN; 2]));
+                let _ = self.out.send(Output::Fix(Stamped::new(now, event)));
+                continue;
+            };
+            let event = self.fuse_fix(&p, result.outcome);
+            self.summary.fix_marks.push((p.exposure.as_secs_f64(), event.fused, event.north_east_m));
+            let _ = self.out.send(Output::Fix(Stamped::new(now, event)));
+        }
+    }
+
+    fn fuse_fix(&mut self, p: &PendingFix, outcome: VisionOutcome) -> FixEvent {
+        let mut event = FixEvent {
+            exposure: p.exposure,
+            matched: false,
+            fused: false,
+            reason: None,
+            north_east_m: [f64::NAN; 2],
+            sigma_north_east_m: [f64::NAN; 2],
+            innovation_m: [f64::NAN; 2],
+            test_ratio: f64::NAN,
+            score: f64::NAN,
+        };
+        let (mut fix, score) = match outcome {
+            VisionOutcome::Fix { east_m, north_m, cov_en_m2, score } => ((east_m, north_m, cov_en_m2), score),
+            VisionOutcome::Refused(reason) => {
+                self.summary.counters.fixes_refused += 1;
+                event.reason = Some(reason);
+                return event;
+            }
+        };
+        event.matched = true;
+        event.score = score;
+        let f = &self.cfg.faults;
+        let injected = f.wrong_fix_fraction > 0.0 && unit_hash(f.seed, 2 * p.id) < f.wrong_fix_fraction;
+        if injected {
+            let dist = 50.0 + 450.0 * unit_hash(f.seed, 2 * p.id + 1);
+            let dir = std::f64::consts::TAU * unit_hash(f.seed ^ 0xA5A5, p.id);
+            fix.0 += dist * dir.sin();
+            fix.1 += dist * dir.cos();
+            self.summary.counters.wrong_fixes_injected += 1;
+        }
+        let (Some(st), Some(geom)) = (self.state.as_mut(), self.geometry.as_ref()) else { return event };
+        // Map grid (east, north) → local (north, east), with the Jacobian for the covariance.
+        let to_local = |e: f64, n: f64| {
+            let (lat, lon) = geom.crs.to_geodetic(e, n);
+            let v = st.frame.to_ned(&Geodetic { lat_rad: lat, lon_rad: lon, height_m: p.height_m });
+            Vector2::new(v.x, v.y)
+        };
+        let z = to_local(fix.0, fix.1);
+        let j = nalgebra::Matrix2::from_columns(&[to_local(fix.0 + 1.0, fix.1) - z, to_local(fix.0, fix.1 + 1.0) - z]);
+        let c = fix.2;
+        let cov_en = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
+        let floor = self.cfg.vision.min_sigma_m.powi(2);
+        let cov = j * cov_en * j.transpose() + Matrix2::identity() * floor;
+        event.north_east_m = [z.x, z.y];
+        event.sigma_north_east_m = [cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt()];
+        match st.nav.fuse_horizontal_position(p.exposure, z, cov) {
+            Ok(r) => {
+                event.innovation_m = [r.innovation[0], r.innovation[1]];
+                event.test_ratio = r.test_ratio;
+                event.fused = r.accepted;
+                if r.accepted {
+                    self.summary.counters.fixes_accepted += 1;
+                    if injected {
+                        self.summary.counters.wrong_fixes_fused += 1;
+                    }
+                } else {
+                    self.summary.counters.fixes_gated += 1;
+                    event.reason = Some(format!("gate: test ratio {:.2} > 1", r.test_ratio));
+                }
+            }
+            Err(e) => {
+                self.summary.counters.fixes_gated += 1;
+                event.reason = Some(format!("not fused: {e}"));
+            }
+        }
+        event
+    }
+
+    fn truth(&mut self, m: Stamped<TruthPose>) {
+        let t = m.msg;
+        if !(t.lat_deg.is_finite() && t.lon_deg.is_finite() && t.alt_m.is_finite()) {
+            return;
+        }
+        if !self.summary.reference_is_truth {
+            self.summary.reference_is_truth = true;
+            self.reference.clear();
+        }
+        self.reference.push_back((m.t, Geodetic::from_degrees(t.lat_deg, t.lon_deg, t.alt_m)));
+    }
+
+    /// Compares the published estimate with every reference sample the filter has reached.
+    fn evaluate_reference(&mut self) {
+        let Some(st) = self.state.as_ref() else { return };
+        let now = st.nav.time();
+        while self.reference.len() > 1 && self.reference.front().is_some_and(|(t, _)| *t <= now) {
+            let Some((t, g)) = self.reference.pop_front() else { break };
+            if t < st.denied_at {
+                continue;
+            }
+            let truth = st.frame.to_ned(&g);
+            let dt = (t - now).as_secs_f64();
+            let n = st.nav.nominal();
+            let est = n.pos_ned_m + n.vel_ned_m_s * dt;
+            let io = st.ins_only.nominal();
+            let est_ins = io.pos_ned_m + io.vel_ned_m_s * dt;
+            let e = est - truth;
+            let e_ins = est_ins - truth;
+            let p = st.nav.covariance();
+            let bound = 3.0 * (p[(POS.start, POS.start)] + p[(POS.start + 1, POS.start + 1)]).max(0.0).sqrt();
+            let pp = p.fixed_view::<3, 3>(POS.start, POS.start).into_owned();
+            if let Some(inv) = pp.try_inverse() {
+                self.summary.nees.push((e.transpose() * inv * e)[(0, 0)]);
+            }
+            self.summary.errors.push(ErrorSample {
+                t_s: t.as_secs_f64(),
+                horizontal_m: e.x.hypot(e.y),
+                vertical_m: e.z.abs(),
+                bound_3sigma_m: bound,
+                ins_only_horizontal_m: e_ins.x.hypot(e_ins.y),
+                ins_only_vertical_m: e_ins.z.abs(),
+            });
+        }
+    }
+
+    /// Ends the run: fuses what is still pending (waiting in replay) and returns the summary.
+    pub fn finish(mut self, vision: &mut dyn VisionLink) -> InsSummary {
+        if let Some(last) = self.last_imu {
+            self.fuse_due_fixes(last + TimeNs::from_secs_f64(3600.0), vision);
+        }
+        self.summary.time_range = self.first_imu.zip(self.last_imu);
+        if self.state.is_none() {
+            self.summary.not_started = Some(if self.last_imu.is_none() {
+                "no IMU samples".into()
+            } else if self.last_gps_t.is_none() {
+                "no GPS fix to initialise from".into()
+            } else {
+                "too few GPS fixes to initialise (need two, 1 s apart, or one with velocity)".into()
+            });
+        }
+        self.summary
+    }
+}

@@ -1,0 +1,184 @@
+//! The vision thread: decodes each frame, matches it around the predicted pose and answers in
+//! order. The INS side talks to it through a [`VisionLink`].
+
+use crossbeam_channel::{Receiver, Sender, TryRecvError};
+use orthonav_filter::TimeNs;
+use orthonav_replay::{CameraFrame, ImageFormat};
+use orthonav_vision::camera::{CameraPose, Intrinsics};
+use orthonav_vision::locate::{Locator, SearchWindow};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+/// One frame to match, with the estimate at its exposure time.
+#[derive(Debug, Clone)]
+pub struct VisionRequest {
+    /// Sequence number; results come back in this order.
+    pub id: u64,
+    /// Exposure time.
+    pub exposure: TimeNs,
+    /// The encoded frame.
+    pub frame: CameraFrame,
+    /// Camera intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Predicted camera pose on the map at the exposure time.
+    pub prior: CameraPose,
+    /// Search window from the predicted covariance.
+    pub window: SearchWindow,
+}
+
+/// What the matcher made of a frame.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VisionOutcome {
+    /// A fix in map coordinates.
+    Fix {
+        /// East in the map CRS (m).
+        east_m: f64,
+        /// North in the map CRS (m).
+        north_m: f64,
+        /// Covariance of (east, north) (m²).
+        cov_en_m2: [[f64; 2]; 2],
+        /// Matcher score of the peak.
+        score: f64,
+    },
+    /// No fix, and why.
+    Refused(String),
+}
+
+/// The answer to one [`VisionRequest`].
+#[derive(Debug, Clone)]
+pub struct VisionResult {
+    /// The request's sequence number.
+    pub id: u64,
+    /// The outcome.
+    pub outcome: VisionOutcome,
+    /// Wall time from the request leaving the INS thread to the answer being sent (ms).
+    pub latency_ms: f64,
+    /// Wall time the matcher itself took (ms).
+    pub match_ms: f64,
+}
+
+/// How the INS thread reaches the matcher.
+pub trait VisionLink {
+    /// Hands a request over; `false` if the vision side is gone.
+    fn submit(&mut self, request: VisionRequest) -> bool;
+    /// The result of request `id`: waits for it when `wait`, else returns it only if ready.
+    fn collect(&mut self, id: u64, wait: bool) -> Option<VisionResult>;
+}
+
+/// Decodes an encoded frame to 8-bit gray and checks it against the calibration.
+pub fn decode_frame(frame: &CameraFrame, intr: &Intrinsics) -> Result<image::GrayImage, String> {
+    let img = match frame.format {
+        ImageFormat::Jpeg | ImageFormat::Png => {
+            let fmt = if frame.format == ImageFormat::Jpeg { image::ImageFormat::Jpeg } else { image::ImageFormat::Png };
+            image::load_from_memory_with_format(&frame.data, fmt)
+                .map_err(|e| format!("frame does not decode: {e}"))?
+                .to_luma8()
+        }
+        ImageFormat::Mono8 => {
+            let need = frame.width as usize * frame.height as usize;
+            if frame.data.len() != need {
+                return Err(format!("mono8 frame has {} bytes, {}×{} needs {need}", frame.data.len(), frame.width, frame.height));
+            }
+            image::GrayImage::from_raw(frame.width, frame.height, frame.data.clone())
+                .ok_or_else(|| "mono8 frame of the wrong size".to_string())?
+        }
+    };
+    if img.width() != intr.width || img.height() != intr.height {
+        return Err(format!(
+            "frame is {}×{} px but the calibration says {}×{}",
+            img.width(),
+            img.height(),
+            intr.width,
+            intr.height
+        ));
+    }
+    Ok(img)
+}
+
+/// Matches one request: decode, locate, and turn the answer into an outcome.
+pub fn process(locator: &Locator, req: &VisionRequest) -> VisionOutcome {
+    let img = match decode_frame(&req.frame, &req.intrinsics) {
+        Ok(i) => i,
+        Err(why) => return VisionOutcome::Refused(why),
+    };
+    match locator.locate(&img, &req.intrinsics, &req.prior, req.window) {
+        Ok(fix) => VisionOutcome::Fix { east_m: fix.east_m, north_m: fix.north_m, cov_en_m2: fix.cov_en_m2, score: fix.score },
+        Err(refusal) => VisionOutcome::Refused(refusal.to_string()),
+    }
+}
+
+/// The vision thread's body: answers requests in order until the request channel closes.
+/// `jitter_max_ms` adds a random wall-clock delay to each answer (timing must not matter).
+pub fn worker(locator: Locator, requests: Receiver<(Instant, VisionRequest)>, results: Sender<VisionResult>, jitter_max_ms: u64) {
+    let mut lcg: u64 = 0x2545_F491_4F6C_DD1D;
+    for (sent, req) in requests {
+        let t0 = Instant::now();
+        let outcome = process(&locator, &req);
+        let match_ms = t0.elapsed().as_secs_f64() * 1e3;
+        if jitter_max_ms > 0 {
+            lcg = lcg.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            std::thread::sleep(Duration::from_micros((lcg >> 33) % (jitter_max_ms * 1000 + 1)));
+        }
+        let latency_ms = sent.elapsed().as_secs_f64() * 1e3;
+        if results.send(VisionResult { id: req.id, outcome, latency_ms, match_ms }).is_err() {
+            return;
+        }
+    }
+}
+
+/// The channel pair to the vision thread, with the results that came early.
+pub struct ThreadLink {
+    requests: Sender<(Instant, VisionRequest)>,
+    results: Receiver<VisionResult>,
+    early: BTreeMap<u64, VisionResult>,
+    /// Latencies (ms) of fused-or-late results as they were collected.
+    pub latencies_ms: Vec<f64>,
+    /// Matcher times (ms).
+    pub match_ms: Vec<f64>,
+}
+
+impl ThreadLink {
+    /// A link over the two channels of a running [`worker`].
+    pub fn new(requests: Sender<(Instant, VisionRequest)>, results: Receiver<VisionResult>) -> Self {
+        ThreadLink { requests, results, early: BTreeMap::new(), latencies_ms: Vec::new(), match_ms: Vec::new() }
+    }
+
+    fn take(&mut self, id: u64, r: VisionResult) -> Option<VisionResult> {
+        self.latencies_ms.push(r.latency_ms);
+        self.match_ms.push(r.match_ms);
+        if r.id == id {
+            return Some(r);
+        }
+        self.early.insert(r.id, r);
+        None
+    }
+}
+
+impl VisionLink for ThreadLink {
+    fn submit(&mut self, request: VisionRequest) -> bool {
+        self.requests.send((Instant::now(), request)).is_ok()
+    }
+
+    fn collect(&mut self, id: u64, wait: bool) -> Option<VisionResult> {
+        // Results of requests older than `id` were dropped late: discard them.
+        self.early = self.early.split_off(&id);
+        if let Some(r) = self.early.remove(&id) {
+            return Some(r);
+        }
+        loop {
+            let r = if wait {
+                self.results.recv().ok()?
+            } else {
+                match self.results.try_recv() {
+                    Ok(r) => r,
+                    Err(TryRecvError::Empty | TryRecvError::Disconnected) => return None,
+                }
+            };
+            if r.id < id {
+                continue;
+            }
+            // Answers come in request order: one newer than `id` means `id` will not come.
+            return self.take(id, r);
+        }
+    }
+}
