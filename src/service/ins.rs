@@ -71,6 +71,8 @@ pub struct ErrorSample {
     pub bound_3sigma_m: f64,
     /// Horizontal error of the INS-only run (m).
     pub ins_only_horizontal_m: f64,
+    /// Whether GPS was denied at this epoch (the report's figures use only these).
+    pub gps_denied: bool,
     /// Vertical error of the INS-only run (m).
     pub ins_only_vertical_m: f64,
 }
@@ -80,7 +82,7 @@ pub struct ErrorSample {
 pub struct InsSummary {
     /// Counters.
     pub counters: Counters,
-    /// Error series after denial against the reference.
+    /// Error series against the reference, from initialisation on.
     pub errors: Vec<ErrorSample>,
     /// Whether the reference is simulated truth (else GPS).
     pub reference_is_truth: bool,
@@ -101,21 +103,28 @@ pub struct InsSummary {
 }
 
 impl InsSummary {
-    /// Horizontal error statistics of the aided run.
+    fn denied(&self, f: impl Fn(&ErrorSample) -> f64) -> ErrorStats {
+        ErrorStats::of(&self.errors.iter().filter(|e| e.gps_denied).map(f).collect::<Vec<_>>())
+    }
+    /// Horizontal error statistics of the aided run while GPS was denied.
     pub fn horizontal(&self) -> ErrorStats {
-        ErrorStats::of(&self.errors.iter().map(|e| e.horizontal_m).collect::<Vec<_>>())
+        self.denied(|e| e.horizontal_m)
     }
-    /// Vertical error statistics of the aided run.
+    /// Vertical error statistics of the aided run while GPS was denied.
     pub fn vertical(&self) -> ErrorStats {
-        ErrorStats::of(&self.errors.iter().map(|e| e.vertical_m).collect::<Vec<_>>())
+        self.denied(|e| e.vertical_m)
     }
-    /// Horizontal error statistics of the INS-only run.
+    /// Horizontal error statistics of the INS-only run while GPS was denied.
     pub fn ins_only_horizontal(&self) -> ErrorStats {
-        ErrorStats::of(&self.errors.iter().map(|e| e.ins_only_horizontal_m).collect::<Vec<_>>())
+        self.denied(|e| e.ins_only_horizontal_m)
     }
-    /// Vertical error statistics of the INS-only run.
+    /// Vertical error statistics of the INS-only run while GPS was denied.
     pub fn ins_only_vertical(&self) -> ErrorStats {
-        ErrorStats::of(&self.errors.iter().map(|e| e.ins_only_vertical_m).collect::<Vec<_>>())
+        self.denied(|e| e.ins_only_vertical_m)
+    }
+    /// Horizontal error statistics while GPS aided the filter.
+    pub fn aided_horizontal(&self) -> ErrorStats {
+        ErrorStats::of(&self.errors.iter().filter(|e| !e.gps_denied).map(|e| e.horizontal_m).collect::<Vec<_>>())
     }
 }
 
@@ -148,7 +157,7 @@ pub struct NavLoop {
     cfg: ServiceConfig,
     pacing: Pacing,
     geometry: Option<MapGeometry>,
-    out: Sender<Output>,
+    out: Option<Sender<Output>>,
     origin: Option<LogOrigin>,
     intrinsics: Option<(Intrinsics, Rotation3<f64>)>,
     state: Option<Aligned>,
@@ -187,8 +196,9 @@ fn unit_hash(seed: u64, index: u64) -> f64 {
 }
 
 impl NavLoop {
-    /// A loop publishing to `out`; `geometry` is `None` when there is no map (no vision aiding).
-    pub fn new(cfg: ServiceConfig, pacing: Pacing, geometry: Option<MapGeometry>, out: Sender<Output>) -> Self {
+    /// A loop publishing to `out` (`None`: summary only); `geometry` is `None` when there is no
+    /// map (no vision aiding).
+    pub fn new(cfg: ServiceConfig, pacing: Pacing, geometry: Option<MapGeometry>, out: Option<Sender<Output>>) -> Self {
         let period = TimeNs::from_secs_f64(1.0 / cfg.output.state_rate_hz);
         NavLoop {
             cfg,
@@ -335,7 +345,11 @@ impl NavLoop {
             [p.x, p.y]
         });
         self.summary.tracks.push(([state.pos_ned_m[0], state.pos_ned_m[1]], [ins.x, ins.y], reference));
-        self.out.send(Output::State(Stamped::new(t, state))).is_ok()
+        self.send(Output::State(Stamped::new(t, state)))
+    }
+
+    fn send(&self, m: Output) -> bool {
+        self.out.as_ref().is_none_or(|o| o.send(m).is_ok())
     }
 
     fn gps(&mut self, m: Stamped<GpsFix>) {
@@ -364,10 +378,6 @@ impl NavLoop {
         }
         let Some(st) = self.state.as_mut() else { return };
         if m.t >= st.denied_at {
-            if self.summary.gps_denied_at_s.is_none() {
-                self.summary.gps_denied_at_s = Some(st.denied_at.as_secs_f64());
-                tracing::info!("GPS denied from {}", st.denied_at);
-            }
             return;
         }
         let pos = st.frame.to_ned(&geo);
@@ -447,6 +457,7 @@ impl NavLoop {
         );
         let nav = Navigator::new(frame, t0, init.clone(), self.cfg.filter.clone());
         let ins_only = Navigator::new(frame, t0, init, self.cfg.filter.clone());
+        self.summary.gps_denied_at_s = Some(denied_at.as_secs_f64());
         self.state = Some(Aligned { nav, ins_only, frame, denied_at });
         self.next_publish = t0;
     }
@@ -563,12 +574,12 @@ impl NavLoop {
                     score: f64::NAN,
                 };
                 self.summary.fix_marks.push((p.exposure.as_secs_f64(), false, [f64::NAN; 2]));
-                let _ = self.out.send(Output::Fix(Stamped::new(now, event)));
+                self.send(Output::Fix(Stamped::new(now, event)));
                 continue;
             };
             let event = self.fuse_fix(&p, result.outcome);
             self.summary.fix_marks.push((p.exposure.as_secs_f64(), event.fused, event.north_east_m));
-            let _ = self.out.send(Output::Fix(Stamped::new(now, event)));
+            self.send(Output::Fix(Stamped::new(now, event)));
         }
     }
 
@@ -659,9 +670,7 @@ impl NavLoop {
         let now = st.nav.time();
         while self.reference.len() > 1 && self.reference.front().is_some_and(|(t, _)| *t <= now) {
             let Some((t, g)) = self.reference.pop_front() else { break };
-            if t < st.denied_at {
-                continue;
-            }
+            let gps_denied = t >= st.denied_at;
             let truth = st.frame.to_ned(&g);
             let dt = (t - now).as_secs_f64();
             let n = st.nav.nominal();
@@ -673,7 +682,7 @@ impl NavLoop {
             let p = st.nav.covariance();
             let bound = 3.0 * (p[(POS.start, POS.start)] + p[(POS.start + 1, POS.start + 1)]).max(0.0).sqrt();
             let pp = p.fixed_view::<3, 3>(POS.start, POS.start).into_owned();
-            if let Some(inv) = pp.try_inverse() {
+            if gps_denied && let Some(inv) = pp.try_inverse() {
                 self.summary.nees.push((e.transpose() * inv * e)[(0, 0)]);
             }
             self.summary.errors.push(ErrorSample {
@@ -683,6 +692,7 @@ impl NavLoop {
                 bound_3sigma_m: bound,
                 ins_only_horizontal_m: e_ins.x.hypot(e_ins.y),
                 ins_only_vertical_m: e_ins.z.abs(),
+                gps_denied,
             });
         }
     }

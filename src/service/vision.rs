@@ -182,3 +182,16 @@ impl VisionLink for ThreadLink {
         }
     }
 }
+
+/// The link of a run without vision: nothing is ever matched.
+pub struct NoVision;
+
+impl VisionLink for NoVision {
+    fn submit(&mut self, _request: VisionRequest) -> bool {
+        false
+    }
+
+    fn collect(&mut self, _id: u64, _wait: bool) -> Option<VisionResult> {
+        None
+    }
+}

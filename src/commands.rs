@@ -1,0 +1,106 @@
+//! The small subcommands: each turns its arguments into a library call and prints the result.
+
+use crate::cli::{BenchArgs, ImportArgs, InfoArgs, NoiseArgs, ReplayArgs, SimulateArgs};
+use crate::config::ServiceConfig;
+use crate::error::{Result, ServiceError};
+use crate::replay_cmd::{self, DEFAULT_LOG, ReplayOptions};
+use crate::service::Pacing;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+/// A flag that turns true on SIGINT or SIGTERM, so long runs stop with finished outputs.
+pub fn stop_flag() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, flag.clone()) {
+            tracing::warn!("cannot watch signal {sig}: {e}");
+        }
+    }
+    flag
+}
+
+/// Loads `--config` or the defaults.
+pub fn load_config(path: Option<&Path>) -> Result<ServiceConfig> {
+    match path {
+        Some(p) => ServiceConfig::from_file(p),
+        None => Ok(ServiceConfig::default()),
+    }
+}
+
+fn parse_outage(text: &str) -> Result<(f64, f64)> {
+    let bad = || ServiceError::Usage(format!("--camera-outage expects START,LEN in seconds, got {text:?}"));
+    let (a, b) = text.split_once(',').ok_or_else(bad)?;
+    let start: f64 = a.trim().parse().map_err(|_| bad())?;
+    let len: f64 = b.trim().parse().map_err(|_| bad())?;
+    if !(start.is_finite() && len.is_finite() && start >= 0.0 && len >= 0.0) {
+        return Err(bad());
+    }
+    Ok((start, len))
+}
+
+/// `orthonav replay`.
+pub fn replay(a: &ReplayArgs) -> Result<()> {
+    let mut config = load_config(a.config.as_deref())?;
+    if let Some(s) = a.gps_denied_after {
+        if !(s.is_finite() && s >= 0.0) {
+            return Err(ServiceError::Usage(format!("--gps-denied-after must be ≥ 0 s, got {s}")));
+        }
+        config.aiding.gps_denied_after_s = Some(s);
+    }
+    if a.no_vision {
+        config.vision.enabled = false;
+    }
+    if let Some(f) = a.inject_wrong_fixes {
+        if !(0.0..=1.0).contains(&f) {
+            return Err(ServiceError::Usage(format!("--inject-wrong-fixes must be in 0..=1, got {f}")));
+        }
+        config.faults.wrong_fix_fraction = f;
+    }
+    if let Some(o) = &a.camera_outage {
+        let (start, len) = parse_outage(o)?;
+        config.faults.camera_outage_start_s = Some(start);
+        config.faults.camera_outage_s = len;
+    }
+    config.faults.vision_jitter_max_ms = a.vision_jitter_ms;
+    if !(a.speed.is_finite() && a.speed > 0.0) {
+        return Err(ServiceError::Usage(format!("--speed must be > 0, got {}", a.speed)));
+    }
+    if a.duration.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
+        return Err(ServiceError::Usage("--duration must be > 0 s".into()));
+    }
+    let opts = ReplayOptions {
+        log: a.log.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_LOG)),
+        config,
+        out: Some(a.out.clone()),
+        pacing: if a.realtime { Pacing::RealTime } else { Pacing::Replay },
+        speed: a.speed,
+        duration_s: a.duration,
+        stop: stop_flag(),
+        progress: !a.json,
+    };
+    let report = replay_cmd::run(&opts)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&report).unwrap_or_default());
+    } else {
+        let h = &report.horizontal_error_m;
+        let io = &report.ins_only.horizontal_error_m;
+        println!("log            {}", report.log);
+        println!("duration       {:.1} s, GPS denied from {:?} s (errors against {})", report.duration_s, report.gps_denied_after_s, report.reference);
+        println!("horizontal     rms {:.2} m  p95 {:.2} m  max {:.2} m  final {:.2} m", h.rms, h.p95, h.max, h.final_m);
+        println!("INS only       rms {:.2} m  p95 {:.2} m  max {:.2} m  final {:.2} m", io.rms, io.p95, io.max, io.final_m);
+        let f = &report.fixes;
+        println!("fixes          {} frames: {} fused, {} rejected, {} late", f.frames, f.accepted, f.rejected, f.dropped_late);
+        println!("NEES (3 DOF)   mean {:.2}, {:.1} % inside 95 % bound", report.nees.mean, 100.0 * report.nees.frac_within_95);
+        println!("wall           {:.2} s ({:.0}× real time)", report.wall_s, report.realtime_factor);
+        println!("digest         {}", report.output_digest);
+        println!("outputs        {}", a.out.display());
+        if let Some(s) = &report.stopped {
+            println!("INCOMPLETE     {s}");
+        }
+    }
+    if let Some(s) = &report.stopped {
+        return Err(ServiceError::input(&opts.log, format!("replay incomplete: {s}; outputs of the part processed are in {}", a.out.display())));
+    }
+    Ok(())
+}

@@ -1,0 +1,460 @@
+//! `orthonav replay`: a log through the three threads, then the report, the files and the plots.
+
+use crate::config::ServiceConfig;
+use crate::error::{Result, ServiceError};
+use crate::metrics::ErrorReport;
+use crate::plot;
+use crate::service::ins::{InsSummary, MapGeometry, NavLoop};
+use crate::service::output::{self, NavSink, OutputSummary};
+use crate::service::vision::{self, ThreadLink, VisionLink, VisionRequest, VisionResult};
+use crate::service::{Input, Output, Pacing};
+use crossbeam_channel::bounded;
+use orthonav_filter::TimeNs;
+use orthonav_filter::earth::Geodetic;
+use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter};
+use orthonav_replay::{FixEvent, GpsFix, NavState, Stamped};
+use orthonav_vision::locate::{LocateConfig, Locator};
+use orthonav_vision::map::GeoMap;
+use plotters::style::RGBColor;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// The embedded default flight.
+pub const DEFAULT_LOG: &str = "data/default.mcap";
+/// The embedded navigation map (NAIP 2018).
+pub const DEFAULT_MAP: &str = "data/naip_2018.tif";
+
+/// Everything a replay needs.
+#[derive(Debug, Clone)]
+pub struct ReplayOptions {
+    /// The log.
+    pub log: PathBuf,
+    /// The configuration.
+    pub config: ServiceConfig,
+    /// Output folder (`None`: no files, report only).
+    pub out: Option<PathBuf>,
+    /// Replay as fast as possible, or against the wall clock.
+    pub pacing: Pacing,
+    /// Speed factor in real time.
+    pub speed: f64,
+    /// Replay only the first this many seconds of the log.
+    pub duration_s: Option<f64>,
+    /// Stop cleanly when set (SIGINT/SIGTERM).
+    pub stop: Arc<AtomicBool>,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// The fixes section of the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct FixReport {
+    /// Camera frames offered to the matcher.
+    pub frames: u64,
+    /// Fixes fused.
+    pub accepted: u64,
+    /// Frames refused by the matcher or fixes rejected by the filter's gate.
+    pub rejected: u64,
+    /// Fixes not ready at their fusion time (real time only).
+    pub dropped_late: u64,
+    /// Of `rejected`: refused by the matcher (no trustworthy match).
+    pub refused_by_matcher: u64,
+    /// Of `rejected`: rejected by the filter's innovation gate.
+    pub rejected_by_gate: u64,
+}
+
+/// The INS-only baseline section.
+#[derive(Debug, Clone, Serialize)]
+pub struct InsOnlyReport {
+    /// Horizontal error of the same filter without vision fixes (m).
+    pub horizontal_error_m: ErrorReport,
+    /// Vertical error (m).
+    pub vertical_error_m: ErrorReport,
+}
+
+/// NEES of the position (3 DOF) after GPS denial.
+#[derive(Debug, Clone, Serialize)]
+pub struct NeesReport {
+    /// Mean NEES (3 for a consistent filter).
+    pub mean: f64,
+    /// Fraction of epochs with NEES inside the χ²(3) 95 % bound.
+    pub frac_within_95: f64,
+    /// Degrees of freedom.
+    pub dof: usize,
+}
+
+/// `report.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReplayReport {
+    /// The log replayed.
+    pub log: String,
+    /// Whether every message of the log (or the requested span) was processed.
+    pub complete: bool,
+    /// Why the run stopped early, if it did.
+    pub stopped: Option<String>,
+    /// Log time covered by IMU samples (s).
+    pub duration_s: f64,
+    /// Log time from which GPS no longer aided the filter (s).
+    pub gps_denied_after_s: Option<f64>,
+    /// What the errors are measured against: "truth" (simulated) or "gps".
+    pub reference: &'static str,
+    /// Horizontal error after denial (m).
+    pub horizontal_error_m: ErrorReport,
+    /// Vertical error after denial (m).
+    pub vertical_error_m: ErrorReport,
+    /// The same filter without vision fixes.
+    pub ins_only: InsOnlyReport,
+    /// Vision fixes.
+    pub fixes: FixReport,
+    /// Position NEES.
+    pub nees: NeesReport,
+    /// Wall time of the run (s).
+    pub wall_s: f64,
+    /// Log time per wall time.
+    pub realtime_factor: f64,
+    /// SHA-256 of the published output stream.
+    pub output_digest: String,
+    /// Median wall time of the matcher per frame (ms).
+    pub vision_match_ms_p50: f64,
+    /// Messages that could not be decoded (skipped with a warning).
+    pub decode_errors: u64,
+    /// All counters of the INS thread.
+    pub counters: crate::service::ins::Counters,
+}
+
+/// Writes nav.mcap through the log writer.
+struct McapSink {
+    writer: Option<LogWriter>,
+}
+
+impl NavSink for McapSink {
+    fn state(&mut self, m: &Stamped<NavState>) -> std::result::Result<(), String> {
+        let Some(w) = self.writer.as_mut() else { return Ok(()) };
+        w.write(&LogMessage::NavState(m.clone())).map_err(|e| e.to_string())?;
+        let s = &m.msg;
+        let loc = GpsFix {
+            lat_deg: s.lat_deg,
+            lon_deg: s.lon_deg,
+            alt_m: s.alt_m,
+            sigma_horizontal_m: s.sigma_pos_ned_m[0].max(s.sigma_pos_ned_m[1]),
+            sigma_vertical_m: s.sigma_pos_ned_m[2],
+            vel_ned_m_s: Some(s.vel_ned_m_s),
+        };
+        w.write(&LogMessage::NavLocation(Stamped::new(m.t, loc))).map_err(|e| e.to_string())
+    }
+
+    fn fix(&mut self, m: &Stamped<FixEvent>) -> std::result::Result<(), String> {
+        let Some(w) = self.writer.as_mut() else { return Ok(()) };
+        w.write(&LogMessage::NavFix(m.clone())).map_err(|e| e.to_string())
+    }
+
+    fn finish(&mut self) -> std::result::Result<(), String> {
+        match self.writer.take() {
+            Some(w) => w.finish().map(|_| ()).map_err(|e| e.to_string()),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Converts a log message into what the INS thread consumes; outputs of earlier runs are ignored.
+pub fn to_input(m: LogMessage) -> Option<Input> {
+    Some(match m {
+        LogMessage::Imu(s) => Input::Imu(s),
+        LogMessage::CameraImage(s) => Input::Frame(s),
+        LogMessage::CameraCalibration(s) => Input::Calibration(s.msg),
+        LogMessage::Baro(s) => Input::Baro(s),
+        LogMessage::Gps(s) => Input::Gps(s),
+        LogMessage::Truth(s) => Input::Truth(s),
+        LogMessage::Origin(s) => Input::Origin(s.msg),
+        LogMessage::NavState(_) | LogMessage::NavLocation(_) | LogMessage::NavFix(_) => return None,
+    })
+}
+
+/// The log's messages that the service consumes, and where reading stopped if the file is
+/// damaged. Undecodable messages are skipped and counted.
+pub struct LoadedLog {
+    /// Messages in log-time order.
+    pub inputs: Vec<Input>,
+    /// Where and why reading stopped early.
+    pub stopped: Option<String>,
+    /// Messages that failed to decode.
+    pub decode_errors: u64,
+}
+
+/// Reads a whole log into memory (logs are tens of MB).
+pub fn load_log(path: &Path) -> Result<LoadedLog> {
+    let reader = LogReader::open(path).map_err(|e| ServiceError::input(path, e))?;
+    let mut it = reader.messages();
+    let mut inputs = Vec::new();
+    let mut decode_errors = 0u64;
+    for m in it.by_ref() {
+        match m {
+            Ok(m) => inputs.extend(to_input(m)),
+            Err(e) => {
+                decode_errors += 1;
+                if decode_errors <= 5 {
+                    tracing::warn!("{e}");
+                }
+            }
+        }
+    }
+    let stopped = it.stop().map(|s| format!("{}: {s}", path.display()));
+    if let Some(s) = &stopped {
+        tracing::warn!("{s}; replaying every complete message before it");
+    }
+    Ok(LoadedLog { inputs, stopped, decode_errors })
+}
+
+/// Whether a log has camera frames (vision needs a map only then).
+fn has_frames(inputs: &[Input]) -> bool {
+    inputs.iter().any(|i| matches!(i, Input::Frame(_)))
+}
+
+/// Opens the navigation map and builds the matcher, or says why vision is off.
+fn open_vision(cfg: &ServiceConfig, inputs: &[Input]) -> Result<Option<(Arc<GeoMap>, Locator)>> {
+    if !cfg.vision.enabled {
+        return Ok(None);
+    }
+    if !has_frames(inputs) {
+        tracing::info!("the log has no camera frames: INS + baro (+ GPS before denial) only");
+        return Ok(None);
+    }
+    let path = cfg.vision.map.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
+    let map = Arc::new(GeoMap::open(&path, None).map_err(|e| ServiceError::input(&path, e))?);
+    let locator = Locator::new(map.clone(), LocateConfig::default()).map_err(|e| ServiceError::input(&path, e))?;
+    Ok(Some((map, locator)))
+}
+
+/// Runs the service over a log and writes the outputs; the report says how it went.
+pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
+    let wall0 = Instant::now();
+    let log = load_log(&opts.log)?;
+    let LoadedLog { mut inputs, stopped: read_stop, decode_errors } = log;
+    if let Some(d) = opts.duration_s {
+        let first = inputs.iter().find_map(Input::stamp).unwrap_or(TimeNs::ZERO);
+        let end = first + TimeNs::from_secs_f64(d);
+        inputs.retain(|i| i.stamp().is_none_or(|t| t <= end));
+    }
+    let vision = open_vision(&opts.config, &inputs)?;
+    let geometry = vision.as_ref().map(|(map, _)| MapGeometry {
+        crs: map.crs.clone(),
+        ground_alt_m: opts.config.vision.ground_alt_m,
+    });
+    let map_for_plots = vision.as_ref().map(|(m, _)| m.clone());
+    if let Some(dir) = &opts.out {
+        std::fs::create_dir_all(dir).map_err(|e| ServiceError::output(dir, e))?;
+    }
+    let sink: Option<Box<dyn NavSink>> = match &opts.out {
+        Some(dir) => {
+            let p = dir.join("nav.mcap");
+            let w = LogWriter::create(&p).map_err(|e| ServiceError::output(&p, std::io::Error::other(e)))?;
+            Some(Box::new(McapSink { writer: Some(w) }))
+        }
+        None => None,
+    };
+    let csv = opts.out.as_ref().map(|d| d.join("trajectory.csv"));
+
+    let (in_tx, in_rx) = bounded::<Input>(1024);
+    let (out_tx, out_rx) = bounded::<Output>(4096);
+    let (req_tx, req_rx) = bounded::<(Instant, VisionRequest)>(64);
+    let (res_tx, res_rx) = bounded::<VisionResult>(64);
+    let jitter = opts.config.faults.vision_jitter_max_ms;
+    let cfg = opts.config.clone();
+    let pacing = opts.pacing;
+    let total = inputs.len();
+
+    let (ins, outs, latencies, stop_reason) = std::thread::scope(|s| {
+        let vision_thread = vision.map(|(_, locator)| {
+            std::thread::Builder::new()
+                .name("vision".into())
+                .spawn_scoped(s, move || vision::worker(locator, req_rx, res_tx, jitter))
+        });
+        let output_thread = std::thread::Builder::new()
+            .name("output".into())
+            .spawn_scoped(s, move || output::writer(out_rx, csv, sink));
+        let ins_thread = std::thread::Builder::new().name("ins".into()).spawn_scoped(s, move || {
+            let mut link = ThreadLink::new(req_tx, res_rx);
+            let mut nav = NavLoop::new(cfg, pacing, geometry, Some(out_tx));
+            for input in in_rx {
+                if !nav.handle(input, &mut link) {
+                    break;
+                }
+            }
+            let summary = nav.finish(&mut link as &mut dyn VisionLink);
+            (summary, link.match_ms)
+        });
+        let bar = crate::progress::bar(opts.progress, total as u64, "replay");
+        let mut stop_reason = read_stop.clone();
+        let first_t = inputs.iter().find_map(Input::stamp);
+        let pace_start = Instant::now();
+        for (i, input) in inputs.into_iter().enumerate() {
+            if opts.stop.load(Ordering::Relaxed) {
+                stop_reason = Some("interrupted by a signal".into());
+                break;
+            }
+            if pacing == Pacing::RealTime
+                && let (Some(t), Some(t0)) = (input.stamp(), first_t)
+            {
+                let due = Duration::from_secs_f64(((t - t0).as_secs_f64() / opts.speed).max(0.0));
+                let now = pace_start.elapsed();
+                if due > now {
+                    std::thread::sleep(due - now);
+                }
+            }
+            if in_tx.send(input).is_err() {
+                break;
+            }
+            if i % 4096 == 0 {
+                bar.set_position(i as u64);
+            }
+        }
+        bar.finish_and_clear();
+        drop(in_tx);
+        let joined = ins_thread.map_err(|e| e.to_string()).and_then(|h| h.join().map_err(panic_text));
+        let outs = output_thread.map_err(|e| e.to_string()).and_then(|h| h.join().map_err(panic_text));
+        if let Some(Ok(h)) = vision_thread
+            && let Err(p) = h.join()
+        {
+            tracing::error!("vision thread panicked: {}", panic_text(p));
+        }
+        (joined, outs, (), stop_reason)
+    });
+    let _ = latencies;
+    let (summary, match_ms) = ins.map_err(|what| ServiceError::Worker { thread: "ins", what })?;
+    let outs: OutputSummary =
+        outs.map_err(|what| ServiceError::Worker { thread: "output", what })??;
+    let wall_s = wall0.elapsed().as_secs_f64();
+    let report = build_report(opts, &summary, &outs, &match_ms, wall_s, stop_reason, decode_errors);
+    if let Some(dir) = &opts.out {
+        let p = dir.join("report.json");
+        let text = serde_json::to_string_pretty(&report).map_err(|e| ServiceError::output(&p, e.into()))?;
+        std::fs::write(&p, text + "\n").map_err(|e| ServiceError::output(&p, e))?;
+        if opts.config.output.plots {
+            write_plots(dir, &summary, map_for_plots.as_deref())?;
+        }
+    }
+    if let Some(why) = &summary.not_started {
+        return Err(ServiceError::input(&opts.log, format!("cannot navigate: {why}")));
+    }
+    Ok(report)
+}
+
+fn panic_text(p: Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "panic".into())
+}
+
+fn build_report(
+    opts: &ReplayOptions,
+    s: &InsSummary,
+    outs: &OutputSummary,
+    match_ms: &[f64],
+    wall_s: f64,
+    stopped: Option<String>,
+    decode_errors: u64,
+) -> ReplayReport {
+    let c = &s.counters;
+    let duration_s = s.time_range.map(|(a, b)| (b - a).as_secs_f64()).unwrap_or(0.0);
+    let mut m = match_ms.to_vec();
+    m.sort_by(f64::total_cmp);
+    ReplayReport {
+        log: opts.log.display().to_string(),
+        complete: stopped.is_none(),
+        stopped,
+        duration_s,
+        gps_denied_after_s: s.gps_denied_at_s,
+        reference: if s.reference_is_truth { "truth" } else { "gps" },
+        horizontal_error_m: s.horizontal().into(),
+        vertical_error_m: s.vertical().into(),
+        ins_only: InsOnlyReport {
+            horizontal_error_m: s.ins_only_horizontal().into(),
+            vertical_error_m: s.ins_only_vertical().into(),
+        },
+        fixes: FixReport {
+            frames: c.frames,
+            accepted: c.fixes_accepted,
+            rejected: c.fixes_refused + c.fixes_gated,
+            dropped_late: c.fixes_dropped_late,
+            refused_by_matcher: c.fixes_refused,
+            rejected_by_gate: c.fixes_gated,
+        },
+        nees: NeesReport { mean: s.nees.mean(), frac_within_95: s.nees.frac_within_95(), dof: s.nees.dof() },
+        wall_s,
+        realtime_factor: if wall_s > 0.0 { duration_s / wall_s } else { f64::NAN },
+        output_digest: outs.digest.clone(),
+        vision_match_ms_p50: crate::metrics::percentile_sorted(&m, 0.5),
+        decode_errors,
+        counters: c.clone(),
+    }
+}
+
+fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> Result<()> {
+    let aided: Vec<(f64, f64)> = s.errors.iter().map(|e| (e.t_s, e.horizontal_m)).collect();
+    let bound: Vec<(f64, f64)> = s.errors.iter().map(|e| (e.t_s, e.bound_3sigma_m)).collect();
+    let ins: Vec<(f64, f64)> = s.errors.iter().map(|e| (e.t_s, e.ins_only_horizontal_m)).collect();
+    let fused: Vec<f64> = s.fix_marks.iter().filter(|f| f.1).map(|f| f.0).collect();
+    let refused: Vec<f64> = s.fix_marks.iter().filter(|f| !f.1).map(|f| f.0).collect();
+    plot::error_vs_time(
+        &dir.join("error_vs_time.png"),
+        "Horizontal position error, GPS denied (vision-aided)",
+        "horizontal error (m)",
+        &[
+            plot::Series { label: "vision-aided error", points: &aided, color: RGBColor(20, 60, 200) },
+            plot::Series { label: "3σ bound", points: &bound, color: RGBColor(150, 150, 150) },
+        ],
+        &fused,
+        &refused,
+    )?;
+    plot::error_vs_time(
+        &dir.join("error_ins_only.png"),
+        "Horizontal position error: vision-aided vs INS only",
+        "horizontal error (m)",
+        &[
+            plot::Series { label: "INS only", points: &ins, color: RGBColor(200, 40, 40) },
+            plot::Series { label: "vision-aided", points: &aided, color: RGBColor(20, 60, 200) },
+        ],
+        &[],
+        &[],
+    )?;
+    let (Some(map), Some(origin)) = (map, s.origin) else { return Ok(()) };
+    let frame = orthonav_filter::earth::LocalFrame::new(Geodetic::from_degrees(
+        origin.lat_deg,
+        origin.lon_deg,
+        origin.alt_m,
+    ));
+    let to_map = |ne: [f64; 2]| {
+        let g = frame.to_geodetic(&nalgebra::Vector3::new(ne[0], ne[1], 0.0));
+        map.crs.from_geodetic(g.lat_rad, g.lon_rad)
+    };
+    let est: Vec<(f64, f64)> = s.tracks.iter().map(|t| to_map(t.0)).collect();
+    let ins_t: Vec<(f64, f64)> = s.tracks.iter().map(|t| to_map(t.1)).collect();
+    let refer: Vec<(f64, f64)> = s.tracks.iter().filter_map(|t| t.2.map(to_map)).collect();
+    let fixes: Vec<(f64, f64)> =
+        s.fix_marks.iter().filter(|f| f.1 && f.2[0].is_finite()).map(|f| to_map(f.2)).collect();
+    let gray = &map.gray;
+    let value = |c: u32, r: u32| gray.get_pixel(c, r).0[0];
+    let (min_e, _, _, max_n) = map.extent();
+    let bg = plot::Background {
+        width: gray.width(),
+        height: gray.height(),
+        value: &value,
+        min_east: min_e,
+        max_north: max_n,
+        pixel_m: map.transform.pixel_size_east,
+    };
+    plot::track_over_map(
+        &dir.join("track.png"),
+        "Track over the navigation map",
+        &bg,
+        &[
+            plot::Track { label: if s.reference_is_truth { "truth" } else { "GPS" }, points: &refer, color: RGBColor(0, 170, 0), dots: false },
+            plot::Track { label: "INS only", points: &ins_t, color: RGBColor(220, 40, 40), dots: false },
+            plot::Track { label: "vision-aided", points: &est, color: RGBColor(30, 80, 230), dots: false },
+            plot::Track { label: "fused fixes", points: &fixes, color: RGBColor(250, 200, 0), dots: true },
+        ],
+    )
+}

@@ -1,0 +1,76 @@
+//! The service's promises on the embedded default flight: bounded GPS-denied error, a real
+//! INS-only baseline, consistency, speed, and determinism whatever the thread timing.
+
+use orthonav::commands::load_config;
+use orthonav::replay_cmd::{self, ReplayOptions, ReplayReport};
+use orthonav::service::Pacing;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn replay(out: Option<&Path>, jitter_ms: u64, pacing: Pacing, speed: f64, duration_s: Option<f64>) -> ReplayReport {
+    let mut config = load_config(None).expect("default config");
+    config.vision.map = Some(root().join("data/naip_2018.tif"));
+    config.faults.vision_jitter_max_ms = jitter_ms;
+    config.output.plots = false;
+    let opts = ReplayOptions {
+        log: root().join("data/default.mcap"),
+        config,
+        out: out.map(Path::to_path_buf),
+        pacing,
+        speed,
+        duration_s,
+        stop: Arc::new(AtomicBool::new(false)),
+        progress: false,
+    };
+    replay_cmd::run(&opts).expect("replay of the default log")
+}
+
+#[test]
+fn gps_denied_default_flight_stays_bounded_and_beats_ins_only() {
+    let r = replay(None, 0, Pacing::Replay, 1.0, None);
+    let h = r.horizontal_error_m;
+    let ins = r.ins_only.horizontal_error_m;
+    eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
+    assert!(r.complete && r.reference == "truth");
+    assert!(h.rms <= 5.0, "horizontal RMS {:.2} m > 5 m", h.rms);
+    assert!(h.max <= 15.0, "horizontal max {:.2} m > 15 m", h.max);
+    assert!(h.final_m <= 10.0, "final error {:.2} m > 10 m", h.final_m);
+    assert!(ins.final_m >= 5.0 * h.final_m, "INS-only final {:.1} m is not ≥ 5× the aided {:.2} m", ins.final_m, h.final_m);
+    assert!(r.nees.frac_within_95 >= 0.9, "only {:.3} of epochs inside the 95 % NEES bound", r.nees.frac_within_95);
+    assert!(r.fixes.accepted > r.fixes.frames / 2, "{} of {} frames fused", r.fixes.accepted, r.fixes.frames);
+}
+
+#[test]
+fn thread_timing_does_not_change_the_output() {
+    let dir = tempdir("determinism");
+    let mut digests = Vec::new();
+    let mut bytes = Vec::new();
+    for (k, jitter) in [0u64, 3, 7, 1, 5].into_iter().enumerate() {
+        let out = dir.join(format!("run{k}"));
+        let r = replay(Some(&out), jitter, Pacing::Replay, 1.0, Some(40.0));
+        digests.push(r.output_digest.clone());
+        bytes.push(std::fs::read(out.join("nav.mcap")).expect("nav.mcap"));
+    }
+    assert!(digests.windows(2).all(|w| w[0] == w[1]), "digests differ: {digests:?}");
+    assert!(bytes.windows(2).all(|w| w[0] == w[1]), "nav.mcap bytes differ between runs");
+}
+
+#[test]
+fn real_time_at_speed_4_gives_the_replay_digest() {
+    let rt = replay(None, 0, Pacing::RealTime, 4.0, Some(30.0));
+    let re = replay(None, 0, Pacing::Replay, 1.0, Some(30.0));
+    assert_eq!(rt.fixes.dropped_late, 0, "fixes dropped late at 4×");
+    assert_eq!(rt.output_digest, re.output_digest);
+}
+
+fn tempdir(name: &str) -> PathBuf {
+    let d = root().join("target").join("test-output").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("test output dir");
+    d
+}
