@@ -1,0 +1,265 @@
+//! The 12-state error-state Kalman filter: transition, process noise, measurement update, reset.
+//!
+//! # State and frames
+//! Nominal state: position `p` and velocity `v` in the Earth-fixed local NED frame (m, m/s),
+//! attitude `R = R(q_ned_body)` (body FRD → NED), accelerometer bias `b_a` (body FRD, m/s²).
+//! Error state `δx = [δp, δv, δθ, δb_a]` ([`crate::state`]), attitude error in NED:
+//! `R_true = Exp(δθ)·R̂`. No gyro-bias state: the residual gyro bias after start-up calibration is
+//! process noise ([`crate::config::ImuNoise::gyro_bias_residual_rad_s`]).
+//!
+//! # Error dynamics `δẋ = F δx + G n`, `n = [n_a, n_g, n_ba]`
+//! With `a = R̂ (f̃ − b̂_a)` the specific force in NED, `Γ = ∂γ/∂p`, `Ω` the Earth rate (NED):
+//! ```text
+//!        δp    δv       δθ       δb_a            n_a   n_g   n_ba
+//! F = [  0     I        0        0    ]    G = [  0     0     0  ]  δp
+//!     [  Γ   −2[Ω×]   −[a×]     −R̂   ]        [ −R̂    0     0  ]  δv
+//!     [  0     0      −[Ω×]      0    ]        [  0    −R̂    0  ]  δθ
+//!     [  0     0        0        0    ]        [  0     0     I  ]  δb_a
+//! ```
+//! `Q_c = diag(σ_a² I, σ_g² I, σ_ba² I)` from the noise densities, with
+//! `σ_g² = N_g² + σ_bg²·T` ([`crate::config::ImuNoise::gyro_psd_rad2_s2_per_hz`]).
+//!
+//! # Discretization: first order
+//! `Φ = I + F dt`, `Q_d = G Q_c Gᵀ dt = diag(0, σ_a² dt I, σ_g² dt I, σ_ba² dt I)` (the `R̂` drop
+//! out because every `Q_c` block is isotropic). First order because at IMU rates `‖F‖ dt ≲ 0.05`
+//! and the product of `N` first-order factors differs from `exp(F t)` by `O(dt/t)`: a 0.1 % error
+//! on the covariance after one second at 200 Hz, far inside the uncertainty of the noise densities
+//! themselves, while a second-order `Φ` would fill the zero blocks that the propagation exploits.
+//!
+//! # Covariance propagation by blocks
+//! `P⁺ = Φ P Φᵀ + Q_d` is evaluated on 3×3 blocks, skipping the identity and zero blocks of `Φ`
+//! and computing only the upper block triangle: 31 products of 3×3 blocks (≈ 840 multiplications)
+//! instead of the 3456 of the dense form.
+//!
+//! # Measurement update
+//! For `z = h(x) + w`, `w ~ N(0, R)`, with `H = ∂h/∂δx`:
+//! ```text
+//! ν = z − h(x̂),   S = H P Hᵀ + R,   K = P Hᵀ S⁻¹,   δx̂ = K ν
+//! P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ          Joseph form, then symmetrized
+//! ```
+//! evaluated as `A = P − K (H P)`, `P⁺ = A − (A Hᵀ) Kᵀ + K R Kᵀ` (the same product, in `O(n² m)`).
+//! Positions: `H = [I 0 0 0]` (rows N, E for 2-D vision, D for baro height); velocity
+//! `H = [0 I 0 0]`. Every update reports `ν`, `diag S`, `NIS = νᵀ S⁻¹ ν` and the test ratio
+//! `max_i ν_i² / (gate² S_ii)` (PX4 EKF2's, per axis); a fix whose ratio exceeds 1 is rejected.
+//!
+//! # Injection and reset
+//! `p += δp, v += δv, q ← Exp(δθ)⊗q, b_a += δb_a`, then `δx ← 0` and `P ← G_r P G_rᵀ` with the
+//! reset Jacobian `G_r = diag(I, I, I + ½[δθ̂×], I)`, since the new error is
+//! `δθ⁺ = Log(Exp(δθ) Exp(−δθ̂)) ≈ δθ − δθ̂ + ½ δθ̂ × δθ`.
+
+use crate::mechanization::StepTerms;
+use crate::state::{Covariance, ErrorState, I_ATT, I_BA, I_POS, I_VEL, N_STATES, NominalState};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+/// Block index of each 3-vector of the error state.
+const BLOCKS: [usize; 4] = [I_POS, I_VEL, I_ATT, I_BA];
+const BP: usize = 0;
+const BV: usize = 1;
+const BT: usize = 2;
+const BB: usize = 3;
+
+/// Continuous-time transition matrix `F` (12×12) of the error dynamics for one step's terms.
+pub fn transition_matrix(terms: &StepTerms, earth_rate_ned: &Vector3<f64>) -> Covariance {
+    let mut f = Covariance::zeros();
+    let om = earth_rate_ned.cross_matrix();
+    f.fixed_view_mut::<3, 3>(I_POS, I_VEL)
+        .copy_from(&Matrix3::identity());
+    f.fixed_view_mut::<3, 3>(I_VEL, I_POS)
+        .copy_from(&terms.gravity_gradient_s2);
+    f.fixed_view_mut::<3, 3>(I_VEL, I_VEL)
+        .copy_from(&(-2.0 * om));
+    f.fixed_view_mut::<3, 3>(I_VEL, I_ATT)
+        .copy_from(&(-terms.specific_force_ned_m_s2.cross_matrix()));
+    f.fixed_view_mut::<3, 3>(I_VEL, I_BA)
+        .copy_from(&(-terms.r_ned_body));
+    f.fixed_view_mut::<3, 3>(I_ATT, I_ATT).copy_from(&(-om));
+    f
+}
+
+/// Continuous-time noise input matrix `G` (12×9) for `n = [n_a, n_g, n_ba]`.
+pub fn noise_input_matrix(terms: &StepTerms) -> SMatrix<f64, N_STATES, 9> {
+    let mut g = SMatrix::<f64, N_STATES, 9>::zeros();
+    g.fixed_view_mut::<3, 3>(I_VEL, 0)
+        .copy_from(&(-terms.r_ned_body));
+    g.fixed_view_mut::<3, 3>(I_ATT, 3)
+        .copy_from(&(-terms.r_ned_body));
+    g.fixed_view_mut::<3, 3>(I_BA, 6)
+        .copy_from(&Matrix3::identity());
+    g
+}
+
+/// Discrete process-noise variances per step: (velocity m²/s², attitude rad², bias m²/s⁴) per axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProcessNoise {
+    /// Accelerometer white-noise PSD ((m/s²)²/Hz).
+    pub accel_psd: f64,
+    /// Total gyro white-noise PSD ((rad/s)²/Hz).
+    pub gyro_psd: f64,
+    /// Accelerometer bias random-walk PSD ((m/s³)²/Hz).
+    pub accel_bias_psd: f64,
+}
+
+fn blocks_of(p: &Covariance) -> [[Matrix3<f64>; 4]; 4] {
+    let mut b = [[Matrix3::zeros(); 4]; 4];
+    for (i, &ri) in BLOCKS.iter().enumerate() {
+        for (j, &cj) in BLOCKS.iter().enumerate() {
+            b[i][j] = p.fixed_view::<3, 3>(ri, cj).into_owned();
+        }
+    }
+    b
+}
+
+/// `P ← Φ P Φᵀ + Q_d` for one step of `dt_s`, by blocks (see the module docs).
+pub fn propagate_covariance(
+    p: &mut Covariance,
+    terms: &StepTerms,
+    earth_rate_ned: &Vector3<f64>,
+    noise: &ProcessNoise,
+    dt_s: f64,
+) {
+    let pb = blocks_of(p);
+    let om = earth_rate_ned.cross_matrix();
+    let phi_vp = terms.gravity_gradient_s2 * dt_s;
+    let phi_vv = Matrix3::identity() - om * (2.0 * dt_s);
+    let phi_vt = terms.specific_force_ned_m_s2.cross_matrix() * (-dt_s);
+    let phi_vb = terms.r_ned_body * (-dt_s);
+    let phi_tt = Matrix3::identity() - om * dt_s;
+
+    // A = Φ P, by block rows.
+    let mut a = [[Matrix3::zeros(); 4]; 4];
+    for j in 0..4 {
+        a[BP][j] = pb[BP][j] + pb[BV][j] * dt_s;
+        a[BV][j] =
+            phi_vp * pb[BP][j] + phi_vv * pb[BV][j] + phi_vt * pb[BT][j] + phi_vb * pb[BB][j];
+        a[BT][j] = phi_tt * pb[BT][j];
+        a[BB][j] = pb[BB][j];
+    }
+    // P⁺ = A Φᵀ, upper block triangle only.
+    let (phi_vp_t, phi_vv_t, phi_vt_t, phi_vb_t, phi_tt_t) = (
+        phi_vp.transpose(),
+        phi_vv.transpose(),
+        phi_vt.transpose(),
+        phi_vb.transpose(),
+        phi_tt.transpose(),
+    );
+    let mut out = [[Matrix3::zeros(); 4]; 4];
+    out[BP][BP] = a[BP][BP] + a[BP][BV] * dt_s;
+    for i in [BP, BV] {
+        out[i][BV] =
+            a[i][BP] * phi_vp_t + a[i][BV] * phi_vv_t + a[i][BT] * phi_vt_t + a[i][BB] * phi_vb_t;
+    }
+    for i in [BP, BV, BT] {
+        out[i][BT] = a[i][BT] * phi_tt_t;
+    }
+    for i in [BP, BV, BT, BB] {
+        out[i][BB] = a[i][BB];
+    }
+    let qv = noise.accel_psd * dt_s;
+    let qt = noise.gyro_psd * dt_s;
+    let qb = noise.accel_bias_psd * dt_s;
+    for k in 0..3 {
+        out[BV][BV][(k, k)] += qv;
+        out[BT][BT][(k, k)] += qt;
+        out[BB][BB][(k, k)] += qb;
+    }
+    for i in 0..4 {
+        for j in i..4 {
+            p.fixed_view_mut::<3, 3>(BLOCKS[i], BLOCKS[j])
+                .copy_from(&out[i][j]);
+            if j > i {
+                p.fixed_view_mut::<3, 3>(BLOCKS[j], BLOCKS[i])
+                    .copy_from(&out[i][j].transpose());
+            }
+        }
+    }
+}
+
+/// Result of one gated Kalman update (before injection).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GatedUpdate<const M: usize> {
+    /// Innovation `ν` (measurement units).
+    pub innovation: SVector<f64, M>,
+    /// Diagonal of the innovation covariance `S` (measurement units squared).
+    pub innovation_var: SVector<f64, M>,
+    /// Normalized innovation squared `νᵀ S⁻¹ ν`.
+    pub nis: f64,
+    /// `max_i ν_i² / (gate² S_ii)`; accepted when ≤ 1.
+    pub test_ratio: f64,
+    /// Whether the update was applied.
+    pub accepted: bool,
+}
+
+/// Why an update could not be computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UpdateFailure {
+    /// The innovation covariance `S` is not positive definite (or not finite).
+    InnovationNotPositiveDefinite,
+}
+
+/// Generic gated update: innovation `nu = z − h(x̂)`, Jacobian `h`, measurement covariance `r`.
+/// On acceptance, the covariance is updated in Joseph form and the error estimate is injected into
+/// `x` with the covariance reset; on rejection nothing changes.
+pub fn gated_update<const M: usize>(
+    x: &mut NominalState,
+    p: &mut Covariance,
+    h: &SMatrix<f64, M, N_STATES>,
+    nu: &SVector<f64, M>,
+    r: &SMatrix<f64, M, M>,
+    gate_sigma: f64,
+) -> Result<GatedUpdate<M>, UpdateFailure> {
+    let hp: SMatrix<f64, M, N_STATES> = h * *p;
+    let mut s: SMatrix<f64, M, M> = hp * h.transpose() + r;
+    s = (s + s.transpose()) * 0.5;
+    let chol = s
+        .cholesky()
+        .ok_or(UpdateFailure::InnovationNotPositiveDefinite)?;
+    let s_inv_nu = chol.solve(nu);
+    let nis = nu.dot(&s_inv_nu);
+    let innovation_var = s.diagonal();
+    let gate2 = gate_sigma * gate_sigma;
+    let mut test_ratio: f64 = 0.0;
+    for i in 0..M {
+        test_ratio = test_ratio.max(nu[i] * nu[i] / (gate2 * innovation_var[i]));
+    }
+    if !(nis.is_finite() && test_ratio.is_finite()) {
+        return Err(UpdateFailure::InnovationNotPositiveDefinite);
+    }
+    let accepted = test_ratio <= 1.0;
+    if accepted {
+        // K = P Hᵀ S⁻¹ = (S⁻¹ H P)ᵀ since P and S are symmetric.
+        let k: SMatrix<f64, N_STATES, M> = chol.solve(&hp).transpose();
+        let dx: ErrorState = k * nu;
+        let a: Covariance = *p - k * hp;
+        let a_ht: SMatrix<f64, N_STATES, M> = a * h.transpose();
+        let joseph: Covariance = a - a_ht * k.transpose() + k * r * k.transpose();
+        *p = (joseph + joseph.transpose()) * 0.5;
+        *x = x.inject(&dx);
+        reset_covariance(p, &Vector3::new(dx[I_ATT], dx[I_ATT + 1], dx[I_ATT + 2]));
+    }
+    Ok(GatedUpdate {
+        innovation: *nu,
+        innovation_var,
+        nis,
+        test_ratio,
+        accepted,
+    })
+}
+
+/// The reset Jacobian `G_r` after injecting an attitude correction `dtheta` (rad, NED).
+pub fn reset_jacobian(dtheta: &Vector3<f64>) -> Covariance {
+    let mut g = Covariance::identity();
+    g.fixed_view_mut::<3, 3>(I_ATT, I_ATT)
+        .copy_from(&(Matrix3::identity() + dtheta.cross_matrix() * 0.5));
+    g
+}
+
+/// `P ← G_r P G_rᵀ`, touching only the attitude rows and columns.
+pub fn reset_covariance(p: &mut Covariance, dtheta: &Vector3<f64>) {
+    let g = Matrix3::identity() + dtheta.cross_matrix() * 0.5;
+    let rows: SMatrix<f64, 3, N_STATES> = g * p.fixed_view::<3, N_STATES>(I_ATT, 0);
+    p.fixed_view_mut::<3, N_STATES>(I_ATT, 0).copy_from(&rows);
+    let cols: SMatrix<f64, N_STATES, 3> = p.fixed_view::<N_STATES, 3>(0, I_ATT) * g.transpose();
+    p.fixed_view_mut::<N_STATES, 3>(0, I_ATT).copy_from(&cols);
+    let sym = (*p + p.transpose()) * 0.5;
+    *p = sym;
+}
