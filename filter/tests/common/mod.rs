@@ -140,3 +140,56 @@ pub fn ideal_samples(
         })
         .collect()
 }
+
+use orthonav_filter::ImuNoise;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// A noisy IMU following the filter's error model: white noise on both sensors, a constant
+/// residual gyro bias per run, an accelerometer bias that starts at a drawn value and random-walks.
+pub struct NoisyImu {
+    pub rng: ChaCha8Rng,
+    pub noise: ImuNoise,
+    pub gyro_bias: Vector3<f64>,
+    pub accel_bias: Vector3<f64>,
+}
+
+pub fn gauss3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    Vector3::new(
+        StandardNormal.sample(rng),
+        StandardNormal.sample(rng),
+        StandardNormal.sample(rng),
+    )
+}
+
+impl NoisyImu {
+    pub fn new(seed: u64, noise: ImuNoise, accel_bias_sigma: f64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let gyro_bias = gauss3(&mut rng) * noise.gyro_bias_residual_rad_s;
+        let accel_bias = gauss3(&mut rng) * accel_bias_sigma;
+        NoisyImu {
+            rng,
+            noise,
+            gyro_bias,
+            accel_bias,
+        }
+    }
+
+    /// The measured sample for an ideal one over `dt_s`; the bias used is `self.accel_bias`
+    /// before the call (the truth for that interval), which then walks.
+    pub fn measure(
+        &mut self,
+        gyro: &Vector3<f64>,
+        accel: &Vector3<f64>,
+        dt_s: f64,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let sg = self.noise.gyro_noise_density_rad_s_per_sqrt_hz / dt_s.sqrt();
+        let sa = self.noise.accel_noise_density_m_s2_per_sqrt_hz / dt_s.sqrt();
+        let g = gyro + self.gyro_bias + gauss3(&mut self.rng) * sg;
+        let a = accel + self.accel_bias + gauss3(&mut self.rng) * sa;
+        self.accel_bias += gauss3(&mut self.rng)
+            * (self.noise.accel_bias_random_walk_m_s3_per_sqrt_hz * dt_s.sqrt());
+        (g, a)
+    }
+}

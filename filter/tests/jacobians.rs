@@ -1,0 +1,185 @@
+//! F, G, every H and the reset Jacobian against central finite differences of the nonlinear model.
+
+mod common;
+
+use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
+use orthonav_filter::eskf::{noise_input_matrix, reset_jacobian, transition_matrix};
+use orthonav_filter::mechanization::{GravityModel, StepTerms};
+use orthonav_filter::state::{ErrorState, rotation_vector};
+use orthonav_filter::{ATT, BA, N_STATES, NominalState, POS, VEL};
+
+fn nominal() -> NominalState {
+    NominalState {
+        pos_ned_m: Vector3::new(1234.0, -567.0, -180.0),
+        vel_ned_m_s: Vector3::new(18.0, -6.0, 1.5),
+        q_ned_body: UnitQuaternion::from_euler_angles(0.2, -0.1, 2.3),
+        accel_bias_m_s2: Vector3::new(0.02, -0.01, 0.03),
+    }
+}
+
+const ACCEL: Vector3<f64> = Vector3::new(1.3, -0.7, -9.6);
+
+/// `J_r⁻¹(φ)`, the inverse right Jacobian of SO(3).
+fn jr_inv(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let th = phi.norm();
+    let k = phi.cross_matrix();
+    if th < 1e-9 {
+        return Matrix3::identity() + 0.5 * k;
+    }
+    Matrix3::identity()
+        + 0.5 * k
+        + (1.0 / (th * th) - (1.0 + th.cos()) / (2.0 * th * th.sin())) * k * k
+}
+
+/// The exact (nonlinear) error-state derivative for error `dx` and noise `n = [n_a, n_g, n_ba]`,
+/// with gravity from the exact Earth model.
+fn error_derivative(dx: &ErrorState, n: &SVector<f64, 9>) -> ErrorState {
+    let f = common::frame();
+    let om = f.earth_rate_ned();
+    let x = nominal();
+    let t = x.inject(dx);
+    let rh = x.q_ned_body.to_rotation_matrix().into_inner();
+    let rt = t.q_ned_body.to_rotation_matrix().into_inner();
+    let na = Vector3::new(n[0], n[1], n[2]);
+    let ng = Vector3::new(n[3], n[4], n[5]);
+    let nb = Vector3::new(n[6], n[7], n[8]);
+    let dth = Vector3::new(dx[6], dx[7], dx[8]);
+    let e = UnitQuaternion::from_scaled_axis(dth)
+        .to_rotation_matrix()
+        .into_inner();
+    let mut d = ErrorState::zeros();
+    d.fixed_rows_mut::<3>(POS.start)
+        .copy_from(&(t.vel_ned_m_s - x.vel_ned_m_s));
+    let dv = rt * (ACCEL - t.accel_bias_m_s2 - na) - rh * (ACCEL - x.accel_bias_m_s2)
+        + f.gravity_ned(&t.pos_ned_m)
+        - f.gravity_ned(&x.pos_ned_m)
+        - 2.0 * om.cross(&(t.vel_ned_m_s - x.vel_ned_m_s));
+    d.fixed_rows_mut::<3>(VEL.start).copy_from(&dv);
+    let dth_dot = jr_inv(&dth) * (om - e.transpose() * (om + rt * ng));
+    d.fixed_rows_mut::<3>(ATT.start).copy_from(&dth_dot);
+    d.fixed_rows_mut::<3>(BA.start).copy_from(&nb);
+    d
+}
+
+fn terms() -> StepTerms {
+    let x = nominal();
+    let r = x.q_ned_body.to_rotation_matrix().into_inner();
+    let (_, grad) = GravityModel::new(common::frame()).eval(&x.pos_ned_m);
+    StepTerms {
+        r_ned_body: r,
+        specific_force_ned_m_s2: r * (ACCEL - x.accel_bias_m_s2),
+        gravity_gradient_s2: grad,
+    }
+}
+
+/// Central differences of `g` (12 outputs) over `N` inputs around 0 with step `eps`.
+fn fd<const N: usize>(
+    g: impl Fn(&SVector<f64, N>) -> ErrorState,
+    eps: f64,
+) -> SMatrix<f64, N_STATES, N> {
+    let mut j = SMatrix::<f64, N_STATES, N>::zeros();
+    for c in 0..N {
+        let mut e = SVector::<f64, N>::zeros();
+        e[c] = eps;
+        j.set_column(c, &((g(&e) - g(&(-e))) / (2.0 * eps)));
+    }
+    j
+}
+
+/// Largest |a − b| over a block relative to the block's largest entry (absolute if all zero).
+fn block_rel_err<const R: usize, const C: usize>(
+    a: &SMatrix<f64, R, C>,
+    b: &SMatrix<f64, R, C>,
+    rows: std::ops::Range<usize>,
+    cols: std::ops::Range<usize>,
+) -> f64 {
+    let mut num: f64 = 0.0;
+    let mut den: f64 = 0.0;
+    for i in rows {
+        for j in cols.clone() {
+            num = num.max((a[(i, j)] - b[(i, j)]).abs());
+            den = den.max(b[(i, j)].abs());
+        }
+    }
+    if den > 0.0 { num / den } else { num }
+}
+
+#[test]
+fn transition_matrix_matches_finite_differences_to_1e_6() {
+    let f_fd = fd::<12>(|dx| error_derivative(dx, &SVector::zeros()), 1e-4);
+    let f = transition_matrix(&terms(), &common::frame().earth_rate_ned());
+    let blocks = [POS, VEL, ATT, BA];
+    let mut report = String::new();
+    for r in &blocks {
+        for c in &blocks {
+            let e = block_rel_err(&f, &f_fd, r.clone(), c.clone());
+            report.push_str(&format!("[{r:?},{c:?}]={e:.1e} "));
+            // The gravity-gradient block is evaluated at the centre of its 200 m cell (see
+            // mechanization): it differs from the exact gradient here by up to ~3e-5 relative.
+            let tol = if *r == VEL && *c == POS { 1e-4 } else { 1e-6 };
+            assert!(e < tol, "F block {r:?}×{c:?} relative error {e:e}");
+        }
+    }
+    println!("F vs finite differences: {report}");
+}
+
+#[test]
+fn noise_input_matrix_matches_finite_differences_to_1e_6() {
+    let g_fd = fd::<9>(|n| error_derivative(&ErrorState::zeros(), n), 1e-4);
+    let g = noise_input_matrix(&terms());
+    let e = (g - g_fd).amax() / g_fd.amax();
+    assert!(e < 1e-6, "G relative error {e:e}");
+}
+
+#[test]
+fn measurement_jacobians_match_finite_differences_to_1e_6() {
+    // h(x) for each source, as a function of the injected error.
+    let x = nominal();
+    let h_pos = |dx: &ErrorState| {
+        let mut out = ErrorState::zeros();
+        out.fixed_rows_mut::<3>(0)
+            .copy_from(&x.inject(dx).pos_ned_m);
+        out
+    };
+    let h_vel = |dx: &ErrorState| {
+        let mut out = ErrorState::zeros();
+        out.fixed_rows_mut::<3>(0)
+            .copy_from(&x.inject(dx).vel_ned_m_s);
+        out
+    };
+    let jp = fd::<12>(h_pos, 1e-3);
+    let jv = fd::<12>(h_vel, 1e-3);
+    let mut hp = SMatrix::<f64, 12, 12>::zeros();
+    hp.fixed_view_mut::<3, 3>(0, POS.start).fill_with_identity();
+    let mut hv = SMatrix::<f64, 12, 12>::zeros();
+    hv.fixed_view_mut::<3, 3>(0, VEL.start).fill_with_identity();
+    // Rows 0..2 of the position Jacobian are the vision H, row 2 the baro H, all three the GPS H.
+    let ep = (jp - hp).amax();
+    let ev = (jv - hv).amax();
+    assert!(
+        ep < 1e-6 && ev < 1e-6,
+        "H errors: position {ep:e}, velocity {ev:e}"
+    );
+}
+
+#[test]
+fn reset_jacobian_matches_finite_differences_to_1e_6() {
+    // New error after injecting dth_hat: Log(Exp(δθ)·Exp(−δθ̂)); its Jacobian at δθ = δθ̂ is the
+    // left Jacobian J_l(δθ̂) = I + ½[δθ̂×] + O(|δθ̂|²); with |δθ̂| = 1.4e-3 rad the O(|δθ̂|²) term is
+    // below 1e-6.
+    let dth_hat = Vector3::new(1e-3, -8e-4, 6e-4);
+    let g = |d: &SVector<f64, 3>| {
+        let a = UnitQuaternion::from_scaled_axis(dth_hat + d);
+        let b = UnitQuaternion::from_scaled_axis(-dth_hat);
+        let mut out = ErrorState::zeros();
+        out.fixed_rows_mut::<3>(0)
+            .copy_from(&rotation_vector(&(a * b)));
+        out
+    };
+    let j = fd::<3>(g, 1e-6);
+    let gr = reset_jacobian(&dth_hat);
+    let expect = gr.fixed_view::<3, 3>(ATT.start, ATT.start).into_owned();
+    let got = j.fixed_view::<3, 3>(0, 0).into_owned();
+    let e = (expect - got).amax();
+    assert!(e < 1e-6, "reset Jacobian error {e:e}");
+}
