@@ -32,6 +32,12 @@ pub struct ImuNoise {
     /// pessimistic before the horizon, optimistic after it.
     pub gyro_bias_residual_rad_s: f64,
     /// The horizon `T` (s) of the white-noise equivalent of the residual gyro bias (see above).
+    ///
+    /// Default 30 s: with position fixes every second or so, tilt and yaw are re-estimated on a
+    /// time scale of tens of seconds, so that is the span over which a constant bias accumulates
+    /// unobserved. In the 50-run consistency test (1 Hz fixes) T = 30 s gives a mean NEES of 11.7
+    /// for 12 states; 10 s is optimistic (13.8), 100 s conservative (10.1). For long unaided
+    /// coasting raise it (attitude σ is then underestimated by √(t/T) for t > T).
     pub gyro_bias_residual_horizon_s: f64,
 }
 
@@ -42,7 +48,7 @@ impl Default for ImuNoise {
             accel_noise_density_m_s2_per_sqrt_hz: 0.029 / 60.0,
             accel_bias_random_walk_m_s3_per_sqrt_hz: 0.1e-3 * 9.806_65 / 1000_f64.sqrt(),
             gyro_bias_residual_rad_s: (5.1_f64 / 3600.0).to_radians(),
-            gyro_bias_residual_horizon_s: 100.0,
+            gyro_bias_residual_horizon_s: 30.0,
         }
     }
 }
