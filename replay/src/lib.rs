@@ -2,6 +2,8 @@
 //! simulator and the autopilot-log importers.
 #![deny(missing_docs)]
 
+pub mod allan;
+pub mod import;
 pub mod messages;
 
 pub use messages::*;
