@@ -44,8 +44,9 @@
 //!
 //! # Injection and reset
 //! `p += δp, v += δv, q ← Exp(δθ)⊗q, b_a += δb_a`, then `δx ← 0` and `P ← G_r P G_rᵀ` with the
-//! reset Jacobian `G_r = diag(I, I, I + ½[δθ̂×], I)`, since the new error is
-//! `δθ⁺ = Log(Exp(δθ) Exp(−δθ̂)) ≈ δθ − δθ̂ + ½ δθ̂ × δθ`.
+//! reset Jacobian `G_r = diag(I, I, J_l(δθ̂), I)`, since the new error is
+//! `δθ⁺ = Log(Exp(δθ) Exp(−δθ̂))`, whose derivative at `δθ = δθ̂` is the left Jacobian
+//! `J_l(δθ̂) = I + ½[δθ̂×] + O(|δθ̂|²)` (the usual first-order form; the exact one is used).
 
 use crate::mechanization::StepTerms;
 use crate::state::{Covariance, ErrorState, I_ATT, I_BA, I_POS, I_VEL, N_STATES, NominalState};
@@ -163,6 +164,8 @@ pub fn propagate_covariance(
         out[BB][BB][(k, k)] += qb;
     }
     for i in 0..4 {
+        // Diagonal blocks symmetrized so that P stays exactly symmetric.
+        out[i][i] = (out[i][i] + out[i][i].transpose()) * 0.5;
         for j in i..4 {
             p.fixed_view_mut::<3, 3>(BLOCKS[i], BLOCKS[j])
                 .copy_from(&out[i][j]);
@@ -245,17 +248,31 @@ pub fn gated_update<const M: usize>(
     })
 }
 
+/// The attitude block of the reset Jacobian: the left Jacobian of SO(3),
+/// `J_l(φ) = I + (1 − cos θ)/θ² [φ×] + (θ − sin θ)/θ³ [φ×]²` (θ = |φ|), which is
+/// `I + ½[φ×] + O(θ²)`. The exact form keeps its singular values ≤ 1, so even an absurdly large
+/// correction cannot inflate the covariance.
+fn left_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let th2 = phi.norm_squared();
+    let k = phi.cross_matrix();
+    if th2 < 1e-12 {
+        return Matrix3::identity() + k * 0.5 + k * k * (1.0 / 6.0);
+    }
+    let th = th2.sqrt();
+    Matrix3::identity() + k * ((1.0 - th.cos()) / th2) + k * k * ((th - th.sin()) / (th2 * th))
+}
+
 /// The reset Jacobian `G_r` after injecting an attitude correction `dtheta` (rad, NED).
 pub fn reset_jacobian(dtheta: &Vector3<f64>) -> Covariance {
     let mut g = Covariance::identity();
     g.fixed_view_mut::<3, 3>(I_ATT, I_ATT)
-        .copy_from(&(Matrix3::identity() + dtheta.cross_matrix() * 0.5));
+        .copy_from(&left_jacobian(dtheta));
     g
 }
 
 /// `P ← G_r P G_rᵀ`, touching only the attitude rows and columns.
 pub fn reset_covariance(p: &mut Covariance, dtheta: &Vector3<f64>) {
-    let g = Matrix3::identity() + dtheta.cross_matrix() * 0.5;
+    let g = left_jacobian(dtheta);
     let rows: SMatrix<f64, 3, N_STATES> = g * p.fixed_view::<3, N_STATES>(I_ATT, 0);
     p.fixed_view_mut::<3, N_STATES>(I_ATT, 0).copy_from(&rows);
     let cols: SMatrix<f64, N_STATES, 3> = p.fixed_view::<N_STATES, 3>(0, I_ATT) * g.transpose();

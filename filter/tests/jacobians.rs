@@ -165,21 +165,24 @@ fn measurement_jacobians_match_finite_differences_to_1e_6() {
 #[test]
 fn reset_jacobian_matches_finite_differences_to_1e_6() {
     // New error after injecting dth_hat: Log(Exp(δθ)·Exp(−δθ̂)); its Jacobian at δθ = δθ̂ is the
-    // left Jacobian J_l(δθ̂) = I + ½[δθ̂×] + O(|δθ̂|²); with |δθ̂| = 1.4e-3 rad the O(|δθ̂|²) term is
-    // below 1e-6.
-    let dth_hat = Vector3::new(1e-3, -8e-4, 6e-4);
-    let g = |d: &SVector<f64, 3>| {
-        let a = UnitQuaternion::from_scaled_axis(dth_hat + d);
-        let b = UnitQuaternion::from_scaled_axis(-dth_hat);
-        let mut out = ErrorState::zeros();
-        out.fixed_rows_mut::<3>(0)
-            .copy_from(&rotation_vector(&(a * b)));
-        out
-    };
-    let j = fd::<3>(g, 1e-6);
-    let gr = reset_jacobian(&dth_hat);
-    let expect = gr.fixed_view::<3, 3>(ATT.start, ATT.start).into_owned();
-    let got = j.fixed_view::<3, 3>(0, 0).into_owned();
-    let e = (expect - got).amax();
-    assert!(e < 1e-6, "reset Jacobian error {e:e}");
+    // left Jacobian J_l(δθ̂), used exactly, so a large correction is tested too.
+    for dth_hat in [
+        Vector3::new(1e-3, -8e-4, 6e-4),
+        Vector3::new(0.4, -0.9, 0.3),
+    ] {
+        let g = |d: &SVector<f64, 3>| {
+            let a = UnitQuaternion::from_scaled_axis(dth_hat + d);
+            let b = UnitQuaternion::from_scaled_axis(-dth_hat);
+            let mut out = ErrorState::zeros();
+            out.fixed_rows_mut::<3>(0)
+                .copy_from(&rotation_vector(&(a * b)));
+            out
+        };
+        let j = fd::<3>(g, 1e-6);
+        let gr = reset_jacobian(&dth_hat);
+        let expect = gr.fixed_view::<3, 3>(ATT.start, ATT.start).into_owned();
+        let got = j.fixed_view::<3, 3>(0, 0).into_owned();
+        let e = (expect - got).amax();
+        assert!(e < 1e-6, "reset Jacobian error {e:e} at {dth_hat:?}");
+    }
 }
