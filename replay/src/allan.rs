@@ -121,8 +121,12 @@ pub fn read_curve(curve: Vec<(f64, f64)>) -> Option<AxisNoise> {
 /// Noise report of a static IMU record, the figures a filter's process noise is set from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NoiseReport {
-    /// Samples used.
+    /// Samples used (the longest still segment of the record).
     pub samples: usize,
+    /// Start and end of the still segment used (s, log clock).
+    pub segment_s: (f64, f64),
+    /// Seconds of the record left out because the IMU was moving (or the rest was shorter).
+    pub excluded_s: f64,
     /// Record length (s).
     pub duration_s: f64,
     /// Sample rate from the median sample interval (Hz).
@@ -155,11 +159,84 @@ pub enum NoiseError {
     BadStamps(f64),
 }
 
-/// Allan-deviation noise report of all six IMU axes. The record should be static (the figures of
-/// a moving record mix motion into the noise); gaps are ignored (samples are treated as evenly
-/// spaced at the median interval).
-pub fn imu_noise_report(imu: &[Stamped<ImuSample>]) -> Result<NoiseReport, NoiseError> {
+/// Length of the windows the stillness test looks at (s).
+const STILL_WINDOW_S: f64 = 1.0;
+/// A window is still when its gyro spread is at most this many times the median window's.
+const STILL_FACTOR: f64 = 3.0;
+
+/// The longest run of still one-second windows of `imu`: a window moves when the spread of any gyro
+/// axis exceeds three times that axis' median spread over all windows (handling the log, bumping
+/// the bench). Returns the sample range.
+pub fn longest_still_segment(imu: &[Stamped<ImuSample>]) -> std::ops::Range<usize> {
+    let Some(first) = imu.first() else {
+        return 0..0;
+    };
+    // Window boundaries by time.
+    let mut bounds = vec![0usize];
+    let mut next = first.t.as_secs_f64() + STILL_WINDOW_S;
+    for (i, s) in imu.iter().enumerate() {
+        if s.t.as_secs_f64() >= next {
+            bounds.push(i);
+            next = s.t.as_secs_f64() + STILL_WINDOW_S;
+        }
+    }
+    bounds.push(imu.len());
+    let spread: Vec<[f64; 3]> = bounds
+        .windows(2)
+        .map(|w| {
+            let c = &imu[w[0]..w[1]];
+            let mut out = [0.0; 3];
+            for (k, o) in out.iter_mut().enumerate() {
+                let n = c.len().max(1) as f64;
+                let m = c.iter().map(|s| s.msg.gyro_rad_s[k]).sum::<f64>() / n;
+                *o = (c
+                    .iter()
+                    .map(|s| (s.msg.gyro_rad_s[k] - m).powi(2))
+                    .sum::<f64>()
+                    / n)
+                    .sqrt();
+            }
+            out
+        })
+        .collect();
+    let mut med = [0.0; 3];
+    for (k, m) in med.iter_mut().enumerate() {
+        let mut v: Vec<f64> = spread.iter().map(|s| s[k]).collect();
+        v.sort_by(f64::total_cmp);
+        *m = v.get(v.len() / 2).copied().unwrap_or(0.0);
+    }
+    let still: Vec<bool> = spread
+        .iter()
+        .map(|s| (0..3).all(|k| s[k].is_finite() && s[k] <= STILL_FACTOR * med[k]))
+        .collect();
+    let (mut best, mut cur_start) = (0..0, None::<usize>);
+    for (w, &st) in still.iter().chain(std::iter::once(&false)).enumerate() {
+        match (st, cur_start) {
+            (true, None) => cur_start = Some(w),
+            (false, Some(s)) => {
+                let r = bounds[s]..bounds[w];
+                if r.len() > best.len() {
+                    best = r;
+                }
+                cur_start = None;
+            }
+            _ => {}
+        }
+    }
+    best
+}
+
+/// Allan-deviation noise report of all six IMU axes over the longest still segment of the record
+/// (see [`longest_still_segment`]; motion would otherwise be read as noise). Gaps are ignored:
+/// samples are treated as evenly spaced at the median interval.
+pub fn imu_noise_report(all: &[Stamped<ImuSample>]) -> Result<NoiseReport, NoiseError> {
     const NEED: usize = 100;
+    let seg = longest_still_segment(all);
+    let imu = &all[seg];
+    let total_s = match (all.first(), all.last()) {
+        (Some(a), Some(b)) => (b.t - a.t).as_secs_f64(),
+        _ => 0.0,
+    };
     let duration_s = match (imu.first(), imu.last()) {
         (Some(a), Some(b)) => (b.t - a.t).as_secs_f64(),
         _ => 0.0,
@@ -202,8 +279,14 @@ pub fn imu_noise_report(imu: &[Stamped<ImuSample>]) -> Result<NoiseReport, Noise
     ];
     let arw = |a: &AxisNoise| a.noise_density.to_degrees() * 60.0;
     let vrw = |a: &AxisNoise| a.noise_density / 9.806_65 * 1e6;
+    let segment_s = match (imu.first(), imu.last()) {
+        (Some(a), Some(b)) => (a.t.as_secs_f64(), b.t.as_secs_f64()),
+        _ => (0.0, 0.0),
+    };
     Ok(NoiseReport {
         samples: imu.len(),
+        segment_s,
+        excluded_s: total_s - duration_s,
         duration_s,
         sample_rate_hz: 1.0 / dt,
         gyro_arw_deg_per_sqrt_h: [arw(&gyro[0]), arw(&gyro[1]), arw(&gyro[2])],
@@ -249,6 +332,40 @@ mod tests {
         let a = read_curve(allan_deviation(&v, 0.005)).unwrap();
         let last = a.curve.last().unwrap().0;
         assert!(a.bias_instability_tau_s > last / 10.0);
+    }
+
+    #[test]
+    fn motion_in_the_middle_is_left_out() {
+        let rate = 200.0;
+        let g = white(1e-3, rate, 12_000, 4);
+        let imu: Vec<_> = g
+            .iter()
+            .enumerate()
+            .map(|(k, &x)| {
+                let t = k as f64 / rate;
+                // Handled between 10 and 14 s.
+                let m = if (10.0..14.0).contains(&t) {
+                    (t * 9.0).sin()
+                } else {
+                    0.0
+                };
+                Stamped::new(
+                    TimeNs::from_secs_f64(t),
+                    ImuSample {
+                        gyro_rad_s: [x + m, x, x],
+                        accel_m_s2: [x, x, x - 9.8],
+                    },
+                )
+            })
+            .collect();
+        let r = imu_noise_report(&imu).unwrap();
+        assert!(
+            r.segment_s.0 >= 13.9 && r.excluded_s > 13.0,
+            "{:?}",
+            r.segment_s
+        );
+        let err = (r.gyro[0].noise_density / 1e-3 - 1.0).abs();
+        assert!(err < 0.15, "density {}", r.gyro[0].noise_density);
     }
 
     #[test]

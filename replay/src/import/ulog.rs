@@ -275,6 +275,9 @@ struct Parser<'a> {
     subs: HashMap<u16, Sub>,
 }
 
+/// Baro instance key of altitudes carried in old `sensor_combined` (after `vehicle_air_data`).
+const COMBINED_KEY: u8 = 255;
+
 const TYPES: &[u8] = b"BFIMPQARDLCSO";
 
 impl Parser<'_> {
@@ -300,7 +303,8 @@ impl Parser<'_> {
                             .is_some_and(|s| {
                                 size - 2 >= s.layout.min_size && size - 2 <= s.layout.size
                             }),
-                        None => false,
+                        // Cut inside the id: judged by the header alone (truncation).
+                        None => !complete,
                     }
             }
             b'A' => {
@@ -561,6 +565,7 @@ pub fn import_ulog_with_progress(
     for s in stats.values_mut() {
         s.finish();
     }
+    report.messages = stats;
     if c.dropouts > 0 {
         report.notes.push(format!(
             "{} logger dropouts, {} ms of data lost in total",
@@ -574,6 +579,7 @@ pub fn import_ulog_with_progress(
     }
 
     // IMU.
+    let mut imu_instances = BTreeMap::new();
     let imu = if !c.imu_combined.is_empty() {
         report.primary_imu = Some("sensor_combined".into());
         std::mem::take(&mut c.imu_combined)
@@ -588,13 +594,14 @@ pub fn import_ulog_with_progress(
         });
         k.and_then(|k| c.imu_vehicle.remove(&k)).unwrap_or_default()
     };
-    for (k, s) in &stats {
+    for (k, s) in &report.messages {
         if k.starts_with("sensor_combined") || k.starts_with("vehicle_imu") {
             if !k.starts_with("vehicle_imu_status") {
-                report.imu_instances.insert(k.clone(), s.clone());
+                imu_instances.insert(k.clone(), s.clone());
             }
         }
     }
+    report.imu_instances = imu_instances;
     let imu = clean(imu, "imu", &mut report, imu_valid);
 
     // GPS: vehicle_gps_position (source 0) before sensor_gps (source 1), lowest instance.
@@ -631,6 +638,17 @@ pub fn import_ulog_with_progress(
         quat_valid(&a.q_ned_body)
     });
 
+    if c.global.is_empty() && c.local.is_empty() {
+        if let Some(n) = report
+            .messages
+            .get("vehicle_local_position")
+            .map(|s| s.count)
+        {
+            report.notes.push(format!(
+                "vehicle_local_position: {n} samples without a global reference (xy_global/z_global false) and no vehicle_global_position: no autopilot estimate imported"
+            ));
+        }
+    }
     let est = if !c.global.is_empty() {
         c.global
     } else {
@@ -665,7 +683,6 @@ pub fn import_ulog_with_progress(
         out
     };
     let autopilot = clean(est, "autopilot", &mut report, estimate_valid);
-    report.messages = stats;
 
     let mut source = "PX4 ULog".to_string();
     if let Some(v) = info.get("ver_sw") {
@@ -703,6 +720,39 @@ fn collect(sub: &Sub, d: &Data<'_>, t: TimeNs, c: &mut Collected) {
                     accel_m_s2: a,
                 },
             ));
+            // Older PX4 (≤ 1.7) also carried baro and magnetometer in sensor_combined, repeated
+            // at the IMU rate with a relative stamp to their own sample: keep each sample once.
+            let rel = |name: &str| {
+                d.get(name)
+                    .filter(|&r| r != i32::MAX as f64)
+                    .map(|r| TimeNs(t.0.saturating_add((r as i64).saturating_mul(1000))))
+            };
+            if let (Some(alt), Some(tb)) = (d.get("baro_alt_meter"), rel("baro_timestamp_relative"))
+            {
+                let v = c.baro.entry(COMBINED_KEY).or_default();
+                if v.last().is_none_or(|l| l.t != tb) {
+                    v.push(Stamped::new(
+                        tb,
+                        BaroSample {
+                            pressure_alt_m: alt,
+                        },
+                    ));
+                }
+            }
+            if let (Some(m), Some(tm)) = (
+                d.arr3("magnetometer_ga"),
+                rel("magnetometer_timestamp_relative"),
+            ) {
+                let v = c.mag.entry((2, 0)).or_default();
+                if v.last().is_none_or(|l| l.t != tm) {
+                    v.push(Stamped::new(
+                        tm,
+                        MagSample {
+                            field_body_gauss: m,
+                        },
+                    ));
+                }
+            }
         }
         "vehicle_imu" => {
             let (Some(da), Some(dv), Some(dta), Some(dtv)) = (
