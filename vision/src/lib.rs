@@ -1,2 +1,11 @@
 //! Geo-referenced orthophoto maps, the camera model, preprocessing and matchers of orthonav.
+//!
+//! Frames: map coordinates are (east, north) in the map's CRS (metres for UTM); the "grid NED"
+//! frame has x along grid north, y along grid east, z down; the camera frame has x right, y down,
+//! z along the optical axis.
 #![deny(missing_docs)]
+
+pub mod camera;
+pub mod crs;
+pub mod map;
+pub mod render;
