@@ -186,7 +186,7 @@ impl Intrinsics {
         }
         let r2 = r * r;
         let check = r * (1.0 + self.k1 * r2 + self.k2 * r2 * r2) - rd;
-        if !(r > 0.0) || check.abs() > 1e-10 {
+        if r.is_nan() || r <= 0.0 || check.is_nan() || check.abs() > 1e-10 {
             return None;
         }
         let s = r / rd;
@@ -201,7 +201,7 @@ impl Intrinsics {
 
     /// Pixel of a camera-frame direction; `None` when it points behind the camera.
     pub fn ray_to_pixel(&self, ray: &Vector3<f64>) -> Option<(f64, f64)> {
-        if !(ray.z > 0.0) {
+        if ray.z.is_nan() || ray.z <= 0.0 {
             return None;
         }
         let (xd, yd) = self.distort(ray.x / ray.z, ray.y / ray.z);
@@ -320,7 +320,7 @@ impl CameraPose {
     pub fn ray_to_ground(&self, ray_cam: &Vector3<f64>) -> Option<(f64, f64)> {
         let d = self.r_grid_cam * ray_cam;
         // Rays within ~0.06° of the horizon would land tens of km away: treat as misses.
-        if !(d.z > 1e-3 * d.norm()) {
+        if d.z.is_nan() || d.z <= 1e-3 * d.norm() {
             return None;
         }
         let t = self.height_agl_m / d.z;
@@ -343,7 +343,7 @@ impl Homography {
     /// Maps a point; `None` at the line at infinity (w ≈ 0) or on the far side (w < 0).
     pub fn apply(&self, x: f64, y: f64) -> Option<(f64, f64)> {
         let p = self.0 * Vector3::new(x, y, 1.0);
-        if !(p.z > 1e-12 * (p.x.abs() + p.y.abs()).max(1.0)) {
+        if p.z.is_nan() || p.z <= 1e-12 * (p.x.abs() + p.y.abs()).max(1.0) {
             return None;
         }
         Some((p.x / p.z, p.y / p.z))

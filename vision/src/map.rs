@@ -671,7 +671,6 @@ fn build_gray(
             });
         }
     }
-    let mut gray = gray;
     if let Some(m) = &valid {
         for (g, ok) in gray.iter_mut().zip(m) {
             if !ok || !g.is_finite() {
@@ -742,7 +741,7 @@ pub fn parse_world_file(text: &str) -> Result<GeoTransform, String> {
             "rotation terms ({d}, {b}) are not zero; only north-up maps are supported"
         ));
     }
-    if !(e < 0.0) {
+    if e.is_nan() || e >= 0.0 {
         return Err(format!(
             "line 4 (pixel size in y) is {e}; a north-up world file has it negative"
         ));
