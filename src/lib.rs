@@ -1,2 +1,4 @@
 //! The orthonav service: threads, channels, the fixed-rate loop, reports and plots.
 #![deny(missing_docs)]
+
+pub mod bench_vision;

@@ -1,0 +1,62 @@
+//! Vision micro-benchmark for `orthonav bench`: median wall time of the whole per-frame pipeline
+//! (warp, features, match, trust) and of the match alone, over given frames.
+
+use std::time::Instant;
+
+use orthonav_vision::locate::{Locator, Pinhole, SearchWindow, ViewPose};
+use orthonav_vision::matcher::trust;
+
+/// One benchmark frame: the image, its camera, the told prior and the search window.
+#[derive(Debug, Clone)]
+pub struct VisionCase {
+    /// Camera frame, u8 gray.
+    pub frame: image::GrayImage,
+    /// Intrinsics.
+    pub cam: Pinhole,
+    /// Prior pose told to the locator.
+    pub prior: ViewPose,
+    /// Search window.
+    pub window: SearchWindow,
+}
+
+/// Medians over all frames and repeats.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct VisionBench {
+    /// Median time of `Locator::locate_view`, milliseconds.
+    pub pipeline_ms: f64,
+    /// Median time of the score surface and its peak analysis, milliseconds.
+    pub match_ms: f64,
+    /// Number of timed calls per figure.
+    pub samples: usize,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// Times `repeats` passes over `cases` (refused frames are timed too: refusing is work).
+pub fn run(locator: &Locator, cases: &[VisionCase], repeats: usize) -> VisionBench {
+    let mut pipe = Vec::with_capacity(cases.len() * repeats);
+    let mut mat = Vec::with_capacity(cases.len() * repeats);
+    let excl = locator.config().exclusion_m / locator.pixel_m();
+    for _ in 0..repeats.max(1) {
+        for c in cases {
+            let t0 = Instant::now();
+            let r = locator.locate_view(&c.frame, &c.cam, &c.prior, c.window);
+            pipe.push(t0.elapsed().as_secs_f64() * 1e3);
+            std::hint::black_box(&r);
+            if let Ok(p) = locator.prepare(&c.frame, &c.cam, &c.prior, c.window, 1.0) {
+                let t1 = Instant::now();
+                let s = locator.score(&p).ok().and_then(|s| trust::analyse(&s, excl));
+                mat.push(t1.elapsed().as_secs_f64() * 1e3);
+                std::hint::black_box(&s);
+            }
+        }
+    }
+    let samples = pipe.len();
+    VisionBench { pipeline_ms: median(&mut pipe), match_ms: median(&mut mat), samples }
+}

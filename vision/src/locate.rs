@@ -1,0 +1,558 @@
+//! The per-frame localisation pipeline: warp a camera frame onto the map grid with the
+//! flat-ground homography of the prior pose, match it over a window centred on the prior, and
+//! decide from the score surface whether to trust the fix.
+//!
+//! Steps: (1) box-downsample the frame to about the map's ground resolution (anti-aliasing; it
+//! is also the denoising the thesis' median filter did at 0.5 m/px); (2) for every map pixel of
+//! the footprint's bounding box, intersect the ground (flat, `height_agl_m` below the camera)
+//! and sample the frame bilinearly — the template carries a mask, since a yawed footprint covers
+//! a rotated rectangle; (3) score every offset of the window (k·σ of the prior, clamped);
+//! (4) refine the peak, derive a covariance, accept or refuse with a typed reason. Heights are
+//! uncertain (a baro offset is a scale error): the pipeline tries every height multiplier of
+//! [`LocateConfig::scales`] and keeps the best.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::matcher::{
+    FeatureConfig, MapIndex, MatchError, Matcher, Template, WindowRect, matcher_by_name, trust,
+};
+
+/// A north-up raster map on a projected grid (east/north metres), row 0 at the top.
+#[derive(Debug, Clone)]
+pub struct MapGrid {
+    /// Easting of the upper-left corner of pixel (0, 0), metres.
+    pub origin_east_m: f64,
+    /// Northing of the upper-left corner of pixel (0, 0), metres.
+    pub origin_north_m: f64,
+    /// Pixel size, metres (square pixels).
+    pub pixel_m: f64,
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Row-major gray values (any affine scale).
+    pub gray: Vec<f32>,
+}
+
+/// Pinhole intrinsics of the camera, pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pinhole {
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Focal length along x.
+    pub fx: f64,
+    /// Focal length along y.
+    pub fy: f64,
+    /// Principal point x.
+    pub cx: f64,
+    /// Principal point y.
+    pub cy: f64,
+}
+
+/// Camera pose on the map grid: horizontal position, height above ground, orientation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewPose {
+    /// Easting of the camera, map metres.
+    pub east_m: f64,
+    /// Northing of the camera, map metres.
+    pub north_m: f64,
+    /// Height above the (flat) ground, metres.
+    pub height_agl_m: f64,
+    /// Rotation of camera vectors (x right, y down, z optical axis) into grid north-east-down.
+    pub r_grid_cam: Matrix3<f64>,
+}
+
+/// Where to search: the prior's standard deviations and a hard radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SearchWindow {
+    /// 1-σ of the prior easting, metres.
+    pub sigma_east_m: f64,
+    /// 1-σ of the prior northing, metres.
+    pub sigma_north_m: f64,
+    /// Largest half-width searched, metres.
+    pub radius_m: f64,
+}
+
+/// Configuration of the pipeline. Thresholds were chosen on 2016 frames against the 2018 map
+/// (see the evaluation example) and checked on 2020 frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocateConfig {
+    /// Matcher name (see [`crate::matcher::MATCHER_NAMES`]).
+    pub matcher: String,
+    /// Features of the map index and templates.
+    pub features: FeatureConfig,
+    /// Search half-width = clamp(k·σ, min_search_m, radius_m) per axis.
+    pub k_sigma: f64,
+    /// Smallest search half-width, metres.
+    pub min_search_m: f64,
+    /// Height multipliers tried (1.0 = the told height).
+    pub scales: Vec<f64>,
+    /// Radius around the peak outside which the runner-up is sought, metres.
+    pub exclusion_m: f64,
+    /// Largest accepted `peak_ratio` (0 unique … 1 ambiguous).
+    pub max_peak_ratio: f64,
+    /// Smallest accepted best score (in the matcher's own units).
+    pub min_score: f64,
+    /// Smallest mean Sobel magnitude of the template, gray levels (0–255 frame) per map pixel.
+    pub min_texture: f64,
+    /// Smallest fraction of the footprint that must lie on the map.
+    pub min_on_map: f64,
+    /// Floor of the fix standard deviation per axis, metres.
+    pub sigma_floor_m: f64,
+}
+
+impl Default for LocateConfig {
+    fn default() -> Self {
+        Self {
+            matcher: "go".to_string(),
+            features: FeatureConfig::default(),
+            k_sigma: 3.0,
+            min_search_m: 15.0,
+            scales: vec![1.0],
+            exclusion_m: 15.0,
+            max_peak_ratio: 0.8,
+            min_score: 0.0,
+            min_texture: 0.5,
+            min_on_map: 0.9,
+            sigma_floor_m: 2.5,
+        }
+    }
+}
+
+/// A position fix of the camera on the map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fix {
+    /// Easting of the camera, map metres.
+    pub east_m: f64,
+    /// Northing of the camera, map metres.
+    pub north_m: f64,
+    /// Covariance of (east, north), m².
+    pub cov_en_m2: [[f64; 2]; 2],
+    /// Best score (matcher units, higher is better).
+    pub score: f64,
+    /// Uniqueness of the peak: 0 unique … 1 ambiguous.
+    pub peak_ratio: f64,
+    /// Height multiplier that scored best.
+    pub scale: f64,
+    /// The search window was cut by the map border.
+    pub window_clipped: bool,
+    /// Mean Sobel magnitude of the template (gray levels per map pixel).
+    pub texture: f64,
+}
+
+/// Why a fix was refused after matching.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum RejectReason {
+    /// The best score outside the peak's neighbourhood is too close to the peak.
+    Ambiguous,
+    /// The peak score is too low.
+    WeakPeak,
+    /// The peak is on the edge of the search window (the optimum may lie outside).
+    PeakOnWindowEdge,
+}
+
+/// Why no fix is given.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Refusal {
+    /// The frame is empty or its size disagrees with the intrinsics.
+    #[error("frame of {width}x{height} does not match the camera")]
+    BadFrame {
+        /// Frame width.
+        width: u32,
+        /// Frame height.
+        height: u32,
+    },
+    /// A corner ray does not reach the ground (looking at the horizon) or the height is not
+    /// positive.
+    #[error("the view does not intersect the ground")]
+    BadGeometry,
+    /// The footprint is (mostly) off the map.
+    #[error("footprint is off the map ({on_map_fraction:.2} on it)")]
+    OffMap {
+        /// Fraction of the footprint bounding box on the map.
+        on_map_fraction: f64,
+    },
+    /// Too little structure in the frame.
+    #[error("frame too flat (texture {texture:.2} < {min:.2})")]
+    TooFlat {
+        /// Texture measured.
+        texture: f64,
+        /// Threshold.
+        min: f64,
+    },
+    /// Matched, but the surface does not support the fix.
+    #[error("fix rejected: {reason:?}")]
+    Rejected {
+        /// Why.
+        reason: RejectReason,
+        /// The fix that was found (for diagnostics and evaluation only).
+        fix: Box<Fix>,
+    },
+    /// The matcher refused its inputs.
+    #[error("matcher: {0}")]
+    Match(#[from] MatchError),
+}
+
+/// Errors building a [`Locator`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LocatorError {
+    /// Unknown matcher name.
+    #[error("unknown matcher {0:?}")]
+    UnknownMatcher(String),
+    /// Bad map raster.
+    #[error("map: {0}")]
+    Map(#[from] MatchError),
+    /// Bad configuration value.
+    #[error("bad configuration: {0}")]
+    Config(&'static str),
+}
+
+/// Finds camera frames on one map. Holds the map's derived rasters (computed once).
+pub struct Locator {
+    grid: MapGridInfo,
+    index: MapIndex,
+    matcher: Box<dyn Matcher>,
+    cfg: LocateConfig,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct MapGridInfo {
+    origin_east_m: f64,
+    origin_north_m: f64,
+    pixel_m: f64,
+}
+
+/// Timing-free breakdown of one call, for benchmarks: the template and window sizes used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MatchShape {
+    /// Template width, map pixels.
+    pub template_w: usize,
+    /// Template height.
+    pub template_h: usize,
+    /// Window width.
+    pub window_w: usize,
+    /// Window height.
+    pub window_h: usize,
+}
+
+/// A frame warped onto the map grid, ready to match.
+pub struct Prepared {
+    /// The template.
+    pub template: Template,
+    /// Map column of the template's top-left pixel at the prior position.
+    pub tx0: isize,
+    /// Map row of the template's top-left pixel at the prior position.
+    pub ty0: isize,
+    /// The window searched (inside the map).
+    pub window: WindowRect,
+    /// The window was cut by the map border.
+    pub clipped: bool,
+    /// Mean Sobel magnitude (gray levels per map pixel).
+    pub texture: f64,
+    /// Height multiplier.
+    pub scale: f64,
+}
+
+impl Locator {
+    /// Builds a locator: indexes the map (gradients, edges, distance transform, orientation).
+    pub fn from_grid(grid: MapGrid, cfg: LocateConfig) -> Result<Self, LocatorError> {
+        let matcher = matcher_by_name(&cfg.matcher)
+            .ok_or_else(|| LocatorError::UnknownMatcher(cfg.matcher.clone()))?;
+        if !(grid.pixel_m.is_finite() && grid.pixel_m > 0.0) {
+            return Err(LocatorError::Config("map pixel size must be positive"));
+        }
+        if cfg.scales.is_empty() || cfg.scales.iter().any(|s| !(s.is_finite() && *s > 0.1 && *s < 10.0)) {
+            return Err(LocatorError::Config("scales must be non-empty, finite, in (0.1, 10)"));
+        }
+        let index = MapIndex::new(grid.gray, grid.width, grid.height, &cfg.features)?;
+        Ok(Self {
+            grid: MapGridInfo {
+                origin_east_m: grid.origin_east_m,
+                origin_north_m: grid.origin_north_m,
+                pixel_m: grid.pixel_m,
+            },
+            index,
+            matcher,
+            cfg,
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &LocateConfig {
+        &self.cfg
+    }
+
+    /// The map index (derived rasters and their memory via [`MapIndex::derived_bytes`]).
+    pub fn index(&self) -> &MapIndex {
+        &self.index
+    }
+
+    /// Map pixel size, metres.
+    pub fn pixel_m(&self) -> f64 {
+        self.grid.pixel_m
+    }
+
+    /// Name of the matcher in use.
+    pub fn matcher_name(&self) -> &str {
+        self.matcher.name()
+    }
+
+    /// Locates one frame (u8 gray, `cam.width × cam.height`) around the prior pose.
+    pub fn locate_view(
+        &self,
+        frame: &image::GrayImage,
+        cam: &Pinhole,
+        prior: &ViewPose,
+        window: SearchWindow,
+    ) -> Result<Fix, Refusal> {
+        let down = Downsampled::new(frame, cam, prior.height_agl_m, self.grid.pixel_m)?;
+        let mut best: Option<(Fix, Option<RejectReason>)> = None;
+        let mut last_err = None;
+        for &scale in &self.cfg.scales {
+            match self.try_scale(&down, cam, prior, window, scale) {
+                Ok(c) => {
+                    if best.as_ref().is_none_or(|b| c.0.score > b.0.score) {
+                        best = Some(c);
+                    }
+                }
+                Err(e) => last_err = Some(e),
+            }
+        }
+        match best {
+            Some((fix, None)) => Ok(fix),
+            Some((fix, Some(reason))) => Err(Refusal::Rejected { reason, fix: Box::new(fix) }),
+            None => Err(last_err.unwrap_or(Refusal::BadGeometry)),
+        }
+    }
+
+    /// Warps the frame onto the map grid for one height multiplier (public for benchmarks).
+    pub fn prepare(
+        &self,
+        frame: &image::GrayImage,
+        cam: &Pinhole,
+        prior: &ViewPose,
+        window: SearchWindow,
+        scale: f64,
+    ) -> Result<Prepared, Refusal> {
+        let down = Downsampled::new(frame, cam, prior.height_agl_m, self.grid.pixel_m)?;
+        self.prepare_down(&down, cam, prior, window, scale)
+    }
+
+    /// Scores a prepared template (public for benchmarks of the match alone).
+    pub fn score(&self, p: &Prepared) -> Result<crate::matcher::ScoreSurface, Refusal> {
+        Ok(self.matcher.score_surface(&p.template, &self.index, p.window)?)
+    }
+
+    fn prepare_down(
+        &self,
+        down: &Downsampled,
+        cam: &Pinhole,
+        prior: &ViewPose,
+        window: SearchWindow,
+        scale: f64,
+    ) -> Result<Prepared, Refusal> {
+        let res = self.grid.pixel_m;
+        let h = prior.height_agl_m * scale;
+        if !(h.is_finite() && h > 0.0) {
+            return Err(Refusal::BadGeometry);
+        }
+        let r = prior.r_grid_cam;
+        // Footprint corners relative to the camera (north, east), metres.
+        let mut min_x = f64::INFINITY;
+        let mut max_x = f64::NEG_INFINITY;
+        let mut min_y = f64::INFINITY;
+        let mut max_y = f64::NEG_INFINITY;
+        let cxm = (prior.east_m - self.grid.origin_east_m) / res;
+        let cym = (self.grid.origin_north_m - prior.north_m) / res;
+        for (u, v) in [(0.0, 0.0), (cam.width as f64, 0.0), (0.0, cam.height as f64), (cam.width as f64, cam.height as f64)] {
+            let ray = r * Vector3::new((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0);
+            if ray.z < 0.05 * ray.norm() {
+                return Err(Refusal::BadGeometry);
+            }
+            let t = h / ray.z;
+            let (n, e) = (t * ray.x, t * ray.y);
+            let (x, y) = (cxm + e / res, cym - n / res);
+            min_x = min_x.min(x);
+            max_x = max_x.max(x);
+            min_y = min_y.min(y);
+            max_y = max_y.max(y);
+        }
+        if !(min_x.is_finite() && max_x.is_finite() && min_y.is_finite() && max_y.is_finite()) {
+            return Err(Refusal::BadGeometry);
+        }
+        if min_x.abs().max(max_x.abs()).max(min_y.abs()).max(max_y.abs()) > 1e7 {
+            return Err(Refusal::OffMap { on_map_fraction: 0.0 });
+        }
+        let tx0 = min_x.floor();
+        let ty0 = min_y.floor();
+        let tw = (max_x.ceil() - tx0) as usize;
+        let th = (max_y.ceil() - ty0) as usize;
+        if tw < 4 || th < 4 || tw > 4096 || th > 4096 {
+            return Err(Refusal::BadGeometry);
+        }
+        let (tx0, ty0) = (tx0 as isize, ty0 as isize);
+        // On-map fraction of the footprint's bounding box.
+        let (mw, mh) = (self.index.width as isize, self.index.height as isize);
+        let ox = (tx0.max(0).min(mw) - (tx0 + tw as isize).max(0).min(mw)).abs();
+        let oy = (ty0.max(0).min(mh) - (ty0 + th as isize).max(0).min(mh)).abs();
+        let on_map = (ox * oy) as f64 / (tw * th) as f64;
+        if on_map < self.cfg.min_on_map {
+            return Err(Refusal::OffMap { on_map_fraction: on_map });
+        }
+        // Window: k·σ clamped, per axis, in whole pixels.
+        let half = |s: f64| -> isize {
+            let m = (self.cfg.k_sigma * s).min(window.radius_m).max(self.cfg.min_search_m.min(window.radius_m));
+            if m.is_finite() { (m / res).ceil().max(1.0) as isize } else { 1 }
+        };
+        let (rx, ry) = (half(window.sigma_east_m), half(window.sigma_north_m));
+        let wx0 = (tx0 - rx).max(0);
+        let wy0 = (ty0 - ry).max(0);
+        let wx1 = (tx0 + tw as isize + rx).min(mw);
+        let wy1 = (ty0 + th as isize + ry).min(mh);
+        if wx1 - wx0 < tw as isize || wy1 - wy0 < th as isize {
+            return Err(Refusal::OffMap { on_map_fraction: on_map });
+        }
+        let clipped = wx0 != tx0 - rx || wy0 != ty0 - ry || wx1 != tx0 + tw as isize + rx || wy1 != ty0 + th as isize + ry;
+        let win = WindowRect {
+            x0: wx0 as usize,
+            y0: wy0 as usize,
+            width: (wx1 - wx0) as usize,
+            height: (wy1 - wy0) as usize,
+        };
+        // Warp: template pixel centre → ground → camera ray → frame pixel.
+        let rt = r.transpose();
+        let mut gray = vec![0.0f32; tw * th];
+        let mut mask = vec![false; tw * th];
+        for j in 0..th {
+            let n = -((ty0 + j as isize) as f64 + 0.5 - cym) * res;
+            for i in 0..tw {
+                let e = ((tx0 + i as isize) as f64 + 0.5 - cxm) * res;
+                let c = rt * Vector3::new(n, e, h);
+                if c.z <= 1e-9 {
+                    continue;
+                }
+                let u = cam.fx * c.x / c.z + cam.cx;
+                let v = cam.fy * c.y / c.z + cam.cy;
+                if let Some(g) = down.sample(u, v) {
+                    gray[j * tw + i] = g;
+                    mask[j * tw + i] = true;
+                }
+            }
+        }
+        let template = Template::new(gray, mask, tw, th, &self.cfg.features)?;
+        let inner = template.inner_mask.iter().filter(|m| **m).count();
+        let texture = if inner > 0 {
+            template.grad_mag.iter().sum::<f32>() as f64 / inner as f64 / 8.0
+        } else {
+            0.0
+        };
+        if texture < self.cfg.min_texture {
+            return Err(Refusal::TooFlat { texture, min: self.cfg.min_texture });
+        }
+        Ok(Prepared { template, tx0, ty0, window: win, clipped, texture, scale })
+    }
+
+    fn try_scale(
+        &self,
+        down: &Downsampled,
+        cam: &Pinhole,
+        prior: &ViewPose,
+        window: SearchWindow,
+        scale: f64,
+    ) -> Result<(Fix, Option<RejectReason>), Refusal> {
+        let p = self.prepare_down(down, cam, prior, window, scale)?;
+        let surface = self.score(&p)?;
+        let res = self.grid.pixel_m;
+        let Some(pk) = trust::analyse(&surface, self.cfg.exclusion_m / res) else {
+            return Err(Refusal::TooFlat { texture: p.texture, min: self.cfg.min_texture });
+        };
+        let dx = p.window.x0 as f64 + pk.x_sub - p.tx0 as f64;
+        let dy = p.window.y0 as f64 + pk.y_sub - p.ty0 as f64;
+        let floor = (self.cfg.sigma_floor_m / res).powi(2);
+        let c = pk.cov_px2;
+        let r2 = res * res;
+        // Image rows grow southwards: north = −y, so the east/north cross term flips sign.
+        let cov = [[(c[0][0] + floor) * r2, -c[0][1] * r2], [-c[1][0] * r2, (c[1][1] + floor) * r2]];
+        let fix = Fix {
+            east_m: prior.east_m + dx * res,
+            north_m: prior.north_m - dy * res,
+            cov_en_m2: cov,
+            score: pk.best,
+            peak_ratio: pk.peak_ratio,
+            scale,
+            window_clipped: p.clipped,
+            texture: p.texture,
+        };
+        let reason = if pk.on_border {
+            Some(RejectReason::PeakOnWindowEdge)
+        } else if pk.best < self.cfg.min_score {
+            Some(RejectReason::WeakPeak)
+        } else if pk.peak_ratio > self.cfg.max_peak_ratio {
+            Some(RejectReason::Ambiguous)
+        } else {
+            None
+        };
+        Ok((fix, reason))
+    }
+}
+
+/// The frame box-averaged by integer factors so that one sample is about one map pixel.
+struct Downsampled {
+    data: Vec<f32>,
+    width: usize,
+    height: usize,
+    fu: usize,
+    fv: usize,
+}
+
+impl Downsampled {
+    fn new(frame: &image::GrayImage, cam: &Pinhole, h: f64, res: f64) -> Result<Self, Refusal> {
+        let (w, hgt) = frame.dimensions();
+        if w == 0 || hgt == 0 || w != cam.width || hgt != cam.height {
+            return Err(Refusal::BadFrame { width: w, height: hgt });
+        }
+        if !(h.is_finite() && h > 0.0 && cam.fx > 0.0 && cam.fy > 0.0) {
+            return Err(Refusal::BadGeometry);
+        }
+        let f = |focal: f64| -> usize { ((res * focal / h).floor() as usize).clamp(1, 64) };
+        let (fu, fv) = (f(cam.fx), f(cam.fy));
+        let (dw, dh) = (w as usize / fu, hgt as usize / fv);
+        if dw < 2 || dh < 2 {
+            return Err(Refusal::BadFrame { width: w, height: hgt });
+        }
+        let raw = frame.as_raw();
+        let mut data = vec![0.0f32; dw * dh];
+        let inv = 1.0 / (fu * fv) as f32;
+        for y in 0..dh {
+            for x in 0..dw {
+                let mut s = 0u32;
+                for yy in y * fv..(y + 1) * fv {
+                    let row = &raw[yy * w as usize + x * fu..yy * w as usize + (x + 1) * fu];
+                    s += row.iter().map(|v| *v as u32).sum::<u32>();
+                }
+                data[y * dw + x] = s as f32 * inv;
+            }
+        }
+        Ok(Self { data, width: dw, height: dh, fu, fv })
+    }
+
+    /// Bilinear sample at full-resolution frame pixel coordinates (pixel centres at +0.5).
+    #[inline]
+    fn sample(&self, u: f64, v: f64) -> Option<f32> {
+        let x = u / self.fu as f64 - 0.5;
+        let y = v / self.fv as f64 - 0.5;
+        if !(x >= 0.0 && y >= 0.0 && x <= (self.width - 1) as f64 && y <= (self.height - 1) as f64) {
+            return None;
+        }
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (ax, ay) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+        let d = &self.data;
+        let w = self.width;
+        let top = d[y0 * w + x0] * (1.0 - ax) + d[y0 * w + x1] * ax;
+        let bot = d[y1 * w + x0] * (1.0 - ax) + d[y1 * w + x1] * ax;
+        Some(top * (1.0 - ay) + bot * ay)
+    }
+}

@@ -1,0 +1,219 @@
+//! Per-pixel features shared by the matchers: Sobel gradients, edge maps, distance transforms and
+//! the doubled-angle gradient-orientation image.
+//!
+//! All rasters are row-major `Vec<f32>` with an explicit width; a mask marks which pixels carry data
+//! (a warped camera frame covers a rotated rectangle of its bounding box, not all of it).
+
+use rustfft::num_complex::Complex32;
+
+/// Sobel gradients (x to the right, y down) of a row-major raster; border pixels replicate.
+///
+/// Returns `(gx, gy)`, each `width * height` long; empty when the raster is empty.
+pub fn sobel(data: &[f32], width: usize, height: usize) -> (Vec<f32>, Vec<f32>) {
+    let n = width * height;
+    let mut gx = vec![0.0f32; n];
+    let mut gy = vec![0.0f32; n];
+    if n == 0 || data.len() < n {
+        return (gx, gy);
+    }
+    let at = |x: isize, y: isize| -> f32 {
+        let xc = x.clamp(0, width as isize - 1) as usize;
+        let yc = y.clamp(0, height as isize - 1) as usize;
+        data[yc * width + xc]
+    };
+    for y in 0..height as isize {
+        for x in 0..width as isize {
+            let a = at(x - 1, y - 1);
+            let b = at(x, y - 1);
+            let c = at(x + 1, y - 1);
+            let d = at(x - 1, y);
+            let f = at(x + 1, y);
+            let g = at(x - 1, y + 1);
+            let h = at(x, y + 1);
+            let i = at(x + 1, y + 1);
+            let idx = y as usize * width + x as usize;
+            gx[idx] = (c + 2.0 * f + i) - (a + 2.0 * d + g);
+            gy[idx] = (g + 2.0 * h + i) - (a + 2.0 * b + c);
+        }
+    }
+    (gx, gy)
+}
+
+/// Gradient magnitude per pixel.
+pub fn magnitude(gx: &[f32], gy: &[f32]) -> Vec<f32> {
+    gx.iter().zip(gy).map(|(a, b)| (a * a + b * b).sqrt()).collect()
+}
+
+/// Value at quantile `q` (0..=1) of the masked values; `None` when no pixel is masked in.
+pub fn masked_quantile(values: &[f32], mask: Option<&[bool]>, q: f64) -> Option<f32> {
+    let mut v: Vec<f32> = match mask {
+        Some(m) => values
+            .iter()
+            .zip(m)
+            .filter(|(_, k)| **k)
+            .map(|(v, _)| *v)
+            .collect(),
+        None => values.to_vec(),
+    };
+    if v.is_empty() {
+        return None;
+    }
+    let k = ((q.clamp(0.0, 1.0) * (v.len() - 1) as f64).round() as usize).min(v.len() - 1);
+    let (_, x, _) = v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+    Some(*x)
+}
+
+/// Edge map: pixels whose gradient magnitude is above the `quantile` of the masked magnitudes
+/// (an adaptive Sobel threshold: the same fraction of edge pixels whatever the contrast of the
+/// year or the light) and above `min_magnitude`.
+pub fn edges(mag: &[f32], mask: Option<&[bool]>, quantile: f64, min_magnitude: f32) -> Vec<bool> {
+    let thr = masked_quantile(mag, mask, quantile)
+        .unwrap_or(f32::INFINITY)
+        .max(min_magnitude);
+    match mask {
+        Some(m) => mag.iter().zip(m).map(|(v, k)| *k && *v > thr).collect(),
+        None => mag.iter().map(|v| *v > thr).collect(),
+    }
+}
+
+/// Euclidean distance (pixels) from every pixel to the nearest `true` pixel of `edge`
+/// (Felzenszwalb–Huttenlocher exact EDT, separable). Pixels are `f32::MAX.sqrt()`-large when
+/// there is no edge at all.
+pub fn distance_transform(edge: &[bool], width: usize, height: usize) -> Vec<f32> {
+    const INF: f64 = 1e20;
+    let n = width * height;
+    if n == 0 || edge.len() < n {
+        return vec![0.0; n];
+    }
+    let mut f: Vec<f64> = edge.iter().map(|e| if *e { 0.0 } else { INF }).collect();
+    let mut buf_in = vec![0.0f64; width.max(height)];
+    let mut buf_out = vec![0.0f64; width.max(height)];
+    let mut v = vec![0usize; width.max(height)];
+    let mut z = vec![0.0f64; width.max(height) + 1];
+    // Columns.
+    for x in 0..width {
+        for y in 0..height {
+            buf_in[y] = f[y * width + x];
+        }
+        edt_1d(&buf_in[..height], &mut buf_out[..height], &mut v, &mut z);
+        for y in 0..height {
+            f[y * width + x] = buf_out[y];
+        }
+    }
+    // Rows.
+    for y in 0..height {
+        let row = &mut f[y * width..(y + 1) * width];
+        buf_in[..width].copy_from_slice(row);
+        edt_1d(&buf_in[..width], &mut buf_out[..width], &mut v, &mut z);
+        row.copy_from_slice(&buf_out[..width]);
+    }
+    f.iter().map(|d| d.min(1e12).sqrt() as f32).collect()
+}
+
+/// One-dimensional squared distance transform of sampled function `f` (lower envelope of parabolas).
+fn edt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
+    let n = f.len();
+    if n == 0 {
+        return;
+    }
+    let mut k = 0usize;
+    v[0] = 0;
+    z[0] = f64::NEG_INFINITY;
+    z[1] = f64::INFINITY;
+    for q in 1..n {
+        loop {
+            let p = v[k];
+            let s = ((f[q] + (q * q) as f64) - (f[p] + (p * p) as f64)) / (2.0 * (q - p) as f64);
+            if s <= z[k] && k > 0 {
+                k -= 1;
+            } else if s <= z[k] {
+                // k == 0 and the new parabola dominates from -inf.
+                v[0] = q;
+                z[0] = f64::NEG_INFINITY;
+                z[1] = f64::INFINITY;
+                break;
+            } else {
+                k += 1;
+                v[k] = q;
+                z[k] = s;
+                z[k + 1] = f64::INFINITY;
+                break;
+            }
+        }
+    }
+    k = 0;
+    for (q, dq) in d.iter_mut().enumerate().take(n) {
+        while z[k + 1] < q as f64 {
+            k += 1;
+        }
+        let p = v[k];
+        let dx = q as f64 - p as f64;
+        *dq = dx * dx + f[p];
+    }
+}
+
+/// Doubled-angle gradient-orientation image: `(gx + i·gy)² / (|g| + eps)`.
+///
+/// Squaring the complex gradient doubles its angle, so an edge whose contrast flips between two
+/// years (a field that was darker than the road and is now brighter) still correlates positively;
+/// dividing by `|g| + eps` keeps the magnitude linear in `|g|` (strong edges weigh more) while
+/// `eps` suppresses the orientation noise of flat areas.
+pub fn orientation_image(gx: &[f32], gy: &[f32], eps: f32) -> Vec<Complex32> {
+    gx.iter()
+        .zip(gy)
+        .map(|(a, b)| {
+            let m = (a * a + b * b).sqrt();
+            let c = Complex32::new(a * a - b * b, 2.0 * a * b);
+            c / (m + eps)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive_dt(edge: &[bool], w: usize, h: usize) -> Vec<f32> {
+        let pts: Vec<(f32, f32)> = (0..w * h)
+            .filter(|i| edge[*i])
+            .map(|i| ((i % w) as f32, (i / w) as f32))
+            .collect();
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                pts.iter()
+                    .map(|(px, py)| ((x - px).powi(2) + (y - py).powi(2)).sqrt())
+                    .fold(f32::INFINITY, f32::min)
+            })
+            .collect()
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn distance_transform_equals_brute_force(
+            w in 1usize..24, h in 1usize..24, seed in 0u64..1000, density in 0.01f64..0.3,
+        ) {
+            let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+            let mut edge = vec![false; w * h];
+            for e in edge.iter_mut() {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                *e = ((s >> 33) as f64 / (1u64 << 31) as f64) < density;
+            }
+            edge[(seed as usize) % (w * h)] = true;
+            let fast = distance_transform(&edge, w, h);
+            let slow = naive_dt(&edge, w, h);
+            for (a, b) in fast.iter().zip(&slow) {
+                proptest::prop_assert!((a - b).abs() < 1e-3, "fast {a} vs naive {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn sobel_of_a_ramp_is_eight_times_the_slope() {
+        let (w, h) = (6, 5);
+        let data: Vec<f32> = (0..w * h).map(|i| (i % w) as f32 * 2.0).collect();
+        let (gx, gy) = sobel(&data, w, h);
+        assert!((gx[2 * w + 2] - 16.0).abs() < 1e-6, "gx {}", gx[2 * w + 2]);
+        assert!(gy[2 * w + 2].abs() < 1e-6);
+    }
+}

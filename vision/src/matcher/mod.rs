@@ -1,0 +1,310 @@
+//! Template matchers: find where a camera frame, already warped onto the map grid, lies in a
+//! window of the map.
+//!
+//! Convention: every matcher returns a [`ScoreSurface`] where **higher is better** (distances are
+//! negated), one score per integer offset of the template's top-left corner inside the window, so
+//! every pixel of the window is searched. [`trust`] turns a surface into a sub-pixel peak, a
+//! covariance and an accept/reject decision.
+//!
+//! Map-derived rasters (gradients, edges, distance transform, orientation image) live in a
+//! [`MapIndex`], computed once per map; per-frame rasters live in a [`Template`].
+
+pub mod features;
+pub mod fft;
+pub mod hausdorff;
+pub mod ncc;
+pub mod trust;
+
+use rustfft::num_complex::Complex32;
+
+pub use hausdorff::{EdgeMatcher, EdgeScore};
+pub use ncc::{Channel, GoMatcher, NccMatcher};
+
+/// Errors of the matchers (bad sizes; never a panic).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MatchError {
+    /// Raster dimensions and data length disagree, or a raster is empty.
+    #[error("raster of {width}x{height} has {len} values")]
+    BadRaster {
+        /// Width in pixels.
+        width: usize,
+        /// Height in pixels.
+        height: usize,
+        /// Number of values given.
+        len: usize,
+    },
+    /// The window is not inside the map or is smaller than the template.
+    #[error("window {x0},{y0} {width}x{height} does not fit the map or the {tw}x{th} template")]
+    BadWindow {
+        /// Left column in map pixels.
+        x0: usize,
+        /// Top row in map pixels.
+        y0: usize,
+        /// Window width.
+        width: usize,
+        /// Window height.
+        height: usize,
+        /// Template width.
+        tw: usize,
+        /// Template height.
+        th: usize,
+    },
+    /// The template has no valid pixel (or no edge pixel for the edge matchers).
+    #[error("template has no usable pixel")]
+    EmptyTemplate,
+}
+
+/// Parameters of the features shared by the map index and the templates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeatureConfig {
+    /// Fraction of pixels below the edge threshold (0.85: the strongest 15 % of Sobel magnitudes
+    /// are edges); adaptive so that the edge density does not depend on the year's contrast.
+    pub edge_quantile: f64,
+    /// `eps` of the orientation image, as a fraction of the median gradient magnitude.
+    pub orientation_eps_rel: f32,
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        Self { edge_quantile: 0.85, orientation_eps_rel: 1.0 }
+    }
+}
+
+/// Rectangle of map pixels searched: the template's top-left corner ranges over
+/// `x0..=x0+width-tw`, `y0..=y0+height-th`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WindowRect {
+    /// Left column (map pixels).
+    pub x0: usize,
+    /// Top row (map pixels).
+    pub y0: usize,
+    /// Width (pixels).
+    pub width: usize,
+    /// Height (pixels).
+    pub height: usize,
+}
+
+/// A score per template offset in the window; higher is better.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScoreSurface {
+    /// Number of offsets along x (`window.width - template.width + 1`).
+    pub width: usize,
+    /// Number of offsets along y.
+    pub height: usize,
+    /// Row-major scores; `f32::NEG_INFINITY` where a score is undefined (flat window).
+    pub data: Vec<f32>,
+}
+
+impl ScoreSurface {
+    /// Score at offset `(x, y)`, `None` outside.
+    pub fn get(&self, x: usize, y: usize) -> Option<f32> {
+        if x < self.width && y < self.height {
+            self.data.get(y * self.width + x).copied()
+        } else {
+            None
+        }
+    }
+}
+
+/// Map rasters computed once per map (gray, gradients, edges, distance transform, orientation).
+#[derive(Debug, Clone)]
+pub struct MapIndex {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Gray values as given.
+    pub gray: Vec<f32>,
+    /// Sobel gradient magnitude.
+    pub grad_mag: Vec<f32>,
+    /// Edge pixels (adaptive Sobel threshold over the whole map).
+    pub edges: Vec<bool>,
+    /// Distance (pixels) to the nearest edge pixel.
+    pub dist: Vec<f32>,
+    /// Doubled-angle orientation image.
+    pub orient: Vec<Complex32>,
+    /// `|orient|²`, the energy the orientation correlation normalises by.
+    pub orient_energy: Vec<f32>,
+}
+
+impl MapIndex {
+    /// Builds the index of a row-major gray raster.
+    pub fn new(
+        gray: Vec<f32>,
+        width: usize,
+        height: usize,
+        cfg: &FeatureConfig,
+    ) -> Result<Self, MatchError> {
+        if width == 0 || height == 0 || gray.len() != width * height {
+            return Err(MatchError::BadRaster { width, height, len: gray.len() });
+        }
+        let (gx, gy) = features::sobel(&gray, width, height);
+        let grad_mag = features::magnitude(&gx, &gy);
+        let edges = features::edges(&grad_mag, None, cfg.edge_quantile, 1e-6);
+        let dist = features::distance_transform(&edges, width, height);
+        let med = features::masked_quantile(&grad_mag, None, 0.5).unwrap_or(1.0).max(1e-6);
+        let orient = features::orientation_image(&gx, &gy, med * cfg.orientation_eps_rel);
+        let orient_energy = orient.iter().map(|c| c.norm_sqr()).collect();
+        Ok(Self { width, height, gray, grad_mag, edges, dist, orient, orient_energy })
+    }
+
+    /// Bytes held by the derived rasters (everything but `gray`).
+    pub fn derived_bytes(&self) -> usize {
+        self.grad_mag.len() * 4
+            + self.edges.len()
+            + self.dist.len() * 4
+            + self.orient.len() * 8
+            + self.orient_energy.len() * 4
+    }
+
+    /// Checks that `w` lies inside the map and holds a `tw × th` template.
+    pub fn check_window(&self, w: WindowRect, tw: usize, th: usize) -> Result<(), MatchError> {
+        let bad = MatchError::BadWindow {
+            x0: w.x0,
+            y0: w.y0,
+            width: w.width,
+            height: w.height,
+            tw,
+            th,
+        };
+        if w.x0.checked_add(w.width).is_none_or(|e| e > self.width)
+            || w.y0.checked_add(w.height).is_none_or(|e| e > self.height)
+            || tw == 0
+            || th == 0
+            || w.width < tw
+            || w.height < th
+        {
+            return Err(bad);
+        }
+        Ok(())
+    }
+}
+
+/// A camera frame warped onto the map grid, with its masks and features.
+#[derive(Debug, Clone)]
+pub struct Template {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Gray values (0 outside the mask).
+    pub gray: Vec<f32>,
+    /// Pixels covered by the frame.
+    pub mask: Vec<bool>,
+    /// Sobel magnitude (0 outside the eroded mask).
+    pub grad_mag: Vec<f32>,
+    /// Edge pixels.
+    pub edges: Vec<bool>,
+    /// Edge pixel coordinates `(x, y)`.
+    pub edge_points: Vec<(u16, u16)>,
+    /// Distance to the nearest template edge (for the map→template Hausdorff direction).
+    pub dist: Vec<f32>,
+    /// Doubled-angle orientation image (0 outside the eroded mask).
+    pub orient: Vec<Complex32>,
+    /// Mask eroded by one pixel: where the 3×3 gradient does not see the frame border.
+    pub inner_mask: Vec<bool>,
+}
+
+impl Template {
+    /// Builds a template from a gray raster and its coverage mask. The orientation `eps` is
+    /// relative to the template's own median gradient, as the map's is to its own, so the gray
+    /// scales of frame and map need not agree.
+    pub fn new(
+        gray: Vec<f32>,
+        mask: Vec<bool>,
+        width: usize,
+        height: usize,
+        cfg: &FeatureConfig,
+    ) -> Result<Self, MatchError> {
+        let n = width * height;
+        if width == 0 || height == 0 || gray.len() != n || mask.len() != n {
+            return Err(MatchError::BadRaster { width, height, len: gray.len() });
+        }
+        if width > u16::MAX as usize || height > u16::MAX as usize {
+            return Err(MatchError::BadRaster { width, height, len: gray.len() });
+        }
+        let mut inner_mask = vec![false; n];
+        for y in 1..height.saturating_sub(1) {
+            for x in 1..width.saturating_sub(1) {
+                let mut all = true;
+                'n: for dy in 0..3 {
+                    for dx in 0..3 {
+                        if !mask[(y + dy - 1) * width + x + dx - 1] {
+                            all = false;
+                            break 'n;
+                        }
+                    }
+                }
+                inner_mask[y * width + x] = all;
+            }
+        }
+        let gray: Vec<f32> = gray.iter().zip(&mask).map(|(g, m)| if *m { *g } else { 0.0 }).collect();
+        let (mut gx, mut gy) = features::sobel(&gray, width, height);
+        for i in 0..n {
+            if !inner_mask[i] {
+                gx[i] = 0.0;
+                gy[i] = 0.0;
+            }
+        }
+        let grad_mag = features::magnitude(&gx, &gy);
+        let edges = features::edges(&grad_mag, Some(&inner_mask), cfg.edge_quantile, 1e-6);
+        let edge_points = (0..n)
+            .filter(|i| edges[*i])
+            .map(|i| ((i % width) as u16, (i / width) as u16))
+            .collect();
+        let dist = features::distance_transform(&edges, width, height);
+        let med = features::masked_quantile(&grad_mag, Some(&inner_mask), 0.5).unwrap_or(1.0);
+        let orient =
+            features::orientation_image(&gx, &gy, (med * cfg.orientation_eps_rel).max(1e-6));
+        Ok(Self { width, height, gray, mask, grad_mag, edges, edge_points, dist, orient, inner_mask })
+    }
+
+    /// Number of pixels covered by the frame.
+    pub fn coverage(&self) -> usize {
+        self.mask.iter().filter(|m| **m).count()
+    }
+}
+
+/// A matcher: scores every offset of a template inside a map window (higher is better).
+pub trait Matcher: Send + Sync {
+    /// Short stable name (used in reports and configuration).
+    fn name(&self) -> &str;
+    /// Score surface of `template` over `window` of `map`.
+    fn score_surface(
+        &self,
+        template: &Template,
+        map: &MapIndex,
+        window: WindowRect,
+    ) -> Result<ScoreSurface, MatchError>;
+}
+
+/// Every matcher of this module by name, for evaluation and configuration.
+pub fn matcher_by_name(name: &str) -> Option<Box<dyn Matcher>> {
+    Some(match name {
+        "ncc" => Box::new(NccMatcher { channel: Channel::Gray }),
+        "ncc-grad" => Box::new(NccMatcher { channel: Channel::GradMag }),
+        "go" => Box::new(GoMatcher),
+        "chamfer" => Box::new(EdgeMatcher::new(EdgeScore::Chamfer)),
+        "hausdorff-directed" => Box::new(EdgeMatcher::new(EdgeScore::DirectedHausdorff { alpha: 1.0 })),
+        "hausdorff" => Box::new(EdgeMatcher::new(EdgeScore::Hausdorff { alpha: 1.0 })),
+        "hausdorff-0.75" => Box::new(EdgeMatcher::new(EdgeScore::Hausdorff { alpha: 0.75 })),
+        "hausdorff-0.5" => Box::new(EdgeMatcher::new(EdgeScore::Hausdorff { alpha: 0.5 })),
+        "hausdorff-modified" => Box::new(EdgeMatcher::new(EdgeScore::ModifiedHausdorff)),
+        "search-count" => Box::new(EdgeMatcher::new(EdgeScore::SearchCount)),
+        _ => return None,
+    })
+}
+
+/// Names accepted by [`matcher_by_name`].
+pub const MATCHER_NAMES: &[&str] = &[
+    "go",
+    "ncc",
+    "ncc-grad",
+    "chamfer",
+    "hausdorff-directed",
+    "hausdorff",
+    "hausdorff-0.75",
+    "hausdorff-0.5",
+    "hausdorff-modified",
+    "search-count",
+];
