@@ -4,3 +4,4 @@
 pub mod error;
 pub mod metrics;
 pub mod plot;
+pub mod bench_vision;

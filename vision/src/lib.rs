@@ -9,3 +9,5 @@ pub mod camera;
 pub mod crs;
 pub mod map;
 pub mod render;
+pub mod matcher;
+pub mod locate;
