@@ -2,6 +2,13 @@
 //! simulator and the autopilot-log importers.
 #![deny(missing_docs)]
 
+pub mod mcap_io;
 pub mod messages;
+pub mod scenario;
+pub mod schema_check;
+pub mod sim;
 
+pub use mcap_io::{LogError, LogMessage, LogReader, LogWriter, ReadStop, read_all};
 pub use messages::*;
+pub use scenario::Scenario;
+pub use sim::{SimError, SimSummary, simulate};
