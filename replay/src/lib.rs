@@ -4,6 +4,13 @@
 
 pub mod allan;
 pub mod import;
+pub mod mcap_io;
 pub mod messages;
+pub mod scenario;
+pub mod schema_check;
+pub mod sim;
 
+pub use mcap_io::{LogError, LogMessage, LogReader, LogWriter, ReadStop, read_all};
 pub use messages::*;
+pub use scenario::Scenario;
+pub use sim::{SimError, SimSummary, simulate};
