@@ -104,3 +104,175 @@ pub fn replay(a: &ReplayArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// `orthonav simulate`.
+pub fn simulate(a: &SimulateArgs) -> Result<()> {
+    let scenario = orthonav_replay::Scenario::from_toml_file(&a.scenario)
+        .map_err(|e| ServiceError::input(&a.scenario, e))?;
+    let base = a.scenario.parent().unwrap_or(Path::new("."));
+    let bar = crate::progress::bar(true, 1000, "simulate");
+    let summary = orthonav_replay::simulate(&scenario, base, &a.output, &mut |f| bar.set_position((f * 1000.0) as u64))
+        .map_err(|e| ServiceError::input(&a.scenario, e))?;
+    bar.finish_and_clear();
+    println!("wrote {} ({:.1} s of flight, {} bytes)", a.output.display(), summary.duration_s, summary.file_bytes);
+    for (topic, n) in &summary.messages {
+        println!("  {topic:<22} {n:>8}");
+    }
+    Ok(())
+}
+
+/// One topic of a log, for `orthonav info`.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TopicInfo {
+    /// Topic.
+    pub topic: String,
+    /// Schema name.
+    pub schema: String,
+    /// Messages.
+    pub count: u64,
+    /// First stamp (s).
+    pub first_s: f64,
+    /// Last stamp (s).
+    pub last_s: f64,
+    /// Mean rate over the topic's span (Hz); `null` for a single message.
+    pub rate_hz: Option<f64>,
+}
+
+/// `orthonav info --json`.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LogInfo {
+    /// The log.
+    pub log: String,
+    /// Bytes.
+    pub bytes: u64,
+    /// Whether the file has an MCAP summary section.
+    pub has_summary: bool,
+    /// First stamp (s).
+    pub start_s: f64,
+    /// Last stamp (s).
+    pub end_s: f64,
+    /// Span (s).
+    pub duration_s: f64,
+    /// Per topic.
+    pub topics: Vec<TopicInfo>,
+    /// Where reading stopped early, if the file is damaged.
+    pub damage: Option<String>,
+}
+
+/// Reads a log's topics, counts and rates.
+pub fn log_info(path: &Path) -> Result<LogInfo> {
+    let reader = orthonav_replay::LogReader::open(path).map_err(|e| ServiceError::input(path, e))?;
+    let mut it = reader.raw_messages();
+    let mut topics: std::collections::BTreeMap<String, TopicInfo> = Default::default();
+    for m in it.by_ref() {
+        let t = m.log_time.as_secs_f64();
+        let e = topics.entry(m.topic.to_string()).or_insert_with(|| TopicInfo {
+            topic: m.topic.to_string(),
+            schema: m.schema_name.to_string(),
+            count: 0,
+            first_s: t,
+            last_s: t,
+            rate_hz: None,
+        });
+        e.count += 1;
+        e.first_s = e.first_s.min(t);
+        e.last_s = e.last_s.max(t);
+    }
+    let damage = it.stop().map(|s| s.to_string());
+    let mut list: Vec<TopicInfo> = topics.into_values().collect();
+    for t in &mut list {
+        let span = t.last_s - t.first_s;
+        t.rate_hz = (t.count > 1 && span > 0.0).then(|| (t.count - 1) as f64 / span);
+    }
+    let start_s = list.iter().map(|t| t.first_s).fold(f64::INFINITY, f64::min);
+    let end_s = list.iter().map(|t| t.last_s).fold(f64::NEG_INFINITY, f64::max);
+    let (start_s, end_s) = if list.is_empty() { (0.0, 0.0) } else { (start_s, end_s) };
+    Ok(LogInfo {
+        log: path.display().to_string(),
+        bytes: reader.file_size(),
+        has_summary: reader.has_summary(),
+        start_s,
+        end_s,
+        duration_s: end_s - start_s,
+        topics: list,
+        damage,
+    })
+}
+
+/// `orthonav info`.
+pub fn info(a: &InfoArgs) -> Result<()> {
+    let info = log_info(&a.log)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&info).unwrap_or_default());
+    } else {
+        println!("{}: {} bytes, {:.3} s … {:.3} s ({:.1} s){}", info.log, info.bytes, info.start_s, info.end_s, info.duration_s, if info.has_summary { "" } else { ", no summary" });
+        println!("{:<22} {:<30} {:>9} {:>10}", "topic", "schema", "messages", "rate (Hz)");
+        for t in &info.topics {
+            let rate = t.rate_hz.map_or("-".to_string(), |r| format!("{r:.2}"));
+            println!("{:<22} {:<30} {:>9} {:>10}", t.topic, t.schema, t.count, rate);
+        }
+        if let Some(d) = &info.damage {
+            println!("DAMAGED: {d}");
+        }
+    }
+    if let Some(d) = info.damage {
+        return Err(ServiceError::input(&a.log, d));
+    }
+    Ok(())
+}
+
+/// `orthonav import`.
+pub fn import(a: &ImportArgs) -> Result<()> {
+    let bar = crate::progress::bar(!a.json, 1000, "import");
+    let log = orthonav_replay::import::import_file(&a.log, &mut |f| bar.set_position((f * 1000.0) as u64))
+        .map_err(|e| ServiceError::input(&a.log, e))?;
+    bar.finish_and_clear();
+    crate::reference::write_imported(&log, &a.output)?;
+    let r = &log.report;
+    if a.json {
+        println!("{}", serde_json::to_string(r).unwrap_or_default());
+    } else {
+        println!("{} → {}: {} IMU ({}), {} GPS, {} baro, {} autopilot estimates", log.source, a.output.display(), log.imu.len(), r.primary_imu.as_deref().unwrap_or("?"), log.gps.len(), log.baro.len(), log.autopilot.len());
+        for n in &r.notes {
+            println!("  note: {n}");
+        }
+    }
+    if let Some(d) = &r.damage {
+        return Err(ServiceError::input(&a.log, format!("damaged at byte {}: {}; every complete record before it was imported into {}", d.byte_offset, d.reason, a.output.display())));
+    }
+    Ok(())
+}
+
+/// `orthonav noise`.
+pub fn noise(a: &NoiseArgs) -> Result<()> {
+    let imu = crate::reference::load_imu(&a.log)?;
+    let report = orthonav_replay::allan::imu_noise_report(&imu).map_err(|e| ServiceError::input(&a.log, e))?;
+    std::fs::create_dir_all(&a.out).map_err(|e| ServiceError::output(&a.out, e))?;
+    crate::reference::plot_allan(&a.out.join("allan.png"), &report)?;
+    let p = a.out.join("noise.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&report).unwrap_or_default() + "\n").map_err(|e| ServiceError::output(&p, e))?;
+    if a.json {
+        println!("{}", serde_json::to_string(&report).unwrap_or_default());
+    } else {
+        println!("{} samples, {:.1} s at {:.1} Hz", report.samples, report.duration_s, report.sample_rate_hz);
+        for (i, ax) in ["x", "y", "z"].iter().enumerate() {
+            let g = &report.gyro[i];
+            let acc = &report.accel[i];
+            println!(
+                "gyro {ax}:  white {:.3e} rad/s/√Hz ({:.3} °/√h), bias instability {:.3e} rad/s at τ {:.1} s",
+                g.noise_density, report.gyro_arw_deg_per_sqrt_h[i], g.bias_instability, g.bias_instability_tau_s
+            );
+            println!(
+                "accel {ax}: white {:.3e} m/s²/√Hz ({:.0} µg/√Hz), bias instability {:.3e} m/s² at τ {:.1} s",
+                acc.noise_density, report.accel_vrw_ug_per_sqrt_hz[i], acc.bias_instability, acc.bias_instability_tau_s
+            );
+        }
+        println!("outputs {}", a.out.display());
+    }
+    Ok(())
+}
+
+/// `orthonav bench`.
+pub fn bench(_a: &BenchArgs) -> Result<()> {
+    Err(ServiceError::Usage("bench is being built".into()))
+}

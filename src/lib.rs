@@ -1,7 +1,18 @@
 //! The orthonav service: threads, channels, the fixed-rate loop, reports and plots.
 #![deny(missing_docs)]
 
+pub mod bench_loop;
+pub mod bench_vision;
+pub mod cli;
+pub mod commands;
+pub mod config;
+pub mod drift;
 pub mod error;
+pub mod map_locator;
+pub mod match_cmd;
 pub mod metrics;
 pub mod plot;
-pub mod bench_vision;
+pub mod progress;
+pub mod reference;
+pub mod replay_cmd;
+pub mod service;

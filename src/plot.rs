@@ -9,7 +9,8 @@ use std::sync::Once;
 static FONT: &[u8] = include_bytes!("assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
-fn register_font() {
+/// Registers the embedded font (once) so text renders on any machine.
+pub fn ensure_font() {
     REGISTER.call_once(|| {
         // The font is embedded and known to parse; a failure would only lose the labels.
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
@@ -39,7 +40,7 @@ pub fn error_vs_time(
     accepted_fix_times_s: &[f64],
     rejected_fix_times_s: &[f64],
 ) -> Result<()> {
-    register_font();
+    ensure_font();
     let root = BitMapBackend::new(path, (1200, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
     let t_max = series
@@ -153,7 +154,7 @@ pub fn track_over_map(
     bg: &Background<'_>,
     tracks: &[Track<'_>],
 ) -> Result<()> {
-    register_font();
+    ensure_font();
     let mut min_e = f64::INFINITY;
     let mut max_e = f64::NEG_INFINITY;
     let mut min_n = f64::INFINITY;
@@ -259,7 +260,7 @@ pub fn histogram(
     values: &[f64],
     bins: usize,
 ) -> Result<()> {
-    register_font();
+    ensure_font();
     let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
     if finite.is_empty() {
         return Ok(());

@@ -13,7 +13,8 @@ use orthonav_filter::TimeNs;
 use orthonav_filter::earth::Geodetic;
 use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter};
 use orthonav_replay::{FixEvent, GpsFix, NavState, Stamped};
-use orthonav_vision::locate::{LocateConfig, Locator};
+use crate::map_locator::MapLocator;
+use orthonav_vision::locate::LocateConfig;
 use orthonav_vision::map::GeoMap;
 use plotters::style::RGBColor;
 use serde::Serialize;
@@ -213,7 +214,7 @@ fn has_frames(inputs: &[Input]) -> bool {
 }
 
 /// Opens the navigation map and builds the matcher, or says why vision is off.
-fn open_vision(cfg: &ServiceConfig, inputs: &[Input]) -> Result<Option<(Arc<GeoMap>, Locator)>> {
+fn open_vision(cfg: &ServiceConfig, inputs: &[Input]) -> Result<Option<(Arc<GeoMap>, MapLocator)>> {
     if !cfg.vision.enabled {
         return Ok(None);
     }
@@ -223,7 +224,7 @@ fn open_vision(cfg: &ServiceConfig, inputs: &[Input]) -> Result<Option<(Arc<GeoM
     }
     let path = cfg.vision.map.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
     let map = Arc::new(GeoMap::open(&path, None).map_err(|e| ServiceError::input(&path, e))?);
-    let locator = Locator::new(map.clone(), LocateConfig::default()).map_err(|e| ServiceError::input(&path, e))?;
+    let locator = MapLocator::new(&map, LocateConfig::default()).map_err(|e| ServiceError::input(&path, e))?;
     Ok(Some((map, locator)))
 }
 
