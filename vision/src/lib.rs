@@ -8,4 +8,5 @@
 pub mod camera;
 pub mod crs;
 pub mod map;
+pub mod preprocess;
 pub mod render;
