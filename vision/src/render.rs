@@ -143,22 +143,26 @@ pub fn render_view_f32(
     let h = intr.height as usize;
     let t = map.transform;
 
-    // Ground of every pixel corner, in map pixel units: (col, row).
+    // Ground of an image point, in map pixel units: (col, row).
     let cast = |u: f64, v: f64| -> Result<(f64, f64), RenderError> {
         let (e, n) = pose
             .pixel_to_ground(intr, u, v)
             .ok_or(RenderError::RayMissesGround { u, v })?;
         Ok(t.pixel_of(e, n))
     };
-    let mut corners = Vec::with_capacity((w + 1) * (h + 1));
-    for j in 0..=h {
-        for i in 0..=w {
-            corners.push(cast(i as f64 - 0.5, j as f64 - 0.5)?);
-        }
-    }
-    let corner = |i: usize, j: usize| corners[j * (w + 1) + i];
     let dist = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).hypot(a.1 - b.1);
-
+    // Footprint side (map pixels) of the camera pixel at (u, v): the longest of its outline's
+    // four edges.
+    let footprint = |u: f64, v: f64| -> Result<f64, RenderError> {
+        let c00 = cast(u - 0.5, v - 0.5)?;
+        let c10 = cast(u + 0.5, v - 0.5)?;
+        let c01 = cast(u - 0.5, v + 0.5)?;
+        let c11 = cast(u + 0.5, v + 0.5)?;
+        Ok(dist(c00, c10)
+            .max(dist(c00, c01))
+            .max(dist(c11, c10))
+            .max(dist(c11, c01)))
+    };
     let sample = |u: f64, v: f64, col: f64, row: f64| -> Result<f32, RenderError> {
         map.sample_pixel_bilinear(col, row).ok_or_else(|| {
             let (east, north) = t.world_of(col, row);
@@ -170,22 +174,35 @@ pub fn render_view_f32(
             }
         })
     };
+    // On flat ground the footprint grows towards the image border (farther, more oblique), so
+    // the border's corners and edge midpoints bound it: when none exceeds one map pixel every
+    // pixel is a single bilinear sample (the usual case: 1.3 m camera pixels on a 5 m map).
+    let (wf, hf) = ((w - 1) as f64, (h - 1) as f64);
+    let probes = [
+        (0.0, 0.0),
+        (wf, 0.0),
+        (0.0, hf),
+        (wf, hf),
+        (wf / 2.0, 0.0),
+        (wf / 2.0, hf),
+        (0.0, hf / 2.0),
+        (wf, hf / 2.0),
+        (wf / 2.0, hf / 2.0),
+    ];
+    let mut worst: f64 = 0.0;
+    for &(u, v) in &probes {
+        worst = worst.max(footprint(u, v)?);
+    }
 
     let mut out = Vec::with_capacity(w * h);
     for j in 0..h {
         for i in 0..w {
-            let (c00, c10, c01, c11) = (
-                corner(i, j),
-                corner(i + 1, j),
-                corner(i, j + 1),
-                corner(i + 1, j + 1),
-            );
-            let side = dist(c00, c10)
-                .max(dist(c00, c01))
-                .max(dist(c11, c10))
-                .max(dist(c11, c01));
-            let n = (side.ceil() as u32).clamp(1, options.max_supersample);
             let (u, v) = (i as f64, j as f64);
+            let n = if worst <= 1.0 {
+                1
+            } else {
+                (footprint(u, v)?.ceil() as u32).clamp(1, options.max_supersample)
+            };
             if n == 1 {
                 let (col, row) = cast(u, v)?;
                 out.push(sample(u, v, col, row)?);
