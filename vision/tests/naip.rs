@@ -175,7 +175,7 @@ fn rendered_nadir_frame_matches_map_at_true_footprint() {
         let off = reference_nadir(&map, &intr, east + 20.0, north, h);
         let at_20m = ncc(&frame, &off);
         report.push(format!(
-            "{h} m: NCC {at_truth:.5} at truth, {at_20m:.3} at 20 m"
+            "{h} m: NCC {at_truth:.6} at truth, {at_20m:.3} at 20 m"
         ));
         assert!(at_truth >= 0.95, "{h} m AGL: NCC {at_truth:.5} < 0.95");
         assert!(at_20m < at_truth - 0.1, "{h} m: 20 m offset NCC {at_20m}");
@@ -227,6 +227,6 @@ fn rendered_tilted_frame_matches_homography_warp() {
         &mut reference,
     );
     let c = ncc(&frame, &reference);
-    println!("tilted 450 m, roll 4°, pitch −3°, yaw 140°: NCC {c:.5}");
+    println!("tilted 450 m, roll 4°, pitch −3°, yaw 140°: NCC {c:.6}");
     assert!(c >= 0.99, "NCC {c}");
 }
