@@ -8,6 +8,7 @@
 pub mod camera;
 pub mod crs;
 pub mod map;
+pub mod preprocess;
 pub mod render;
 pub mod matcher;
 pub mod locate;
