@@ -27,9 +27,10 @@
 //! themselves, while a second-order `Φ` would fill the zero blocks that the propagation exploits.
 //!
 //! # Covariance propagation by blocks
-//! `P⁺ = Φ P Φᵀ + Q_d` is evaluated on 3×3 blocks, skipping the identity and zero blocks of `Φ`
-//! and computing only the upper block triangle: 31 products of 3×3 blocks (≈ 840 multiplications)
-//! instead of the 3456 of the dense form.
+//! `P⁺ = Φ (Φ P)ᵀ + Q_d` (P symmetric), each `Φ·M` applied column by column on the 3-blocks of
+//! Φ: identity and zero blocks skipped, the skew blocks `−2dt[Ω×]`, `−dt[a×]`, `−dt[Ω×]` as cross
+//! products, dense 3×3 only for `Γ dt` and `−R̂ dt`: ≈ 40 multiplications per column, ≈ 960 in
+//! all, instead of the 3456 of the dense `Φ P Φᵀ`.
 //!
 //! # Measurement update
 //! For `z = h(x) + w`, `w ~ N(0, R)`, with `H = ∂h/∂δx`:
@@ -51,13 +52,6 @@
 use crate::mechanization::StepTerms;
 use crate::state::{Covariance, ErrorState, I_ATT, I_BA, I_POS, I_VEL, N_STATES, NominalState};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
-
-/// Block index of each 3-vector of the error state.
-const BLOCKS: [usize; 4] = [I_POS, I_VEL, I_ATT, I_BA];
-const BP: usize = 0;
-const BV: usize = 1;
-const BT: usize = 2;
-const BB: usize = 3;
 
 /// Continuous-time transition matrix `F` (12×12) of the error dynamics for one step's terms.
 pub fn transition_matrix(terms: &StepTerms, earth_rate_ned: &Vector3<f64>) -> Covariance {
@@ -100,17 +94,95 @@ pub struct ProcessNoise {
     pub accel_bias_psd: f64,
 }
 
-fn blocks_of(p: &Covariance) -> [[Matrix3<f64>; 4]; 4] {
-    let mut b = [[Matrix3::zeros(); 4]; 4];
-    for (i, &ri) in BLOCKS.iter().enumerate() {
-        for (j, &cj) in BLOCKS.iter().enumerate() {
-            b[i][j] = p.fixed_view::<3, 3>(ri, cj).into_owned();
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Rotation3;
+
+    #[test]
+    fn structured_propagation_equals_dense_phi_p_phit_plus_q_to_1e_14() {
+        let om = Vector3::new(4.95e-5, 0.0, -5.35e-5);
+        let terms = StepTerms {
+            r_ned_body: Rotation3::from_euler_angles(0.2, -0.3, 1.9).into_inner(),
+            specific_force_ned_m_s2: Vector3::new(1.2, -0.4, -9.9),
+            gravity_gradient_s2: Matrix3::new(
+                -1.5e-6, 1e-9, 2e-9, 1e-9, -1.5e-6, 3e-9, 2e-9, 3e-9, 3.1e-6,
+            ),
+        };
+        let noise = ProcessNoise {
+            accel_psd: 2e-7,
+            gyro_psd: 6e-9,
+            accel_bias_psd: 1e-9,
+        };
+        let dt = 0.005;
+        let l = Covariance::from_fn(|r, c| ((r * 7 + c * 3) % 11) as f64 * 0.1 - 0.4);
+        let mut p = l * l.transpose() + Covariance::identity();
+        let f = transition_matrix(&terms, &om);
+        let phi = Covariance::identity() + f * dt;
+        let mut q = Covariance::zeros();
+        for k in 0..3 {
+            q[(I_VEL + k, I_VEL + k)] = noise.accel_psd * dt;
+            q[(I_ATT + k, I_ATT + k)] = noise.gyro_psd * dt;
+            q[(I_BA + k, I_BA + k)] = noise.accel_bias_psd * dt;
         }
+        let dense = phi * p * phi.transpose() + q;
+        propagate_covariance(&mut p, &terms, &om, &noise, dt);
+        let e = (p - dense).amax() / dense.amax();
+        assert!(e < 1e-14, "structured vs dense relative error {e:e}");
+        assert_eq!(p, p.transpose());
     }
-    b
 }
 
-/// `P ← Φ P Φᵀ + Q_d` for one step of `dt_s`, by blocks (see the module docs).
+/// The non-trivial blocks of `Φ = I + F dt` for one step.
+struct PhiBlocks {
+    dt: f64,
+    /// `Γ dt`.
+    vp: Matrix3<f64>,
+    /// `2 dt Ω` (so `Φ_vv m = m − (2 dt Ω) × m`).
+    vv_omega: Vector3<f64>,
+    /// `dt a` (so `Φ_vθ m = −(dt a) × m`).
+    vt_accel: Vector3<f64>,
+    /// `−R̂ dt`.
+    vb: Matrix3<f64>,
+    /// `dt Ω` (so `Φ_θθ m = m − (dt Ω) × m`).
+    tt_omega: Vector3<f64>,
+}
+
+impl PhiBlocks {
+    fn new(terms: &StepTerms, earth_rate_ned: &Vector3<f64>, dt: f64) -> Self {
+        PhiBlocks {
+            dt,
+            vp: terms.gravity_gradient_s2 * dt,
+            vv_omega: earth_rate_ned * (2.0 * dt),
+            vt_accel: terms.specific_force_ned_m_s2 * dt,
+            vb: terms.r_ned_body * (-dt),
+            tt_omega: earth_rate_ned * dt,
+        }
+    }
+
+    /// `out = Φ m`, column by column (each column is contiguous), skipping Φ's zero blocks and
+    /// using cross products for its skew-symmetric ones.
+    fn apply(&self, m: &Covariance, out: &mut Covariance) {
+        for c in 0..N_STATES {
+            let col = m.column(c);
+            let mp = Vector3::new(col[I_POS], col[I_POS + 1], col[I_POS + 2]);
+            let mv = Vector3::new(col[I_VEL], col[I_VEL + 1], col[I_VEL + 2]);
+            let mt = Vector3::new(col[I_ATT], col[I_ATT + 1], col[I_ATT + 2]);
+            let mb = Vector3::new(col[I_BA], col[I_BA + 1], col[I_BA + 2]);
+            let op = mp + mv * self.dt;
+            let ov = self.vp * mp + mv - self.vv_omega.cross(&mv) - self.vt_accel.cross(&mt)
+                + self.vb * mb;
+            let ot = mt - self.tt_omega.cross(&mt);
+            let mut oc = out.column_mut(c);
+            oc.fixed_rows_mut::<3>(I_POS).copy_from(&op);
+            oc.fixed_rows_mut::<3>(I_VEL).copy_from(&ov);
+            oc.fixed_rows_mut::<3>(I_ATT).copy_from(&ot);
+            oc.fixed_rows_mut::<3>(I_BA).copy_from(&mb);
+        }
+    }
+}
+
+/// `P ← Φ P Φᵀ + Q_d` for one step of `dt_s`, exploiting Φ's structure (see the module docs).
 pub fn propagate_covariance(
     p: &mut Covariance,
     terms: &StepTerms,
@@ -118,61 +190,26 @@ pub fn propagate_covariance(
     noise: &ProcessNoise,
     dt_s: f64,
 ) {
-    let pb = blocks_of(p);
-    let om = earth_rate_ned.cross_matrix();
-    let phi_vp = terms.gravity_gradient_s2 * dt_s;
-    let phi_vv = Matrix3::identity() - om * (2.0 * dt_s);
-    let phi_vt = terms.specific_force_ned_m_s2.cross_matrix() * (-dt_s);
-    let phi_vb = terms.r_ned_body * (-dt_s);
-    let phi_tt = Matrix3::identity() - om * dt_s;
-
-    // A = Φ P, by block rows.
-    let mut a = [[Matrix3::zeros(); 4]; 4];
-    for j in 0..4 {
-        a[BP][j] = pb[BP][j] + pb[BV][j] * dt_s;
-        a[BV][j] =
-            phi_vp * pb[BP][j] + phi_vv * pb[BV][j] + phi_vt * pb[BT][j] + phi_vb * pb[BB][j];
-        a[BT][j] = phi_tt * pb[BT][j];
-        a[BB][j] = pb[BB][j];
-    }
-    // P⁺ = A Φᵀ, upper block triangle only.
-    let (phi_vp_t, phi_vv_t, phi_vt_t, phi_vb_t, phi_tt_t) = (
-        phi_vp.transpose(),
-        phi_vv.transpose(),
-        phi_vt.transpose(),
-        phi_vb.transpose(),
-        phi_tt.transpose(),
-    );
-    let mut out = [[Matrix3::zeros(); 4]; 4];
-    out[BP][BP] = a[BP][BP] + a[BP][BV] * dt_s;
-    for i in [BP, BV] {
-        out[i][BV] =
-            a[i][BP] * phi_vp_t + a[i][BV] * phi_vv_t + a[i][BT] * phi_vt_t + a[i][BB] * phi_vb_t;
-    }
-    for i in [BP, BV, BT] {
-        out[i][BT] = a[i][BT] * phi_tt_t;
-    }
-    for i in [BP, BV, BT, BB] {
-        out[i][BB] = a[i][BB];
-    }
+    let phi = PhiBlocks::new(terms, earth_rate_ned, dt_s);
+    // Φ P Φᵀ = Φ (Φ P)ᵀ because P is symmetric.
+    let mut a = Covariance::zeros();
+    phi.apply(p, &mut a);
+    a.transpose_mut();
+    phi.apply(&a, p);
     let qv = noise.accel_psd * dt_s;
     let qt = noise.gyro_psd * dt_s;
     let qb = noise.accel_bias_psd * dt_s;
     for k in 0..3 {
-        out[BV][BV][(k, k)] += qv;
-        out[BT][BT][(k, k)] += qt;
-        out[BB][BB][(k, k)] += qb;
+        p[(I_VEL + k, I_VEL + k)] += qv;
+        p[(I_ATT + k, I_ATT + k)] += qt;
+        p[(I_BA + k, I_BA + k)] += qb;
     }
-    for i in 0..4 {
-        // Diagonal blocks symmetrized so that P stays exactly symmetric.
-        out[i][i] = (out[i][i] + out[i][i].transpose()) * 0.5;
-        for j in i..4 {
-            p.fixed_view_mut::<3, 3>(BLOCKS[i], BLOCKS[j])
-                .copy_from(&out[i][j]);
-            if j > i {
-                p.fixed_view_mut::<3, 3>(BLOCKS[j], BLOCKS[i])
-                    .copy_from(&out[i][j].transpose());
-            }
+    // Exactly symmetric (the two halves differ by rounding only).
+    for c in 0..N_STATES {
+        for r in (c + 1)..N_STATES {
+            let m = 0.5 * (p[(r, c)] + p[(c, r)]);
+            p[(r, c)] = m;
+            p[(c, r)] = m;
         }
     }
 }

@@ -34,9 +34,9 @@
 //! # Gravity
 //! `γ(p)` needs a geodetic conversion (≈ 0.5 µs). [`GravityModel`] instead linearizes it on a
 //! 200 m grid: `γ(p) ≈ γ(c) + Γ(c)·(p − c)` with `c` the centre of `p`'s cell and `Γ` the gravity
-//! gradient by central differences (±50 m). It is a pure function of `p` (the cache only memoizes
-//! the current cell), so replays are bit-identical; its error is below 1e-8 m/s² (tested), and `Γ`
-//! is also the `∂γ/∂p` block of the error dynamics.
+//! gradient by central differences (±50 m). It is a pure function of `p` (a memo keeps the 8
+//! cells around the vehicle), so replays are bit-identical; its error is below 1e-8 m/s² (tested),
+//! and `Γ` is also the `∂γ/∂p` block of the error dynamics.
 
 use crate::earth::LocalFrame;
 use crate::state::{NominalState, rotation_vector};
@@ -59,13 +59,18 @@ struct GravityCell {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GravityModel {
     frame: LocalFrame,
-    cell: Option<GravityCell>,
+    /// Direct-mapped memo indexed by the parities of the cell key, so any 2×2×2 block of cells
+    /// (hovering on a cell corner) stays cached.
+    cells: [Option<GravityCell>; 8],
 }
 
 impl GravityModel {
     /// The model of `frame` (no cell computed yet).
     pub fn new(frame: LocalFrame) -> Self {
-        GravityModel { frame, cell: None }
+        GravityModel {
+            frame,
+            cells: [None; 8],
+        }
     }
 
     /// The frame this model belongs to.
@@ -76,11 +81,12 @@ impl GravityModel {
     /// Gravity (m/s², local NED) at `pos_ned_m` and the gradient `∂γ/∂p` (1/s²) of its cell.
     pub fn eval(&mut self, pos_ned_m: &Vector3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
         let key = cell_key(pos_ned_m);
-        let cell = match self.cell {
+        let slot = ((key[0] & 1) | ((key[1] & 1) << 1) | ((key[2] & 1) << 2)) as usize;
+        let cell = match self.cells[slot] {
             Some(c) if c.key == key => c,
             _ => {
                 let c = self.compute_cell(key);
-                self.cell = Some(c);
+                self.cells[slot] = Some(c);
                 c
             }
         };

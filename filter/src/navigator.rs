@@ -366,29 +366,6 @@ impl Navigator {
         Some(lo)
     }
 
-    fn step_from(
-        &mut self,
-        prev: &Step,
-        t: TimeNs,
-        gyro: &Vector3<f64>,
-        accel: &Vector3<f64>,
-    ) -> Step {
-        let dt_s = (t - prev.t).as_secs_f64();
-        let (nominal, terms) =
-            propagate_nominal(&mut self.gravity, &prev.nominal, dt_s, gyro, accel);
-        let mut p = prev.p;
-        eskf::propagate_covariance(&mut p, &terms, &self.earth_rate_ned, &self.noise, dt_s);
-        Step {
-            t,
-            gyro_rad_s: *gyro,
-            accel_m_s2: *accel,
-            nominal,
-            p,
-            n_fixes: 0,
-            fixes: prev.fixes,
-        }
-    }
-
     /// Integrate one IMU sample stamped `t` (mean rates over `(time(), t]`, body FRD; see
     /// [`crate::mechanization`]): nominal state and covariance.
     pub fn predict(
@@ -404,15 +381,25 @@ impl Navigator {
         if !(gyro_rad_s.iter().all(|x| x.is_finite()) && accel_m_s2.iter().all(|x| x.is_finite())) {
             return Err(PredictError::NonFinite { t });
         }
-        let prev = *self.current();
-        let next = self.step_from(&prev, t, &gyro_rad_s, &accel_m_s2);
+        let i0 = self.idx(self.len - 1);
         if self.len == self.steps.len() {
             self.head = (self.head + 1) % self.steps.len();
         } else {
             self.len += 1;
         }
-        let i = self.idx(self.len - 1);
-        self.steps[i] = next;
+        let i1 = self.idx(self.len - 1);
+        let (src, dst) = pair(&mut self.steps, i0, i1);
+        dst.t = t;
+        dst.gyro_rad_s = gyro_rad_s;
+        dst.accel_m_s2 = accel_m_s2;
+        dst.n_fixes = 0;
+        advance(
+            &mut self.gravity,
+            &self.earth_rate_ned,
+            &self.noise,
+            src,
+            dst,
+        );
         let dt_s = (t - now).as_secs_f64();
         if dt_s > self.cfg.max_imu_gap_s {
             self.gaps += 1;
@@ -422,15 +409,6 @@ impl Navigator {
             });
         }
         Ok(())
-    }
-
-    fn gate_of(&self, s: Source) -> f64 {
-        match s {
-            Source::Vision => self.cfg.gate_sigma_vision,
-            Source::Gps => self.cfg.gate_sigma_gps,
-            Source::Baro => self.cfg.gate_sigma_baro,
-            Source::Velocity => self.cfg.gate_sigma_velocity,
-        }
     }
 
     /// Apply `fix` to a step's state; returns the report.
@@ -483,7 +461,7 @@ impl Navigator {
             return Err(FuseError::StepFull { t_meas });
         }
         let source = fix.source();
-        let gate = self.gate_of(source);
+        let gate = gate_of(&self.cfg, source);
         let step = &mut self.steps[ik];
         let report = Self::apply(gate, &mut step.nominal, &mut step.p, &fix)?;
         step.fixes[step.n_fixes] = StoredFix {
@@ -499,28 +477,30 @@ impl Navigator {
     /// Recompute steps `k+1 ..` from step `k`, re-applying their fixes in their order.
     fn repropagate_after(&mut self, k: usize) {
         for j in (k + 1)..self.len {
-            let prev = self.steps[self.idx(j - 1)];
-            let ij = self.idx(j);
-            let old = self.steps[ij];
-            let mut next = self.step_from(&prev, old.t, &old.gyro_rad_s, &old.accel_m_s2);
-            next.fixes = old.fixes;
-            next.n_fixes = old.n_fixes;
-            for f in 0..old.n_fixes {
-                let stored = old.fixes[f];
+            let (i0, i1) = (self.idx(j - 1), self.idx(j));
+            let (src, dst) = pair(&mut self.steps, i0, i1);
+            advance(
+                &mut self.gravity,
+                &self.earth_rate_ned,
+                &self.noise,
+                src,
+                dst,
+            );
+            for f in 0..dst.n_fixes {
+                let stored = dst.fixes[f];
                 let source = stored.fix.source();
-                let gate = self.gate_of(source);
+                let gate = gate_of(&self.cfg, source);
                 // The fix was valid when first fused, so it can only fail if the filter's own
                 // covariance degenerated; then it is kept as rejected.
-                let accepted = Self::apply(gate, &mut next.nominal, &mut next.p, &stored.fix)
+                let accepted = Self::apply(gate, &mut dst.nominal, &mut dst.p, &stored.fix)
                     .map(|r| r.accepted)
                     .unwrap_or(false);
                 if accepted != stored.accepted {
                     self.counters.count(source, stored.accepted, -1);
                     self.counters.count(source, accepted, 1);
-                    next.fixes[f].accepted = accepted;
+                    dst.fixes[f].accepted = accepted;
                 }
             }
-            self.steps[ij] = next;
         }
     }
 
@@ -595,6 +575,48 @@ impl Navigator {
             },
         )
     }
+}
+
+fn gate_of(cfg: &FilterConfig, s: Source) -> f64 {
+    match s {
+        Source::Vision => cfg.gate_sigma_vision,
+        Source::Gps => cfg.gate_sigma_gps,
+        Source::Baro => cfg.gate_sigma_baro,
+        Source::Velocity => cfg.gate_sigma_velocity,
+    }
+}
+
+/// The step at `src` (read) and the one at `dst` (written) of the ring; `src != dst`.
+fn pair(steps: &mut [Step], src: usize, dst: usize) -> (&Step, &mut Step) {
+    if src < dst {
+        let (a, b) = steps.split_at_mut(dst);
+        (&a[src], &mut b[0])
+    } else {
+        let (a, b) = steps.split_at_mut(src);
+        (&b[0], &mut a[dst])
+    }
+}
+
+/// Propagate `src` over one IMU step into `dst`, whose stamp and IMU sample are already set:
+/// the one function both the in-order and the re-propagation paths use.
+fn advance(
+    gravity: &mut GravityModel,
+    earth_rate_ned: &Vector3<f64>,
+    noise: &ProcessNoise,
+    src: &Step,
+    dst: &mut Step,
+) {
+    let dt_s = (dst.t - src.t).as_secs_f64();
+    let (nominal, terms) = propagate_nominal(
+        gravity,
+        &src.nominal,
+        dt_s,
+        &dst.gyro_rad_s,
+        &dst.accel_m_s2,
+    );
+    dst.nominal = nominal;
+    dst.p = src.p;
+    eskf::propagate_covariance(&mut dst.p, &terms, earth_rate_ned, noise, dt_s);
 }
 
 fn finite<'a>(mut it: impl Iterator<Item = &'a f64>) -> bool {
