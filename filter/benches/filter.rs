@@ -93,7 +93,7 @@ fn bench_predict(c: &mut Criterion) {
                 t = t + TimeNs(DT_NS);
                 let r = nav.predict(t, black_box(gyro), black_box(accel));
                 n += 1;
-                if n % FIX_EVERY == 0 {
+                if n.is_multiple_of(FIX_EVERY) {
                     let _ = nav.fuse_position(t, origin, fix_cov);
                 }
                 r
@@ -110,7 +110,7 @@ fn bench_predict(c: &mut Criterion) {
         b.iter(|| {
             f.predict(black_box(a), black_box(w), black_box(d));
             n += 1;
-            if n % FIX_EVERY == 0 {
+            if n.is_multiple_of(FIX_EVERY) {
                 let _ = f.observe_position(z, r);
             }
         })
