@@ -386,19 +386,17 @@ fn frame(bytes: &[u8], report: &mut ImportReport, progress: &mut dyn FnMut(f64))
                     if let (Some(ft), Some(ids)) = (
                         rec.get_int("FmtType"),
                         rec.fmt.field("MultIds").and_then(|i| rec.text(i)),
-                    ) {
-                        if let Ok(ft) = u8::try_from(ft) {
-                            pending_fmtu.push((ft, ids.into_bytes()));
-                        }
+                    ) && let Ok(ft) = u8::try_from(ft)
+                    {
+                        pending_fmtu.push((ft, ids.into_bytes()));
                     }
                 }
                 "MULT" => {
-                    if let (Some(id), Some(m)) = (rec.get_int("Id"), rec.get("Mult")) {
-                        if let Ok(id) = u8::try_from(id & 0xff) {
-                            if m.is_finite() {
-                                mults.insert(id, m);
-                            }
-                        }
+                    if let (Some(id), Some(m)) = (rec.get_int("Id"), rec.get("Mult"))
+                        && let Ok(id) = u8::try_from(id & 0xff)
+                        && m.is_finite()
+                    {
+                        mults.insert(id, m);
                     }
                 }
                 _ => {}
@@ -453,26 +451,25 @@ fn classify(f: &Format, rec: &Rec<'_>) -> Option<(&'static str, u8)> {
         "BARO" | "BAR" => "BARO",
         "MAG" => "MAG",
         "ATT" => "ATT",
-        "EKF" | "NKF" | "XKF" => {
-            if f.name.ends_with('1') || f.name == "EKF1" {
-                inst = 0;
-                "EKF1"
-            } else {
-                return None;
-            }
+        "EKF" | "NKF" | "XKF" if (f.name.ends_with('1') || f.name == "EKF1") => {
+            inst = 0;
+            "EKF1"
         }
         _ => return None,
     };
     // Newer logs carry the instance (or EKF core) in a field.
     for key in ["I", "C"] {
-        if let Some(v) = rec.get_int(key) {
-            if let Ok(v) = u8::try_from(v) {
-                inst = v;
-            }
+        if let Some(v) = rec.get_int(key)
+            && let Ok(v) = u8::try_from(v)
+        {
+            inst = v;
         }
     }
     Some((kind, inst))
 }
+
+/// One EKF1 row: stamp, NED position from the origin (m), NED velocity (m/s), attitude.
+type EkfRow = (TimeNs, [f64; 3], [f64; 3], [f64; 4]);
 
 /// Import an ArduPilot DataFlash log held in memory.
 pub fn import_dataflash(bytes: &[u8]) -> Result<ImportedLog, ImportError> {
@@ -516,7 +513,7 @@ pub fn import_dataflash_with_progress(
     let mut mag: BTreeMap<u8, Vec<Stamped<MagSample>>> = BTreeMap::new();
     let mut att = Vec::new();
     // EKF position relative to its origin: (t, ned, vel, quat).
-    let mut ekf: Vec<(TimeNs, [f64; 3], [f64; 3], [f64; 4])> = Vec::new();
+    let mut ekf: Vec<EkfRow> = Vec::new();
     let mut ekf_name = String::new();
     let mut orgn: Option<(f64, f64, f64)> = None;
     let mut home: Option<(f64, f64, f64)> = None;
@@ -557,24 +554,23 @@ pub fn import_dataflash_with_progress(
                 continue;
             }
             "ORGN" => {
-                if rec.get_int("Type") == Some(0) && orgn.is_none() {
-                    if let (Some(la), Some(lo), Some(al)) =
+                if rec.get_int("Type") == Some(0)
+                    && orgn.is_none()
+                    && let (Some(la), Some(lo), Some(al)) =
                         (lat_lon(&rec, "Lat"), lat_lon(&rec, "Lng"), rec.get("Alt"))
-                    {
-                        orgn = Some((la, lo, al));
-                    }
+                {
+                    orgn = Some((la, lo, al));
                 }
                 continue;
             }
             "CMD" => {
-                if rec.get_int("CNum") == Some(0) && home.is_none() {
-                    if let (Some(la), Some(lo), Some(al)) =
+                if rec.get_int("CNum") == Some(0)
+                    && home.is_none()
+                    && let (Some(la), Some(lo), Some(al)) =
                         (lat_lon(&rec, "Lat"), lat_lon(&rec, "Lng"), rec.get("Alt"))
-                    {
-                        if la != 0.0 || lo != 0.0 {
-                            home = Some((la, lo, al));
-                        }
-                    }
+                    && (la != 0.0 || lo != 0.0)
+                {
+                    home = Some((la, lo, al));
                 }
                 continue;
             }

@@ -110,10 +110,11 @@ impl MessageStats {
     }
 
     fn finish(&mut self) {
-        if let (Some(a), Some(b)) = (self.first_s, self.last_s) {
-            if b > a && self.count > 1 {
-                self.rate_hz = Some((self.count - 1) as f64 / (b - a));
-            }
+        if let (Some(a), Some(b)) = (self.first_s, self.last_s)
+            && b > a
+            && self.count > 1
+        {
+            self.rate_hz = Some((self.count - 1) as f64 / (b - a));
         }
     }
 }
@@ -299,11 +300,11 @@ pub(crate) fn clean<T>(
             invalid += 1;
             continue;
         }
-        if let Some(last) = out.last() {
-            if s.t <= last.t {
-                backwards += 1;
-                continue;
-            }
+        if let Some(last) = out.last()
+            && s.t <= last.t
+        {
+            backwards += 1;
+            continue;
         }
         out.push(s);
     }

@@ -334,15 +334,20 @@ pub fn import_ulog(bytes: &[u8]) -> Result<ImportedLog, ImportError> {
     import_ulog_with_progress(bytes, &mut |_| {})
 }
 
+/// A GPS fix and its receiver status.
+type GpsRow = (Stamped<GpsFix>, GpsInfo);
+/// vehicle_local_position: stamp, NED (m), NED velocity (m/s), reference (lat °, lon °, alt m).
+type LocalRow = (TimeNs, [f64; 3], Option<[f64; 3]>, (f64, f64, f64));
+
 /// Per-topic collected samples before selection.
 #[derive(Default)]
 struct Collected {
     imu_combined: Vec<Stamped<ImuSample>>,
     imu_vehicle: BTreeMap<u8, Vec<Stamped<ImuSample>>>,
-    gps: BTreeMap<(u8, u8), Vec<(Stamped<GpsFix>, GpsInfo)>>,
+    gps: BTreeMap<(u8, u8), Vec<GpsRow>>,
     baro: BTreeMap<u8, Vec<Stamped<BaroSample>>>,
     global: Vec<Stamped<AutopilotEstimate>>,
-    local: Vec<(TimeNs, [f64; 3], Option<[f64; 3]>, (f64, f64, f64))>,
+    local: Vec<LocalRow>,
     attitude: Vec<Stamped<AttitudeSample>>,
     mag: BTreeMap<(u8, u8), Vec<Stamped<MagSample>>>,
     dropout_ms: u64,
@@ -413,10 +418,10 @@ pub fn import_ulog_with_progress(
                 if p + 3 > n {
                     break None;
                 }
-                if let Some(t) = ps.plausible(p) {
-                    if p + t >= n || ps.plausible(p + t).is_some() {
-                        break Some(p);
-                    }
+                if let Some(t) = ps.plausible(p)
+                    && (p + t >= n || ps.plausible(p + t).is_some())
+                {
+                    break Some(p);
                 }
                 p += 1;
             };
@@ -475,15 +480,11 @@ pub fn import_ulog_with_progress(
                 }
             }
             b'I' => {
-                if let Some((key, val)) = info_key_value(payload) {
-                    if let Some((ty, name)) = key.split_once(' ') {
-                        if ty.starts_with("char") {
-                            info.insert(
-                                name.to_string(),
-                                String::from_utf8_lossy(val).into_owned(),
-                            );
-                        }
-                    }
+                if let Some((key, val)) = info_key_value(payload)
+                    && let Some((ty, name)) = key.split_once(' ')
+                    && ty.starts_with("char")
+                {
+                    info.insert(name.to_string(), String::from_utf8_lossy(val).into_owned());
                 }
             }
             b'B' => {
@@ -595,10 +596,10 @@ pub fn import_ulog_with_progress(
         k.and_then(|k| c.imu_vehicle.remove(&k)).unwrap_or_default()
     };
     for (k, s) in &report.messages {
-        if k.starts_with("sensor_combined") || k.starts_with("vehicle_imu") {
-            if !k.starts_with("vehicle_imu_status") {
-                imu_instances.insert(k.clone(), s.clone());
-            }
+        if (k.starts_with("sensor_combined") || k.starts_with("vehicle_imu"))
+            && !k.starts_with("vehicle_imu_status")
+        {
+            imu_instances.insert(k.clone(), s.clone());
         }
     }
     report.imu_instances = imu_instances;
@@ -638,16 +639,16 @@ pub fn import_ulog_with_progress(
         quat_valid(&a.q_ned_body)
     });
 
-    if c.global.is_empty() && c.local.is_empty() {
-        if let Some(n) = report
+    if c.global.is_empty()
+        && c.local.is_empty()
+        && let Some(n) = report
             .messages
             .get("vehicle_local_position")
             .map(|s| s.count)
-        {
-            report.notes.push(format!(
+    {
+        report.notes.push(format!(
                 "vehicle_local_position: {n} samples without a global reference (xy_global/z_global false) and no vehicle_global_position: no autopilot estimate imported"
             ));
-        }
     }
     let est = if !c.global.is_empty() {
         c.global
