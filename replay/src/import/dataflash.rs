@@ -875,6 +875,11 @@ pub fn import_dataflash_with_progress(
             "{ekf_name}: no origin found (no ORGN, home or GPS fix); estimate not imported"
         ));
     }
+    if !est.is_empty() {
+        report.notes.push(format!(
+            "autopilot estimate: {ekf_name} (core 0) NED position about the origin below"
+        ));
+    }
     report.estimate_origin = origin;
     let est = clean(est, "autopilot", &mut report, estimate_valid);
     report.messages = stats;

@@ -307,8 +307,10 @@ impl Parser<'_> {
                         None => !complete,
                     }
             }
+            // Topic names are short; the length bound also keeps resynchronisation linear.
             b'A' => {
                 size > 3
+                    && size <= 3 + 255
                     && (!complete
                         || payload.get(3..).is_some_and(|n| {
                             self.formats.contains_key(&*String::from_utf8_lossy(n))
@@ -319,7 +321,7 @@ impl Parser<'_> {
             b'O' => size == 2,
             b'L' => size >= 9 && payload.first().is_none_or(|l| (b'0'..=b'7').contains(l)),
             b'C' => size >= 11 && payload.first().is_none_or(|l| (b'0'..=b'7').contains(l)),
-            b'F' => size >= 2 && (!complete || payload.contains(&b':')),
+            b'F' => size >= 2 && (!complete || payload.iter().take(256).any(|&c| c == b':')),
             b'I' | b'P' => size >= 1 && payload.first().is_none_or(|&k| (k as usize) < size),
             b'M' | b'Q' => size >= 2 && payload.get(1).is_none_or(|&k| (k as usize) + 2 <= size),
             b'B' => size >= 40 && p == 16,
