@@ -307,8 +307,10 @@ impl Parser<'_> {
                         None => !complete,
                     }
             }
+            // Topic names are short; the length bound also keeps resynchronisation linear.
             b'A' => {
                 size > 3
+                    && size <= 3 + 255
                     && (!complete
                         || payload.get(3..).is_some_and(|n| {
                             self.formats.contains_key(&*String::from_utf8_lossy(n))
@@ -319,7 +321,7 @@ impl Parser<'_> {
             b'O' => size == 2,
             b'L' => size >= 9 && payload.first().is_none_or(|l| (b'0'..=b'7').contains(l)),
             b'C' => size >= 11 && payload.first().is_none_or(|l| (b'0'..=b'7').contains(l)),
-            b'F' => size >= 2 && (!complete || payload.contains(&b':')),
+            b'F' => size >= 2 && (!complete || payload.iter().take(256).any(|&c| c == b':')),
             b'I' | b'P' => size >= 1 && payload.first().is_none_or(|&k| (k as usize) < size),
             b'M' | b'Q' => size >= 2 && payload.get(1).is_none_or(|&k| (k as usize) + 2 <= size),
             b'B' => size >= 40 && p == 16,
@@ -334,15 +336,20 @@ pub fn import_ulog(bytes: &[u8]) -> Result<ImportedLog, ImportError> {
     import_ulog_with_progress(bytes, &mut |_| {})
 }
 
+/// A GPS fix and its receiver status.
+type GpsRow = (Stamped<GpsFix>, GpsInfo);
+/// vehicle_local_position: stamp, NED (m), NED velocity (m/s), reference (lat °, lon °, alt m).
+type LocalRow = (TimeNs, [f64; 3], Option<[f64; 3]>, (f64, f64, f64));
+
 /// Per-topic collected samples before selection.
 #[derive(Default)]
 struct Collected {
     imu_combined: Vec<Stamped<ImuSample>>,
     imu_vehicle: BTreeMap<u8, Vec<Stamped<ImuSample>>>,
-    gps: BTreeMap<(u8, u8), Vec<(Stamped<GpsFix>, GpsInfo)>>,
+    gps: BTreeMap<(u8, u8), Vec<GpsRow>>,
     baro: BTreeMap<u8, Vec<Stamped<BaroSample>>>,
     global: Vec<Stamped<AutopilotEstimate>>,
-    local: Vec<(TimeNs, [f64; 3], Option<[f64; 3]>, (f64, f64, f64))>,
+    local: Vec<LocalRow>,
     attitude: Vec<Stamped<AttitudeSample>>,
     mag: BTreeMap<(u8, u8), Vec<Stamped<MagSample>>>,
     dropout_ms: u64,
@@ -413,10 +420,10 @@ pub fn import_ulog_with_progress(
                 if p + 3 > n {
                     break None;
                 }
-                if let Some(t) = ps.plausible(p) {
-                    if p + t >= n || ps.plausible(p + t).is_some() {
-                        break Some(p);
-                    }
+                if let Some(t) = ps.plausible(p)
+                    && (p + t >= n || ps.plausible(p + t).is_some())
+                {
+                    break Some(p);
                 }
                 p += 1;
             };
@@ -475,15 +482,11 @@ pub fn import_ulog_with_progress(
                 }
             }
             b'I' => {
-                if let Some((key, val)) = info_key_value(payload) {
-                    if let Some((ty, name)) = key.split_once(' ') {
-                        if ty.starts_with("char") {
-                            info.insert(
-                                name.to_string(),
-                                String::from_utf8_lossy(val).into_owned(),
-                            );
-                        }
-                    }
+                if let Some((key, val)) = info_key_value(payload)
+                    && let Some((ty, name)) = key.split_once(' ')
+                    && ty.starts_with("char")
+                {
+                    info.insert(name.to_string(), String::from_utf8_lossy(val).into_owned());
                 }
             }
             b'B' => {
@@ -595,10 +598,10 @@ pub fn import_ulog_with_progress(
         k.and_then(|k| c.imu_vehicle.remove(&k)).unwrap_or_default()
     };
     for (k, s) in &report.messages {
-        if k.starts_with("sensor_combined") || k.starts_with("vehicle_imu") {
-            if !k.starts_with("vehicle_imu_status") {
-                imu_instances.insert(k.clone(), s.clone());
-            }
+        if (k.starts_with("sensor_combined") || k.starts_with("vehicle_imu"))
+            && !k.starts_with("vehicle_imu_status")
+        {
+            imu_instances.insert(k.clone(), s.clone());
         }
     }
     report.imu_instances = imu_instances;
@@ -638,16 +641,16 @@ pub fn import_ulog_with_progress(
         quat_valid(&a.q_ned_body)
     });
 
-    if c.global.is_empty() && c.local.is_empty() {
-        if let Some(n) = report
+    if c.global.is_empty()
+        && c.local.is_empty()
+        && let Some(n) = report
             .messages
             .get("vehicle_local_position")
             .map(|s| s.count)
-        {
-            report.notes.push(format!(
+    {
+        report.notes.push(format!(
                 "vehicle_local_position: {n} samples without a global reference (xy_global/z_global false) and no vehicle_global_position: no autopilot estimate imported"
             ));
-        }
     }
     let est = if !c.global.is_empty() {
         c.global
