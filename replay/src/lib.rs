@@ -2,12 +2,16 @@
 //! simulator and the autopilot-log importers.
 #![deny(missing_docs)]
 
+pub mod clock;
+pub mod info;
 pub mod mcap_io;
 pub mod messages;
 pub mod scenario;
 pub mod schema_check;
 pub mod sim;
 
+pub use clock::{ReplayClock, Tick};
+pub use info::{LogInfo, TopicInfo, log_info};
 pub use mcap_io::{LogError, LogMessage, LogReader, LogWriter, ReadStop, read_all};
 pub use messages::*;
 pub use scenario::Scenario;

@@ -1,0 +1,181 @@
+//! Simulator properties: kinematic self-consistency of its IMU with its truth, and determinism.
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use orthonav_filter::earth::{Geodetic, LocalFrame};
+use orthonav_replay::{LogMessage, Scenario, read_all, simulate};
+use std::path::{Path, PathBuf};
+
+fn data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../data")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("orthonav-sim-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// The default scenario's flight, without camera and map (centre pinned near the map's).
+fn default_flight_without_camera() -> Scenario {
+    let mut s = Scenario::from_toml_file(&data_dir().join("default.toml")).unwrap();
+    s.camera.enabled = false;
+    s.flight.center_lat_deg = Some(47.02);
+    s.flight.center_lon_deg = Some(-99.155);
+    s
+}
+
+fn exp_so3(v: &Vector3<f64>) -> Matrix3<f64> {
+    Rotation3::from_scaled_axis(*v).into_inner()
+}
+
+fn c_of(q: [f64; 4]) -> Matrix3<f64> {
+    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
+        .to_rotation_matrix()
+        .into_inner()
+}
+
+#[test]
+fn noise_free_imu_integrates_back_to_the_truth_over_the_default_flight() {
+    let s = default_flight_without_camera().noise_free();
+    assert!(s.duration_s >= 180.0);
+    let out = tmp("consistency.mcap");
+    simulate(&s, &data_dir(), &out, &mut |_| {}).unwrap();
+    let (msgs, stop) = read_all(&out).unwrap();
+    assert!(stop.is_none());
+    let origin = msgs
+        .iter()
+        .find_map(|m| match m {
+            LogMessage::Origin(o) => Some(o.msg),
+            _ => None,
+        })
+        .unwrap();
+    let frame = LocalFrame::new(Geodetic::from_degrees(
+        origin.lat_deg,
+        origin.lon_deg,
+        origin.alt_m,
+    ));
+    let omega = frame.earth_rate_ned();
+    let truth: Vec<_> = msgs
+        .iter()
+        .filter_map(|m| match m {
+            LogMessage::Truth(t) => Some(t.clone()),
+            _ => None,
+        })
+        .collect();
+    let t0 = &truth[0];
+    // Reference strapdown integrator at the IMU rate, second order: attitude by the rotation
+    // vector of each sample (Earth rate removed), velocity with the mid-interval attitude,
+    // gravity and Coriolis at the predicted midpoint, position by the trapezoid.
+    let mut c = c_of(t0.msg.q_ned_body);
+    let mut v = Vector3::from(t0.msg.vel_ned_m_s);
+    let mut r = Vector3::from(t0.msg.pos_ned_m);
+    let mut t_prev = t0.t;
+    let mut ti = 1;
+    let mut max_err: f64 = 0.0;
+    let mut final_err = (0.0, 0.0, 0.0);
+    for m in &msgs {
+        let LogMessage::Imu(imu) = m else { continue };
+        let dt = (imu.t - t_prev).as_secs_f64();
+        t_prev = imu.t;
+        let w = Vector3::from(imu.msg.gyro_rad_s);
+        let f = Vector3::from(imu.msg.accel_m_s2);
+        let c_mid = exp_so3(&(-omega * dt / 2.0)) * c * exp_so3(&(w * dt / 2.0));
+        let f_n = c_mid * f;
+        let r_mid = r + v * dt / 2.0;
+        let g = frame.gravity_ned(&r_mid);
+        let v_half = v + (f_n + g - 2.0 * omega.cross(&v)) * dt / 2.0;
+        let v_new = v + (f_n + g - 2.0 * omega.cross(&v_half)) * dt;
+        r += (v + v_new) * dt / 2.0;
+        v = v_new;
+        c = exp_so3(&(-omega * dt)) * c * exp_so3(&(w * dt));
+        while ti < truth.len() && truth[ti].t <= imu.t {
+            if truth[ti].t == imu.t {
+                let e = (r - Vector3::from(truth[ti].msg.pos_ned_m)).norm();
+                max_err = max_err.max(e);
+                let ev = (v - Vector3::from(truth[ti].msg.vel_ned_m_s)).norm();
+                let ca = c_of(truth[ti].msg.q_ned_body);
+                let d = ca.transpose() * c;
+                // Small-angle attitude error from the skew part (robust to rounding).
+                let ea = Vector3::new(
+                    d[(2, 1)] - d[(1, 2)],
+                    d[(0, 2)] - d[(2, 0)],
+                    d[(1, 0)] - d[(0, 1)],
+                )
+                .norm()
+                    / 2.0;
+                final_err = (e, ev, ea);
+            }
+            ti += 1;
+        }
+    }
+    let t_end = t_prev.as_secs_f64();
+    assert!(t_end >= 180.0, "flight only {t_end} s");
+    assert!(
+        max_err < 0.5,
+        "position error max {max_err:.4} m over {t_end:.0} s (final: {:.4} m, {:.5} m/s, {:.2e} rad)",
+        final_err.0,
+        final_err.1,
+        final_err.2
+    );
+    println!(
+        "kinematic consistency over {t_end:.0} s: max position error {max_err:.4} m; final \
+         {:.4} m, {:.5} m/s, {:.2e} rad",
+        final_err.0, final_err.1, final_err.2
+    );
+}
+
+#[test]
+fn same_scenario_and_seed_give_identical_bytes_and_another_seed_does_not() {
+    let mut s = default_flight_without_camera();
+    s.duration_s = 20.0;
+    let (a, b, c) = (tmp("det_a.mcap"), tmp("det_b.mcap"), tmp("det_c.mcap"));
+    simulate(&s, &data_dir(), &a, &mut |_| {}).unwrap();
+    simulate(&s, &data_dir(), &b, &mut |_| {}).unwrap();
+    s.seed += 1;
+    simulate(&s, &data_dir(), &c, &mut |_| {}).unwrap();
+    let (ba, bb, bc) = (
+        std::fs::read(&a).unwrap(),
+        std::fs::read(&b).unwrap(),
+        std::fs::read(&c).unwrap(),
+    );
+    assert!(
+        ba == bb,
+        "two runs differ ({} vs {} bytes)",
+        ba.len(),
+        bb.len()
+    );
+    assert!(ba != bc, "the seed changes nothing");
+}
+
+#[test]
+fn noisy_imu_has_the_configured_white_noise() {
+    // 60 s at 200 Hz; gyro white noise 0.3 °/√h → σ per 5 ms sample = 0.3·π/180/60/√0.005.
+    let mut s = default_flight_without_camera();
+    s.duration_s = 60.0;
+    s.imu.gyro_bias_rw_deg_h_sqrt_h = 0.0;
+    s.imu.accel_bias_rw_m_s2_sqrt_s = 0.0;
+    let noisy = tmp("noisy.mcap");
+    let clean = tmp("clean.mcap");
+    simulate(&s, &data_dir(), &noisy, &mut |_| {}).unwrap();
+    simulate(&s.noise_free(), &data_dir(), &clean, &mut |_| {}).unwrap();
+    let imu = |p: &Path| -> Vec<[f64; 3]> {
+        read_all(p)
+            .unwrap()
+            .0
+            .into_iter()
+            .filter_map(|m| match m {
+                LogMessage::Imu(i) => Some(i.msg.gyro_rad_s),
+                _ => None,
+            })
+            .collect()
+    };
+    let (a, b) = (imu(&noisy), imu(&clean));
+    let d: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x[0] - y[0]).collect();
+    let mean = d.iter().sum::<f64>() / d.len() as f64;
+    let sd = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt();
+    let expect = 0.3_f64.to_radians() / 60.0 / 0.005_f64.sqrt();
+    assert!(
+        (sd / expect - 1.0).abs() < 0.05,
+        "gyro noise σ {sd:.3e} rad/s, expected {expect:.3e}"
+    );
+}
