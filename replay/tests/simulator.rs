@@ -179,3 +179,60 @@ fn noisy_imu_has_the_configured_white_noise() {
         "gyro noise σ {sd:.3e} rad/s, expected {expect:.3e}"
     );
 }
+
+#[test]
+fn a_short_default_flight_with_camera_is_deterministic_and_foxglove_valid() {
+    use orthonav_replay::mcap_io::schema_text;
+    use orthonav_replay::schema_check::check_json;
+    let mut s = Scenario::from_toml_file(&data_dir().join("default.toml")).unwrap();
+    s.duration_s = 3.0;
+    let (a, b) = (tmp("cam_a.mcap"), tmp("cam_b.mcap"));
+    simulate(&s, &data_dir(), &a, &mut |_| {}).unwrap();
+    simulate(&s, &data_dir(), &b, &mut |_| {}).unwrap();
+    let (ba, bb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert!(ba == bb, "two runs with camera differ");
+
+    let reader = orthonav_replay::LogReader::open(&a).unwrap();
+    let mut frames = 0;
+    for raw in reader.raw_messages() {
+        let schema = schema_text(&raw.schema_name).unwrap();
+        let errors = check_json(schema, &raw.data);
+        assert!(
+            errors.is_empty(),
+            "{} ({}): {errors:?}",
+            raw.topic,
+            raw.schema_name
+        );
+        if let LogMessage::CameraImage(f) = LogMessage::decode(&raw).unwrap() {
+            assert_eq!(&*raw.schema_name, "foxglove.CompressedImage");
+            let img = image::load_from_memory(&f.msg.data).unwrap().to_luma8();
+            assert_eq!(img.dimensions(), (360, 288));
+            // Real texture, not a blank frame.
+            let px: Vec<f64> = img.pixels().map(|p| f64::from(p.0[0])).collect();
+            let m = px.iter().sum::<f64>() / px.len() as f64;
+            let sd = (px.iter().map(|x| (x - m).powi(2)).sum::<f64>() / px.len() as f64).sqrt();
+            assert!(sd > 5.0, "frame contrast σ {sd:.1}");
+            frames += 1;
+        }
+        if raw.topic.as_ref() == "/gps" {
+            assert_eq!(&*raw.schema_name, "foxglove.LocationFix");
+        }
+    }
+    assert_eq!(frames, 15, "5 fps × 3 s");
+    let info = orthonav_replay::log_info(&a).unwrap();
+    let rate = |t: &str| info.topics.iter().find(|x| x.topic == t).map(|x| x.rate_hz);
+    for (topic, hz) in [
+        ("/imu", 200.0),
+        ("/camera/image", 5.0),
+        ("/baro", 25.0),
+        ("/gps", 5.0),
+        ("/truth/pose", 50.0),
+    ] {
+        let r = rate(topic).unwrap_or(0.0);
+        assert!(
+            (r - hz).abs() < 1e-6 * hz,
+            "{topic}: {r} Hz, configured {hz}"
+        );
+    }
+    assert!(rate("/camera/calibration").is_some() && rate("/origin").is_some());
+}

@@ -94,7 +94,7 @@ fn rng(seed: u64, stream: u64) -> ChaCha20Rng {
     r
 }
 
-fn gauss(r: &mut ChaCha20Rng) -> f64 {
+pub(crate) fn gauss(r: &mut ChaCha20Rng) -> f64 {
     StandardNormal.sample(r)
 }
 
