@@ -4,12 +4,16 @@
 
 pub mod allan;
 pub mod import;
+pub mod clock;
+pub mod info;
 pub mod mcap_io;
 pub mod messages;
 pub mod scenario;
 pub mod schema_check;
 pub mod sim;
 
+pub use clock::{ReplayClock, Tick};
+pub use info::{LogInfo, TopicInfo, log_info};
 pub use mcap_io::{LogError, LogMessage, LogReader, LogWriter, ReadStop, read_all};
 pub use messages::*;
 pub use scenario::Scenario;
