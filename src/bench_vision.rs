@@ -3,7 +3,8 @@
 
 use std::time::Instant;
 
-use orthonav_vision::locate::{Locator, Pinhole, SearchWindow, ViewPose};
+use orthonav_vision::camera::{CameraPose, Intrinsics};
+use orthonav_vision::locate::{Locator, SearchWindow};
 use orthonav_vision::matcher::trust;
 
 /// One benchmark frame: the image, its camera, the told prior and the search window.
@@ -12,9 +13,9 @@ pub struct VisionCase {
     /// Camera frame, u8 gray.
     pub frame: image::GrayImage,
     /// Intrinsics.
-    pub cam: Pinhole,
+    pub cam: Intrinsics,
     /// Prior pose told to the locator.
-    pub prior: ViewPose,
+    pub prior: CameraPose,
     /// Search window.
     pub window: SearchWindow,
 }
@@ -46,7 +47,7 @@ pub fn run(locator: &Locator, cases: &[VisionCase], repeats: usize) -> VisionBen
     for _ in 0..repeats.max(1) {
         for c in cases {
             let t0 = Instant::now();
-            let r = locator.locate_view(&c.frame, &c.cam, &c.prior, c.window);
+            let r = locator.locate(&c.frame, &c.cam, &c.prior, c.window);
             pipe.push(t0.elapsed().as_secs_f64() * 1e3);
             std::hint::black_box(&r);
             if let Ok(p) = locator.prepare(&c.frame, &c.cam, &c.prior, c.window, 1.0) {

@@ -11,99 +11,16 @@
 //! ```
 
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
-use orthonav_vision::locate::{
-    LocateConfig, Locator, MapGrid, Pinhole, Refusal, SearchWindow, ViewPose,
-};
+use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
+use orthonav_vision::locate::{Fix, LocateConfig, Locator, Refusal, SearchWindow};
+use orthonav_vision::map::GeoMap;
 use orthonav_vision::matcher::{MATCHER_NAMES, trust};
+use orthonav_vision::render::render_view;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-/// Reads a NAIP GeoTIFF: gray (ITU-R 601 luma of R, G, B), upper-left corner and pixel size.
-fn load_geotiff(path: &Path) -> Result<MapGrid, String> {
-    let f = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut d = tiff::decoder::Decoder::new(std::io::BufReader::new(f)).map_err(|e| e.to_string())?;
-    let (w, h) = d.dimensions().map_err(|e| e.to_string())?;
-    let scale = d
-        .get_tag_f64_vec(tiff::tags::Tag::ModelPixelScaleTag)
-        .map_err(|e| e.to_string())?;
-    let tie = d.get_tag_f64_vec(tiff::tags::Tag::ModelTiepointTag).map_err(|e| e.to_string())?;
-    let ct = d.colortype().map_err(|e| e.to_string())?;
-    let img = d.read_image().map_err(|e| e.to_string())?;
-    let tiff::decoder::DecodingResult::U8(px) = img else {
-        return Err("expected 8-bit samples".into());
-    };
-    let ch = match ct {
-        tiff::ColorType::RGBA(8) => 4,
-        tiff::ColorType::RGB(8) => 3,
-        tiff::ColorType::Gray(8) => 1,
-        tiff::ColorType::Multiband { num_samples, .. } => num_samples as usize,
-        other => return Err(format!("unsupported colour type {other:?}")),
-    };
-    let n = (w * h) as usize;
-    if px.len() < n * ch || scale.len() < 2 || tie.len() < 6 {
-        return Err("short raster or tags".into());
-    }
-    let gray = (0..n)
-        .map(|i| {
-            let p = &px[i * ch..i * ch + ch];
-            if ch >= 3 {
-                0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32
-            } else {
-                p[0] as f32
-            }
-        })
-        .collect();
-    Ok(MapGrid {
-        origin_east_m: tie[3] - tie[0] * scale[0],
-        origin_north_m: tie[4] + tie[1] * scale[1],
-        pixel_m: scale[0],
-        width: w as usize,
-        height: h as usize,
-        gray,
-    })
-}
-
-/// Renders the camera view of `pose` over flat ground from `map` (bilinear), u8 gray.
-fn render(map: &MapGrid, cam: &Pinhole, pose: &ViewPose) -> image::GrayImage {
-    let mut img = image::GrayImage::new(cam.width, cam.height);
-    let res = map.pixel_m;
-    for (i, j, p) in img.enumerate_pixels_mut() {
-        let ray = pose.r_grid_cam
-            * Vector3::new(
-                (i as f64 + 0.5 - cam.cx) / cam.fx,
-                (j as f64 + 0.5 - cam.cy) / cam.fy,
-                1.0,
-            );
-        if ray.z <= 1e-6 {
-            continue;
-        }
-        let t = pose.height_agl_m / ray.z;
-        let (n, e) = (pose.north_m + t * ray.x, pose.east_m + t * ray.y);
-        let x = (e - map.origin_east_m) / res - 0.5;
-        let y = (map.origin_north_m - n) / res - 0.5;
-        if x < 0.0 || y < 0.0 || x >= (map.width - 1) as f64 || y >= (map.height - 1) as f64 {
-            continue;
-        }
-        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-        let (ax, ay) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
-        let g = |xx: usize, yy: usize| map.gray[yy * map.width + xx];
-        let v = (g(x0, y0) * (1.0 - ax) + g(x0 + 1, y0) * ax) * (1.0 - ay)
-            + (g(x0, y0 + 1) * (1.0 - ax) + g(x0 + 1, y0 + 1) * ax) * ay;
-        p.0[0] = v.round().clamp(0.0, 255.0) as u8;
-    }
-    img
-}
-
-/// Camera→grid rotation for yaw/pitch/roll (ZYX, radians) of the body and the nadir mount
-/// (camera x = body right, camera y = body backward, camera z = body down).
-fn r_grid_cam(yaw: f64, pitch: f64, roll: f64) -> Matrix3<f64> {
-    let r_nb = Rotation3::from_euler_angles(roll, pitch, yaw).into_inner();
-    let r_bc = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
-    r_nb * r_bc
-}
 
 fn gauss(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random::<f64>().max(1e-300);
@@ -113,8 +30,8 @@ fn gauss(rng: &mut ChaCha8Rng) -> f64 {
 
 struct Frame {
     img: image::GrayImage,
-    truth: ViewPose,
-    told: ViewPose,
+    truth: CameraPose,
+    told: CameraPose,
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -163,41 +80,40 @@ fn main() -> Result<(), String> {
         None => MATCHER_NAMES.iter().map(|s| s.to_string()).collect(),
     };
     let max_ratio: Option<f64> = arg(&args, "--max-peak-ratio").map(|s| s.parse().unwrap_or(1.0));
-    let map = load_geotiff(Path::new(&map_path))?;
-    let other = load_geotiff(Path::new(&frames_path))?;
-    let cam = Pinhole { width: 360, height: 288, fx: 472.8, fy: 518.1, cx: 180.0, cy: 144.0 };
+    let map = Arc::new(GeoMap::open(Path::new(&map_path), None).map_err(|e| e.to_string())?);
+    let other = GeoMap::open(Path::new(&frames_path), None).map_err(|e| e.to_string())?;
+    let cam = Intrinsics::thesis_360x288();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // Frames whose footprint plus search radius stays on both maps.
     let margin = 0.6 * agl * (cam.width as f64 / cam.fx).hypot(cam.height as f64 / cam.fy) + 130.0;
     let mut frames = Vec::with_capacity(n);
+    let (a, b) = (map.extent(), other.extent());
     for _ in 0..n {
-        let e0 = map.origin_east_m.max(other.origin_east_m) + margin;
-        let e1 = (map.origin_east_m + map.width as f64 * map.pixel_m)
-            .min(other.origin_east_m + other.width as f64 * other.pixel_m)
-            - margin;
-        let n0 = (map.origin_north_m - map.height as f64 * map.pixel_m)
-            .max(other.origin_north_m - other.height as f64 * other.pixel_m)
-            + margin;
-        let n1 = map.origin_north_m.min(other.origin_north_m) - margin;
+        let e0 = a.0.max(b.0) + margin;
+        let n0 = a.1.max(b.1) + margin;
+        let e1 = a.2.min(b.2) - margin;
+        let n1 = a.3.min(b.3) - margin;
         let east = e0 + rng.random::<f64>() * (e1 - e0).max(0.0);
         let north = n0 + rng.random::<f64>() * (n1 - n0).max(0.0);
         let yaw = rng.random::<f64>() * std::f64::consts::TAU;
         let roll = gauss(&mut rng) * 2f64.to_radians();
         let pitch = gauss(&mut rng) * 2f64.to_radians();
-        let truth = ViewPose { east_m: east, north_m: north, height_agl_m: agl, r_grid_cam: r_grid_cam(yaw, pitch, roll) };
+        let truth = CameraPose::from_body(east, north, agl, roll, pitch, yaw, nadir_mount());
         let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
         let h_err = if h_off > 0.0 { sign * h_off } else { (rng.random::<f64>() * 2.0 - 1.0) * 0.02 };
-        let told = ViewPose {
-            east_m: east + 20.0 * gauss(&mut rng),
-            north_m: north + 20.0 * gauss(&mut rng),
-            height_agl_m: agl * (1.0 + h_err),
-            r_grid_cam: r_grid_cam(
-                yaw + gauss(&mut rng) * 1f64.to_radians(),
-                pitch + gauss(&mut rng) * 0.3f64.to_radians(),
-                roll + gauss(&mut rng) * 0.3f64.to_radians(),
-            ),
-        };
-        frames.push(Frame { img: render(&other, &cam, &truth), truth, told });
+        let (de, dn) = (20.0 * gauss(&mut rng), 20.0 * gauss(&mut rng));
+        let (dy, dp, dr) = (gauss(&mut rng), gauss(&mut rng), gauss(&mut rng));
+        let told = CameraPose::from_body(
+            east + de,
+            north + dn,
+            agl * (1.0 + h_err),
+            roll + dr * 0.3f64.to_radians(),
+            pitch + dp * 0.3f64.to_radians(),
+            yaw + dy * 1f64.to_radians(),
+            nadir_mount(),
+        );
+        let img = render_view(&other, &cam, &truth).map_err(|e| e.to_string())?;
+        frames.push(Frame { img, truth, told });
     }
     let window = SearchWindow { sigma_east_m: 20.0, sigma_north_m: 20.0, radius_m: 100.0 };
     let mut rows = Vec::new();
@@ -208,7 +124,7 @@ fn main() -> Result<(), String> {
             cfg.max_peak_ratio = r;
         }
         let stepped = step > 1;
-        let loc = Locator::from_grid(map.clone(), cfg.clone()).map_err(|e| e.to_string())?;
+        let loc = Locator::new(map.clone(), cfg.clone()).map_err(|e| e.to_string())?;
         let (mut ok, mut acc, mut acc_ok, mut before, mut in3) = (0usize, 0usize, 0usize, 0usize, 0usize);
         let (mut errs_ok, mut t_pipe, mut t_match) = (Vec::new(), Vec::new(), Vec::new());
         for (k, f) in frames.iter().enumerate() {
@@ -216,7 +132,7 @@ fn main() -> Result<(), String> {
             let res = if stepped {
                 strided_locate(&loc, &f.img, &cam, &f.told, window, step)
             } else {
-                loc.locate_view(&f.img, &cam, &f.told, window)
+                loc.locate(&f.img, &cam, &f.told, window)
             };
             t_pipe.push(t0.elapsed().as_secs_f64() * 1e3);
             if let Ok(p) = loc.prepare(&f.img, &cam, &f.told, window, 1.0) {
@@ -302,12 +218,12 @@ fn main() -> Result<(), String> {
 fn strided_locate(
     loc: &Locator,
     img: &image::GrayImage,
-    cam: &Pinhole,
-    told: &ViewPose,
+    cam: &Intrinsics,
+    told: &CameraPose,
     window: SearchWindow,
     step: usize,
-) -> Result<orthonav_vision::locate::Fix, Refusal> {
-    let mut best: Option<orthonav_vision::locate::Fix> = None;
+) -> Result<Fix, Refusal> {
+    let mut best: Option<Fix> = None;
     for &scale in &loc.config().scales {
         let p = loc.prepare(img, cam, told, window, scale)?;
         let s = loc.score(&p)?;
@@ -329,7 +245,7 @@ fn strided_locate(
             let dx = p.window.x0 as f64 + x as f64 - p.tx0 as f64;
             let dy = p.window.y0 as f64 + y as f64 - p.ty0 as f64;
             let pm = loc.pixel_m();
-            let fix = orthonav_vision::locate::Fix {
+            let fix = Fix {
                 east_m: told.east_m + dx * pm,
                 north_m: told.north_m - dy * pm,
                 cov_en_m2: [[0.0; 2]; 2],

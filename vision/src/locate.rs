@@ -11,58 +11,15 @@
 //! uncertain (a baro offset is a scale error): the pipeline tries every height multiplier of
 //! [`LocateConfig::scales`] and keeps the best.
 
-use nalgebra::{Matrix3, Vector3};
+use std::sync::Arc;
 
+use nalgebra::Vector3;
+
+use crate::camera::{CameraPose, Intrinsics};
+use crate::map::GeoMap;
 use crate::matcher::{
     FeatureConfig, MapIndex, MatchError, Matcher, Template, WindowRect, matcher_by_name, trust,
 };
-
-/// A north-up raster map on a projected grid (east/north metres), row 0 at the top.
-#[derive(Debug, Clone)]
-pub struct MapGrid {
-    /// Easting of the upper-left corner of pixel (0, 0), metres.
-    pub origin_east_m: f64,
-    /// Northing of the upper-left corner of pixel (0, 0), metres.
-    pub origin_north_m: f64,
-    /// Pixel size, metres (square pixels).
-    pub pixel_m: f64,
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// Row-major gray values (any affine scale).
-    pub gray: Vec<f32>,
-}
-
-/// Pinhole intrinsics of the camera, pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pinhole {
-    /// Image width.
-    pub width: u32,
-    /// Image height.
-    pub height: u32,
-    /// Focal length along x.
-    pub fx: f64,
-    /// Focal length along y.
-    pub fy: f64,
-    /// Principal point x.
-    pub cx: f64,
-    /// Principal point y.
-    pub cy: f64,
-}
-
-/// Camera pose on the map grid: horizontal position, height above ground, orientation.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ViewPose {
-    /// Easting of the camera, map metres.
-    pub east_m: f64,
-    /// Northing of the camera, map metres.
-    pub north_m: f64,
-    /// Height above the (flat) ground, metres.
-    pub height_agl_m: f64,
-    /// Rotation of camera vectors (x right, y down, z optical axis) into grid north-east-down.
-    pub r_grid_cam: Matrix3<f64>,
-}
 
 /// Where to search: the prior's standard deviations and a hard radius.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -211,6 +168,7 @@ pub enum LocatorError {
 
 /// Finds camera frames on one map. Holds the map's derived rasters (computed once).
 pub struct Locator {
+    map: Arc<GeoMap>,
     grid: MapGridInfo,
     index: MapIndex,
     matcher: Box<dyn Matcher>,
@@ -257,26 +215,37 @@ pub struct Prepared {
 
 impl Locator {
     /// Builds a locator: indexes the map (gradients, edges, distance transform, orientation).
-    pub fn from_grid(grid: MapGrid, cfg: LocateConfig) -> Result<Self, LocatorError> {
+    /// The map must have square pixels.
+    pub fn new(map: Arc<GeoMap>, cfg: LocateConfig) -> Result<Self, LocatorError> {
         let matcher = matcher_by_name(&cfg.matcher)
             .ok_or_else(|| LocatorError::UnknownMatcher(cfg.matcher.clone()))?;
-        if !(grid.pixel_m.is_finite() && grid.pixel_m > 0.0) {
-            return Err(LocatorError::Config("map pixel size must be positive"));
+        let t = map.transform;
+        let pixel_m = t.pixel_size_east;
+        if !(pixel_m.is_finite() && pixel_m > 0.0)
+            || (t.pixel_size_north - pixel_m).abs() > 1e-9 * pixel_m
+        {
+            return Err(LocatorError::Config("map pixels must be square and positive"));
         }
         if cfg.scales.is_empty() || cfg.scales.iter().any(|s| !(s.is_finite() && *s > 0.1 && *s < 10.0)) {
             return Err(LocatorError::Config("scales must be non-empty, finite, in (0.1, 10)"));
         }
-        let index = MapIndex::new(grid.gray, grid.width, grid.height, &cfg.features)?;
+        if !(cfg.k_sigma.is_finite() && cfg.k_sigma > 0.0 && cfg.exclusion_m.is_finite() && cfg.exclusion_m > 0.0) {
+            return Err(LocatorError::Config("k_sigma and exclusion_m must be positive"));
+        }
+        let (w, h) = map.gray.dimensions();
+        let index = MapIndex::new(map.gray.as_raw().clone(), w as usize, h as usize, &cfg.features)?;
         Ok(Self {
-            grid: MapGridInfo {
-                origin_east_m: grid.origin_east_m,
-                origin_north_m: grid.origin_north_m,
-                pixel_m: grid.pixel_m,
-            },
+            grid: MapGridInfo { origin_east_m: t.origin_east, origin_north_m: t.origin_north, pixel_m },
+            map,
             index,
             matcher,
             cfg,
         })
+    }
+
+    /// The map located on.
+    pub fn map(&self) -> &Arc<GeoMap> {
+        &self.map
     }
 
     /// The configuration in use.
@@ -299,14 +268,21 @@ impl Locator {
         self.matcher.name()
     }
 
-    /// Locates one frame (u8 gray, `cam.width × cam.height`) around the prior pose.
-    pub fn locate_view(
+    /// Locates one frame (u8 gray, `intr.width × intr.height`) around the prior pose.
+    /// Deterministic: the same inputs give the same result, bit for bit.
+    pub fn locate(
         &self,
         frame: &image::GrayImage,
-        cam: &Pinhole,
-        prior: &ViewPose,
+        cam: &Intrinsics,
+        prior: &CameraPose,
         window: SearchWindow,
     ) -> Result<Fix, Refusal> {
+        if cam.validate().is_err() {
+            return Err(Refusal::BadFrame { width: frame.width(), height: frame.height() });
+        }
+        if prior.validate().is_err() {
+            return Err(Refusal::BadGeometry);
+        }
         let down = Downsampled::new(frame, cam, prior.height_agl_m, self.grid.pixel_m)?;
         let mut best: Option<(Fix, Option<RejectReason>)> = None;
         let mut last_err = None;
@@ -331,11 +307,17 @@ impl Locator {
     pub fn prepare(
         &self,
         frame: &image::GrayImage,
-        cam: &Pinhole,
-        prior: &ViewPose,
+        cam: &Intrinsics,
+        prior: &CameraPose,
         window: SearchWindow,
         scale: f64,
     ) -> Result<Prepared, Refusal> {
+        if cam.validate().is_err() {
+            return Err(Refusal::BadFrame { width: frame.width(), height: frame.height() });
+        }
+        if prior.validate().is_err() {
+            return Err(Refusal::BadGeometry);
+        }
         let down = Downsampled::new(frame, cam, prior.height_agl_m, self.grid.pixel_m)?;
         self.prepare_down(&down, cam, prior, window, scale)
     }
@@ -348,8 +330,8 @@ impl Locator {
     fn prepare_down(
         &self,
         down: &Downsampled,
-        cam: &Pinhole,
-        prior: &ViewPose,
+        cam: &Intrinsics,
+        prior: &CameraPose,
         window: SearchWindow,
         scale: f64,
     ) -> Result<Prepared, Refusal> {
@@ -358,7 +340,7 @@ impl Locator {
         if !(h.is_finite() && h > 0.0) {
             return Err(Refusal::BadGeometry);
         }
-        let r = prior.r_grid_cam;
+        let r = *prior.r_grid_cam.matrix();
         // Footprint corners relative to the camera (north, east), metres.
         let mut min_x = f64::INFINITY;
         let mut max_x = f64::NEG_INFINITY;
@@ -366,8 +348,12 @@ impl Locator {
         let mut max_y = f64::NEG_INFINITY;
         let cxm = (prior.east_m - self.grid.origin_east_m) / res;
         let cym = (self.grid.origin_north_m - prior.north_m) / res;
-        for (u, v) in [(0.0, 0.0), (cam.width as f64, 0.0), (0.0, cam.height as f64), (cam.width as f64, cam.height as f64)] {
-            let ray = r * Vector3::new((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0);
+        let (wf, hf) = (cam.width as f64 - 0.5, cam.height as f64 - 0.5);
+        for (u, v) in [(-0.5, -0.5), (wf, -0.5), (-0.5, hf), (wf, hf)] {
+            let Some(ray_cam) = cam.pixel_to_ray(u, v) else {
+                return Err(Refusal::BadGeometry);
+            };
+            let ray = r * ray_cam;
             if ray.z < 0.05 * ray.norm() {
                 return Err(Refusal::BadGeometry);
             }
@@ -430,12 +416,11 @@ impl Locator {
             for i in 0..tw {
                 let e = ((tx0 + i as isize) as f64 + 0.5 - cxm) * res;
                 let c = rt * Vector3::new(n, e, h);
-                if c.z <= 1e-9 {
+                let Some((u, v)) = cam.ray_to_pixel(&c) else {
                     continue;
-                }
-                let u = cam.fx * c.x / c.z + cam.cx;
-                let v = cam.fy * c.y / c.z + cam.cy;
-                if let Some(g) = down.sample(u, v) {
+                };
+                // Pixel-centre convention: pixel i spans [i − 0.5, i + 0.5].
+                if let Some(g) = down.sample(u + 0.5, v + 0.5) {
                     gray[j * tw + i] = g;
                     mask[j * tw + i] = true;
                 }
@@ -457,8 +442,8 @@ impl Locator {
     fn try_scale(
         &self,
         down: &Downsampled,
-        cam: &Pinhole,
-        prior: &ViewPose,
+        cam: &Intrinsics,
+        prior: &CameraPose,
         window: SearchWindow,
         scale: f64,
     ) -> Result<(Fix, Option<RejectReason>), Refusal> {
@@ -508,7 +493,7 @@ struct Downsampled {
 }
 
 impl Downsampled {
-    fn new(frame: &image::GrayImage, cam: &Pinhole, h: f64, res: f64) -> Result<Self, Refusal> {
+    fn new(frame: &image::GrayImage, cam: &Intrinsics, h: f64, res: f64) -> Result<Self, Refusal> {
         let (w, hgt) = frame.dimensions();
         if w == 0 || hgt == 0 || w != cam.width || hgt != cam.height {
             return Err(Refusal::BadFrame { width: w, height: hgt });
