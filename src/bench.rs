@@ -5,14 +5,14 @@
 
 use crate::bench_vision::{self, VisionBench, VisionCase};
 use crate::error::{Result, ServiceError};
-use crate::map_locator::MapLocator;
 use crate::replay_cmd::DEFAULT_MAP;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use orthonav_vision::locate::{LocateConfig, Pinhole, SearchWindow, ViewPose};
+use orthonav_vision::locate::{LocateConfig, Locator, SearchWindow};
 use orthonav_vision::map::GeoMap;
 use orthonav_vision::render::render_view;
 use serde::Serialize;
 use std::path::Path;
+use std::sync::Arc;
 
 /// The camera-source map of the benchmark frames.
 pub const CAMERA_MAP: &str = "data/naip_2020.tif";
@@ -47,8 +47,8 @@ pub fn vision_cases(nav_map: &GeoMap, camera_map: &GeoMap, n: usize, agl_m: f64)
         let (de, dn) = (20.0 * (2.0 * next() - 1.0), 20.0 * (2.0 * next() - 1.0));
         cases.push(VisionCase {
             frame,
-            cam: Pinhole { width: intr.width, height: intr.height, fx: intr.fx, fy: intr.fy, cx: intr.cx, cy: intr.cy },
-            prior: ViewPose { east_m: e + de, north_m: nn + dn, height_agl_m: agl_m, r_grid_cam: *truth.r_grid_cam.matrix() },
+            cam: intr,
+            prior: CameraPose { east_m: e + de, north_m: nn + dn, ..truth },
             window: SearchWindow { sigma_east_m: 20.0, sigma_north_m: 20.0, radius_m: 100.0 },
         });
     }
@@ -59,9 +59,9 @@ pub fn vision_cases(nav_map: &GeoMap, camera_map: &GeoMap, n: usize, agl_m: f64)
 pub fn run() -> Result<BenchReport> {
     let nav = GeoMap::open(Path::new(DEFAULT_MAP), None).map_err(|e| ServiceError::input(DEFAULT_MAP, e))?;
     let cam = GeoMap::open(Path::new(CAMERA_MAP), None).map_err(|e| ServiceError::input(CAMERA_MAP, e))?;
-    let locator = MapLocator::new(&nav, LocateConfig::default()).map_err(|e| ServiceError::input(DEFAULT_MAP, e))?;
     let cases = vision_cases(&nav, &cam, 40, 600.0);
-    let vision = bench_vision::run(locator.locator(), &cases, 5);
+    let locator = Locator::new(Arc::new(nav), LocateConfig::default()).map_err(|e| ServiceError::input(DEFAULT_MAP, e))?;
+    let vision = bench_vision::run(&locator, &cases, 5);
     let filter = crate::bench_filter::run(20_000);
     Ok(BenchReport { filter, vision })
 }

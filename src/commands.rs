@@ -121,101 +121,15 @@ pub fn simulate(a: &SimulateArgs) -> Result<()> {
     Ok(())
 }
 
-/// One topic of a log, for `orthonav info`.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct TopicInfo {
-    /// Topic.
-    pub topic: String,
-    /// Schema name.
-    pub schema: String,
-    /// Messages.
-    pub count: u64,
-    /// First stamp (s).
-    pub first_s: f64,
-    /// Last stamp (s).
-    pub last_s: f64,
-    /// Mean rate over the topic's span (Hz); `null` for a single message.
-    pub rate_hz: Option<f64>,
-}
-
-/// `orthonav info --json`.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct LogInfo {
-    /// The log.
-    pub log: String,
-    /// Bytes.
-    pub bytes: u64,
-    /// Whether the file has an MCAP summary section.
-    pub has_summary: bool,
-    /// First stamp (s).
-    pub start_s: f64,
-    /// Last stamp (s).
-    pub end_s: f64,
-    /// Span (s).
-    pub duration_s: f64,
-    /// Per topic.
-    pub topics: Vec<TopicInfo>,
-    /// Where reading stopped early, if the file is damaged.
-    pub damage: Option<String>,
-}
-
-/// Reads a log's topics, counts and rates.
-pub fn log_info(path: &Path) -> Result<LogInfo> {
-    let reader = orthonav_replay::LogReader::open(path).map_err(|e| ServiceError::input(path, e))?;
-    let mut it = reader.raw_messages();
-    let mut topics: std::collections::BTreeMap<String, TopicInfo> = Default::default();
-    for m in it.by_ref() {
-        let t = m.log_time.as_secs_f64();
-        let e = topics.entry(m.topic.to_string()).or_insert_with(|| TopicInfo {
-            topic: m.topic.to_string(),
-            schema: m.schema_name.to_string(),
-            count: 0,
-            first_s: t,
-            last_s: t,
-            rate_hz: None,
-        });
-        e.count += 1;
-        e.first_s = e.first_s.min(t);
-        e.last_s = e.last_s.max(t);
-    }
-    let damage = it.stop().map(|s| s.to_string());
-    let mut list: Vec<TopicInfo> = topics.into_values().collect();
-    for t in &mut list {
-        let span = t.last_s - t.first_s;
-        t.rate_hz = (t.count > 1 && span > 0.0).then(|| (t.count - 1) as f64 / span);
-    }
-    let start_s = list.iter().map(|t| t.first_s).fold(f64::INFINITY, f64::min);
-    let end_s = list.iter().map(|t| t.last_s).fold(f64::NEG_INFINITY, f64::max);
-    let (start_s, end_s) = if list.is_empty() { (0.0, 0.0) } else { (start_s, end_s) };
-    Ok(LogInfo {
-        log: path.display().to_string(),
-        bytes: reader.file_size(),
-        has_summary: reader.has_summary(),
-        start_s,
-        end_s,
-        duration_s: end_s - start_s,
-        topics: list,
-        damage,
-    })
-}
-
 /// `orthonav info`.
 pub fn info(a: &InfoArgs) -> Result<()> {
-    let info = log_info(&a.log)?;
+    let info = orthonav_replay::log_info(&a.log).map_err(|e| ServiceError::input(&a.log, e))?;
     if a.json {
         println!("{}", serde_json::to_string(&info).unwrap_or_default());
     } else {
-        println!("{}: {} bytes, {:.3} s … {:.3} s ({:.1} s){}", info.log, info.bytes, info.start_s, info.end_s, info.duration_s, if info.has_summary { "" } else { ", no summary" });
-        println!("{:<22} {:<30} {:>9} {:>10}", "topic", "schema", "messages", "rate (Hz)");
-        for t in &info.topics {
-            let rate = t.rate_hz.map_or("-".to_string(), |r| format!("{r:.2}"));
-            println!("{:<22} {:<30} {:>9} {:>10}", t.topic, t.schema, t.count, rate);
-        }
-        if let Some(d) = &info.damage {
-            println!("DAMAGED: {d}");
-        }
+        print!("{info}");
     }
-    if let Some(d) = info.damage {
+    if let Some(d) = info.damaged {
         return Err(ServiceError::input(&a.log, d));
     }
     Ok(())

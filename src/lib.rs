@@ -8,7 +8,6 @@ pub mod commands;
 pub mod config;
 pub mod drift;
 pub mod error;
-pub mod map_locator;
 pub mod match_cmd;
 pub mod metrics;
 pub mod plot;

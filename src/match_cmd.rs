@@ -3,8 +3,7 @@
 use crate::cli::MatchArgs;
 use crate::error::{Result, ServiceError};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use crate::map_locator::MapLocator;
-use orthonav_vision::locate::{LocateConfig, SearchWindow};
+use orthonav_vision::locate::{LocateConfig, Locator, SearchWindow};
 use orthonav_vision::map::GeoMap;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -117,7 +116,7 @@ pub fn read_camera(path: &Path) -> Result<Intrinsics> {
 }
 
 /// Runs one query.
-pub fn run_query(locator: &MapLocator, intr: &Intrinsics, q: &Query) -> Result<MatchLine> {
+pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<MatchLine> {
     let t0 = Instant::now();
     let img = image::open(&q.file).map_err(|e| ServiceError::input(&q.file, format!("cannot read image: {e}")))?.to_luma8();
     if img.width() != intr.width || img.height() != intr.height {
@@ -165,7 +164,7 @@ pub fn run_query(locator: &MapLocator, intr: &Intrinsics, q: &Query) -> Result<M
 pub fn run(a: &MatchArgs) -> Result<()> {
     let intr = read_camera(&a.camera)?;
     let map = Arc::new(GeoMap::open(&a.map, None).map_err(|e| ServiceError::input(&a.map, e))?);
-    let locator = MapLocator::new(&map, LocateConfig::default()).map_err(|e| ServiceError::input(&a.map, e))?;
+    let locator = Locator::new(map, LocateConfig::default()).map_err(|e| ServiceError::input(&a.map, e))?;
     let queries = match (&a.queries, &a.frame) {
         (Some(q), _) => {
             let text = std::fs::read_to_string(q).map_err(|e| ServiceError::input(q, format!("cannot read: {e}")))?;

@@ -11,10 +11,10 @@ use crate::service::{Input, Output, Pacing};
 use crossbeam_channel::bounded;
 use orthonav_filter::TimeNs;
 use orthonav_filter::earth::Geodetic;
+use orthonav_replay::ReplayClock;
 use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter};
 use orthonav_replay::{FixEvent, GpsFix, NavState, Stamped};
-use crate::map_locator::MapLocator;
-use orthonav_vision::locate::LocateConfig;
+use orthonav_vision::locate::{LocateConfig, Locator};
 use orthonav_vision::map::GeoMap;
 use plotters::style::RGBColor;
 use serde::Serialize;
@@ -169,7 +169,9 @@ pub fn to_input(m: LogMessage) -> Option<Input> {
         LogMessage::Gps(s) => Input::Gps(s),
         LogMessage::Truth(s) => Input::Truth(s),
         LogMessage::Origin(s) => Input::Origin(s.msg),
-        LogMessage::NavState(_) | LogMessage::NavLocation(_) | LogMessage::NavFix(_) => return None,
+        LogMessage::NavState(_) | LogMessage::NavLocation(_) | LogMessage::NavFix(_) | LogMessage::Other { .. } => {
+            return None;
+        }
     })
 }
 
@@ -184,19 +186,20 @@ pub struct LoadedLog {
     pub decode_errors: u64,
 }
 
-/// Reads a whole log into memory (logs are tens of MB).
+/// Reads a whole log into memory (logs are tens of MB) and replays it through the replay clock
+/// (log-time order, ties in file order).
 pub fn load_log(path: &Path) -> Result<LoadedLog> {
     let reader = LogReader::open(path).map_err(|e| ServiceError::input(path, e))?;
     let mut it = reader.messages();
-    let mut inputs = Vec::new();
+    let mut messages = Vec::new();
     let mut decode_errors = 0u64;
     for m in it.by_ref() {
         match m {
-            Ok(m) => inputs.extend(to_input(m)),
+            Ok(m) => messages.push(m),
             Err(e) => {
                 decode_errors += 1;
                 if decode_errors <= 5 {
-                    tracing::warn!("{e}");
+                    tracing::warn!("{e}: message skipped");
                 }
             }
         }
@@ -205,6 +208,7 @@ pub fn load_log(path: &Path) -> Result<LoadedLog> {
     if let Some(s) = &stopped {
         tracing::warn!("{s}; replaying every complete message before it");
     }
+    let inputs = ReplayClock::new(messages).filter_map(|tick| to_input(tick.msg)).collect();
     Ok(LoadedLog { inputs, stopped, decode_errors })
 }
 
@@ -214,7 +218,7 @@ fn has_frames(inputs: &[Input]) -> bool {
 }
 
 /// Opens the navigation map and builds the matcher, or says why vision is off.
-fn open_vision(cfg: &ServiceConfig, inputs: &[Input]) -> Result<Option<(Arc<GeoMap>, MapLocator)>> {
+fn open_vision(cfg: &ServiceConfig, inputs: &[Input]) -> Result<Option<(Arc<GeoMap>, Locator)>> {
     if !cfg.vision.enabled {
         return Ok(None);
     }
@@ -224,7 +228,7 @@ fn open_vision(cfg: &ServiceConfig, inputs: &[Input]) -> Result<Option<(Arc<GeoM
     }
     let path = cfg.vision.map.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
     let map = Arc::new(GeoMap::open(&path, None).map_err(|e| ServiceError::input(&path, e))?);
-    let locator = MapLocator::new(&map, LocateConfig::default()).map_err(|e| ServiceError::input(&path, e))?;
+    let locator = Locator::new(map.clone(), LocateConfig::default()).map_err(|e| ServiceError::input(&path, e))?;
     Ok(Some((map, locator)))
 }
 

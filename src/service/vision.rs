@@ -5,8 +5,7 @@ use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use orthonav_filter::TimeNs;
 use orthonav_replay::{CameraFrame, ImageFormat};
 use orthonav_vision::camera::{CameraPose, Intrinsics};
-use crate::map_locator::MapLocator;
-use orthonav_vision::locate::SearchWindow;
+use orthonav_vision::locate::{Locator, SearchWindow};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -97,7 +96,7 @@ pub fn decode_frame(frame: &CameraFrame, intr: &Intrinsics) -> Result<image::Gra
 }
 
 /// Matches one request: decode, locate, and turn the answer into an outcome.
-pub fn process(locator: &MapLocator, req: &VisionRequest) -> VisionOutcome {
+pub fn process(locator: &Locator, req: &VisionRequest) -> VisionOutcome {
     let img = match decode_frame(&req.frame, &req.intrinsics) {
         Ok(i) => i,
         Err(why) => return VisionOutcome::Refused(why),
@@ -110,7 +109,7 @@ pub fn process(locator: &MapLocator, req: &VisionRequest) -> VisionOutcome {
 
 /// The vision thread's body: answers requests in order until the request channel closes.
 /// `jitter_max_ms` adds a random wall-clock delay to each answer (timing must not matter).
-pub fn worker(locator: MapLocator, requests: Receiver<(Instant, VisionRequest)>, results: Sender<VisionResult>, jitter_max_ms: u64) {
+pub fn worker(locator: Locator, requests: Receiver<(Instant, VisionRequest)>, results: Sender<VisionResult>, jitter_max_ms: u64) {
     let mut lcg: u64 = 0x2545_F491_4F6C_DD1D;
     for (sent, req) in requests {
         let t0 = Instant::now();
