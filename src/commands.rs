@@ -187,6 +187,16 @@ pub fn noise(a: &NoiseArgs) -> Result<()> {
 }
 
 /// `orthonav bench`.
-pub fn bench(_a: &BenchArgs) -> Result<()> {
-    Err(ServiceError::Usage("bench is being built".into()))
+pub fn bench(a: &BenchArgs) -> Result<()> {
+    let report = crate::bench::run()?;
+    if a.json {
+        println!("{}", serde_json::to_string(&report).unwrap_or_default());
+    } else {
+        let f = &report.filter;
+        let v = &report.vision;
+        println!("filter predict   {:>9.0} ns   eskf {:>9.0} ns   ratio {:.2}", f.predict_ns, f.eskf_predict_ns, f.predict_ns / f.eskf_predict_ns);
+        println!("filter update    {:>9.0} ns   eskf {:>9.0} ns   ratio {:.2}", f.update_ns, f.eskf_update_ns, f.update_ns / f.eskf_update_ns);
+        println!("vision pipeline  {:>9.3} ms   match {:.3} ms  ({} samples)", v.pipeline_ms, v.match_ms, v.samples);
+    }
+    Ok(())
 }

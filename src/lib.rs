@@ -1,6 +1,8 @@
 //! The orthonav service: threads, channels, the fixed-rate loop, reports and plots.
 #![deny(missing_docs)]
 
+pub mod bench;
+pub mod bench_filter;
 pub mod bench_loop;
 pub mod bench_vision;
 pub mod cli;
