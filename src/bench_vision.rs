@@ -52,12 +52,19 @@ pub fn run(locator: &Locator, cases: &[VisionCase], repeats: usize) -> VisionBen
             std::hint::black_box(&r);
             if let Ok(p) = locator.prepare(&c.frame, &c.cam, &c.prior, c.window, 1.0) {
                 let t1 = Instant::now();
-                let s = locator.score(&p).ok().and_then(|s| trust::analyse(&s, excl));
+                let s = locator
+                    .score(&p)
+                    .ok()
+                    .and_then(|s| trust::analyse(&s, excl));
                 mat.push(t1.elapsed().as_secs_f64() * 1e3);
                 std::hint::black_box(&s);
             }
         }
     }
     let samples = pipe.len();
-    VisionBench { pipeline_ms: median(&mut pipe), match_ms: median(&mut mat), samples }
+    VisionBench {
+        pipeline_ms: median(&mut pipe),
+        match_ms: median(&mut mat),
+        samples,
+    }
 }

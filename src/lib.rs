@@ -1,7 +1,7 @@
 //! The orthonav service: threads, channels, the fixed-rate loop, reports and plots.
 #![deny(missing_docs)]
 
+pub mod bench_vision;
 pub mod error;
 pub mod metrics;
 pub mod plot;
-pub mod bench_vision;

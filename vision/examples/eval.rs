@@ -59,25 +59,61 @@ struct Row {
 }
 
 fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1).cloned())
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1).cloned())
 }
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();
     let map_path = arg(&args, "--map").ok_or("--map MAP.tif")?;
     let frames_path = arg(&args, "--frames").ok_or("--frames OTHER_YEAR.tif")?;
-    let agl: f64 = arg(&args, "--agl").unwrap_or("600".into()).parse().map_err(|e| format!("{e}"))?;
-    let n: usize = arg(&args, "--n").unwrap_or("100".into()).parse().map_err(|e| format!("{e}"))?;
-    let seed: u64 = arg(&args, "--seed").unwrap_or("1".into()).parse().map_err(|e| format!("{e}"))?;
-    let h_off: f64 = arg(&args, "--height-offset").unwrap_or("0".into()).parse().map_err(|e| format!("{e}"))?;
-    let step: usize = arg(&args, "--step").unwrap_or("1".into()).parse().map_err(|e| format!("{e}"))?;
+    let agl: f64 = arg(&args, "--agl")
+        .unwrap_or("600".into())
+        .parse()
+        .map_err(|e| format!("{e}"))?;
+    let n: usize = arg(&args, "--n")
+        .unwrap_or("100".into())
+        .parse()
+        .map_err(|e| format!("{e}"))?;
+    let seed: u64 = arg(&args, "--seed")
+        .unwrap_or("1".into())
+        .parse()
+        .map_err(|e| format!("{e}"))?;
+    let h_off: f64 = arg(&args, "--height-offset")
+        .unwrap_or("0".into())
+        .parse()
+        .map_err(|e| format!("{e}"))?;
+    let step: usize = arg(&args, "--step")
+        .unwrap_or("1".into())
+        .parse()
+        .map_err(|e| format!("{e}"))?;
     let scales: Vec<f64> = match arg(&args, "--scales") {
-        Some(s) => s.split(',').map(|x| x.parse().map_err(|e| format!("{e}"))).collect::<Result<_, _>>()?,
+        Some(s) => s
+            .split(',')
+            .map(|x| x.parse().map_err(|e| format!("{e}")))
+            .collect::<Result<_, _>>()?,
         None => vec![1.0],
+    };
+    let yaws: Vec<f64> = match arg(&args, "--yaws-deg") {
+        Some(s) => s
+            .split(',')
+            .map(|x| {
+                x.parse::<f64>()
+                    .map(f64::to_radians)
+                    .map_err(|e| format!("{e}"))
+            })
+            .collect::<Result<_, _>>()?,
+        None => vec![0.0],
     };
     let names: Vec<String> = match arg(&args, "--matchers") {
         Some(s) => s.split(',').map(str::to_string).collect(),
         None => MATCHER_NAMES.iter().map(|s| s.to_string()).collect(),
+    };
+    let pose_err = if args.iter().any(|a| a == "--no-pose-error") {
+        0.0
+    } else {
+        1.0
     };
     let max_ratio: Option<f64> = arg(&args, "--max-peak-ratio").map(|s| s.parse().unwrap_or(1.0));
     let map = Arc::new(GeoMap::open(Path::new(&map_path), None).map_err(|e| e.to_string())?);
@@ -100,9 +136,18 @@ fn main() -> Result<(), String> {
         let pitch = gauss(&mut rng) * 2f64.to_radians();
         let truth = CameraPose::from_body(east, north, agl, roll, pitch, yaw, nadir_mount());
         let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
-        let h_err = if h_off > 0.0 { sign * h_off } else { (rng.random::<f64>() * 2.0 - 1.0) * 0.02 };
+        let h_err = if h_off > 0.0 {
+            sign * h_off
+        } else {
+            (rng.random::<f64>() * 2.0 - 1.0) * 0.02
+        };
         let (de, dn) = (20.0 * gauss(&mut rng), 20.0 * gauss(&mut rng));
-        let (dy, dp, dr) = (gauss(&mut rng), gauss(&mut rng), gauss(&mut rng));
+        let (dy, dp, dr) = (
+            gauss(&mut rng) * pose_err,
+            gauss(&mut rng) * pose_err,
+            gauss(&mut rng) * pose_err,
+        );
+        let h_err = h_err * pose_err;
         let told = CameraPose::from_body(
             east + de,
             north + dn,
@@ -115,17 +160,29 @@ fn main() -> Result<(), String> {
         let img = render_view(&other, &cam, &truth).map_err(|e| e.to_string())?;
         frames.push(Frame { img, truth, told });
     }
-    let window = SearchWindow { sigma_east_m: 20.0, sigma_north_m: 20.0, radius_m: 100.0 };
+    let window = SearchWindow {
+        sigma_east_m: 20.0,
+        sigma_north_m: 20.0,
+        radius_m: 100.0,
+    };
     let mut rows = Vec::new();
-    let mut csv = String::from("matcher,frame,error_m,accepted,score,peak_ratio,scale\n");
+    let mut csv = String::from(
+        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m\n",
+    );
     for name in &names {
-        let mut cfg = LocateConfig { matcher: name.clone(), scales: scales.clone(), ..LocateConfig::default() };
+        let mut cfg = LocateConfig {
+            matcher: name.clone(),
+            scales: scales.clone(),
+            yaw_offsets_rad: yaws.clone(),
+            ..LocateConfig::default()
+        };
         if let Some(r) = max_ratio {
             cfg.max_peak_ratio = r;
         }
         let stepped = step > 1;
         let loc = Locator::new(map.clone(), cfg.clone()).map_err(|e| e.to_string())?;
-        let (mut ok, mut acc, mut acc_ok, mut before, mut in3) = (0usize, 0usize, 0usize, 0usize, 0usize);
+        let (mut ok, mut acc, mut acc_ok, mut before, mut in3) =
+            (0usize, 0usize, 0usize, 0usize, 0usize);
         let (mut errs_ok, mut t_pipe, mut t_match) = (Vec::new(), Vec::new(), Vec::new());
         for (k, f) in frames.iter().enumerate() {
             let t0 = Instant::now();
@@ -163,49 +220,82 @@ fn main() -> Result<(), String> {
                     let c = fx.cov_en_m2;
                     let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
                     if det > 0.0 {
-                        let m2 = (c[1][1] * de * de - 2.0 * c[0][1] * de * dn + c[0][0] * dn * dn) / det;
+                        let m2 =
+                            (c[1][1] * de * de - 2.0 * c[0][1] * de * dn + c[0][0] * dn * dn) / det;
                         in3 += (m2 <= 11.83) as usize;
                     }
                 }
                 csv.push_str(&format!(
-                    "{name},{k},{err:.2},{accepted},{:.4},{:.4},{:.3}\n",
-                    fx.score, fx.peak_ratio, fx.scale
+                    "{name},{k},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2}\n",
+                    fx.score, fx.peak_ratio, fx.scale, fx.cov_en_m2[0][0].sqrt(), fx.cov_en_m2[1][1].sqrt()
                 ));
             } else {
-                csv.push_str(&format!("{name},{k},,false,,,\n"));
+                csv.push_str(&format!("{name},{k},,,,false,,,,,\n"));
             }
         }
         let nf = frames.len() as f64;
         rows.push(Row {
-            matcher: if stepped { format!("{}@{step}px", loc.matcher_name()) } else { loc.matcher_name().to_string() },
+            matcher: if stepped {
+                format!("{}@{step}px", loc.matcher_name())
+            } else {
+                loc.matcher_name().to_string()
+            },
             agl_m: agl,
             frames: frames.len(),
             success: ok as f64 / nf,
             median_error_success_m: median(&mut errs_ok),
             accepted: acc,
-            precision: if acc > 0 { acc_ok as f64 / acc as f64 } else { f64::NAN },
+            precision: if acc > 0 {
+                acc_ok as f64 / acc as f64
+            } else {
+                f64::NAN
+            },
             recall: acc_ok as f64 / nf,
             median_pipeline_ms: median(&mut t_pipe),
             median_match_ms: median(&mut t_match),
-            within_3sigma_of_accepted_correct: if acc_ok > 0 { in3 as f64 / acc_ok as f64 } else { f64::NAN },
+            within_3sigma_of_accepted_correct: if acc_ok > 0 {
+                in3 as f64 / acc_ok as f64
+            } else {
+                f64::NAN
+            },
             refusals_before_match: before,
         });
         eprintln!("done {name}");
     }
     println!(
         "{:<20} {:>5} {:>7} {:>8} {:>6} {:>9} {:>7} {:>8} {:>8} {:>6}",
-        "matcher", "agl", "success", "med_err", "acc", "precision", "recall", "pipe_ms", "match_ms", "in3σ"
+        "matcher",
+        "agl",
+        "success",
+        "med_err",
+        "acc",
+        "precision",
+        "recall",
+        "pipe_ms",
+        "match_ms",
+        "in3σ"
     );
     for r in &rows {
         println!(
             "{:<20} {:>5.0} {:>7.3} {:>8.2} {:>6} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>6.3}",
-            r.matcher, r.agl_m, r.success, r.median_error_success_m, r.accepted, r.precision,
-            r.recall, r.median_pipeline_ms, r.median_match_ms, r.within_3sigma_of_accepted_correct
+            r.matcher,
+            r.agl_m,
+            r.success,
+            r.median_error_success_m,
+            r.accepted,
+            r.precision,
+            r.recall,
+            r.median_pipeline_ms,
+            r.median_match_ms,
+            r.within_3sigma_of_accepted_correct
         );
     }
     if let Some(p) = arg(&args, "--json") {
-        std::fs::write(&p, serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?)
-            .map_err(|e| e.to_string())?;
+        std::fs::write(
+            &p,
+            serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?,
+        )
+        .map_err(|e| e.to_string())?;
     }
     if let Some(p) = arg(&args, "--csv") {
         std::fs::write(&p, csv).map_err(|e| e.to_string())?;
@@ -227,12 +317,17 @@ fn strided_locate(
     for &scale in &loc.config().scales {
         let p = loc.prepare(img, cam, told, window, scale)?;
         let s = loc.score(&p)?;
-        let (cx, cy) = ((p.tx0 - p.window.x0 as isize) as usize, (p.ty0 - p.window.y0 as isize) as usize);
+        let (cx, cy) = (
+            (p.tx0 - p.window.x0 as isize) as usize,
+            (p.ty0 - p.window.y0 as isize) as usize,
+        );
         let mut bi = None;
         let mut bv = f32::NEG_INFINITY;
         for y in 0..s.height {
             for x in 0..s.width {
-                if (x as isize - cx as isize) % step as isize == 0 && (y as isize - cy as isize) % step as isize == 0 {
+                if (x as isize - cx as isize) % step as isize == 0
+                    && (y as isize - cy as isize) % step as isize == 0
+                {
                     let v = s.data[y * s.width + x];
                     if v > bv {
                         bv = v;
@@ -252,6 +347,7 @@ fn strided_locate(
                 score: bv as f64,
                 peak_ratio: f64::NAN,
                 scale,
+                yaw_offset_rad: 0.0,
                 window_clipped: p.clipped,
                 texture: p.texture,
             };

@@ -17,7 +17,9 @@ fn read_f32(path: &str, n: usize) -> Result<Vec<f32>, String> {
     if b.len() != n * 4 {
         return Err(format!("{path}: {} bytes, expected {}", b.len(), n * 4));
     }
-    Ok(b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+    Ok(b.chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
 }
 
 fn main() -> Result<(), String> {
@@ -32,8 +34,15 @@ fn main() -> Result<(), String> {
     let cfg = FeatureConfig::default();
     let map = MapIndex::new(img, w, h, &cfg).map_err(|e| e.to_string())?;
     let t = Template::new(tpl, vec![true; tw * th], tw, th, &cfg).map_err(|e| e.to_string())?;
-    let m = NccMatcher { channel: Channel::Gray };
-    let win = WindowRect { x0: 0, y0: 0, width: w, height: h };
+    let m = NccMatcher {
+        channel: Channel::Gray,
+    };
+    let win = WindowRect {
+        x0: 0,
+        y0: 0,
+        width: w,
+        height: h,
+    };
     let mut times = Vec::with_capacity(reps);
     let mut out = None;
     for _ in 0..reps {

@@ -7,7 +7,7 @@
 
 pub mod camera;
 pub mod crs;
-pub mod map;
-pub mod render;
-pub mod matcher;
 pub mod locate;
+pub mod map;
+pub mod matcher;
+pub mod render;

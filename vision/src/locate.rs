@@ -32,7 +32,8 @@ pub struct SearchWindow {
     pub radius_m: f64,
 }
 
-/// Configuration of the pipeline. Thresholds were chosen on 2016 frames against the 2018 map
+/// Configuration of the pipeline. The default matcher (gradient orientation) and
+/// `max_peak_ratio` were chosen on 2016 frames against the 2018 map
 /// (see the evaluation example) and checked on 2020 frames.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LocateConfig {
@@ -46,6 +47,11 @@ pub struct LocateConfig {
     pub min_search_m: f64,
     /// Height multipliers tried (1.0 = the told height).
     pub scales: Vec<f64>,
+    /// Yaw offsets tried about grid down (radians; 0 = the told yaw).
+    pub yaw_offsets_rad: Vec<f64>,
+    /// 1-σ roll/pitch error of the told attitude (radians): a tilt error shifts the fix by
+    /// `height · tilt` and cannot be seen in the score surface, so it is added to the covariance.
+    pub tilt_sigma_rad: f64,
     /// Radius around the peak outside which the runner-up is sought, metres.
     pub exclusion_m: f64,
     /// Largest accepted `peak_ratio` (0 unique … 1 ambiguous).
@@ -68,6 +74,8 @@ impl Default for LocateConfig {
             k_sigma: 3.0,
             min_search_m: 15.0,
             scales: vec![1.0],
+            yaw_offsets_rad: vec![0.0],
+            tilt_sigma_rad: 0.3f64.to_radians(),
             exclusion_m: 15.0,
             max_peak_ratio: 0.8,
             min_score: 0.0,
@@ -93,6 +101,8 @@ pub struct Fix {
     pub peak_ratio: f64,
     /// Height multiplier that scored best.
     pub scale: f64,
+    /// Yaw offset that scored best (radians).
+    pub yaw_offset_rad: f64,
     /// The search window was cut by the map border.
     pub window_clipped: bool,
     /// Mean Sobel magnitude of the template (gray levels per map pixel).
@@ -224,18 +234,52 @@ impl Locator {
         if !(pixel_m.is_finite() && pixel_m > 0.0)
             || (t.pixel_size_north - pixel_m).abs() > 1e-9 * pixel_m
         {
-            return Err(LocatorError::Config("map pixels must be square and positive"));
+            return Err(LocatorError::Config(
+                "map pixels must be square and positive",
+            ));
         }
-        if cfg.scales.is_empty() || cfg.scales.iter().any(|s| !(s.is_finite() && *s > 0.1 && *s < 10.0)) {
-            return Err(LocatorError::Config("scales must be non-empty, finite, in (0.1, 10)"));
+        if cfg.yaw_offsets_rad.is_empty()
+            || cfg
+                .yaw_offsets_rad
+                .iter()
+                .any(|y| !y.is_finite() || y.abs() > 0.5)
+        {
+            return Err(LocatorError::Config(
+                "yaw offsets must be non-empty, finite, within ±0.5 rad",
+            ));
         }
-        if !(cfg.k_sigma.is_finite() && cfg.k_sigma > 0.0 && cfg.exclusion_m.is_finite() && cfg.exclusion_m > 0.0) {
-            return Err(LocatorError::Config("k_sigma and exclusion_m must be positive"));
+        if cfg.scales.is_empty()
+            || cfg
+                .scales
+                .iter()
+                .any(|s| !(s.is_finite() && *s > 0.1 && *s < 10.0))
+        {
+            return Err(LocatorError::Config(
+                "scales must be non-empty, finite, in (0.1, 10)",
+            ));
+        }
+        if !(cfg.k_sigma.is_finite()
+            && cfg.k_sigma > 0.0
+            && cfg.exclusion_m.is_finite()
+            && cfg.exclusion_m > 0.0)
+        {
+            return Err(LocatorError::Config(
+                "k_sigma and exclusion_m must be positive",
+            ));
         }
         let (w, h) = map.gray.dimensions();
-        let index = MapIndex::new(map.gray.as_raw().clone(), w as usize, h as usize, &cfg.features)?;
+        let index = MapIndex::new(
+            map.gray.as_raw().clone(),
+            w as usize,
+            h as usize,
+            &cfg.features,
+        )?;
         Ok(Self {
-            grid: MapGridInfo { origin_east_m: t.origin_east, origin_north_m: t.origin_north, pixel_m },
+            grid: MapGridInfo {
+                origin_east_m: t.origin_east,
+                origin_north_m: t.origin_north,
+                pixel_m,
+            },
             map,
             index,
             matcher,
@@ -278,7 +322,10 @@ impl Locator {
         window: SearchWindow,
     ) -> Result<Fix, Refusal> {
         if cam.validate().is_err() {
-            return Err(Refusal::BadFrame { width: frame.width(), height: frame.height() });
+            return Err(Refusal::BadFrame {
+                width: frame.width(),
+                height: frame.height(),
+            });
         }
         if prior.validate().is_err() {
             return Err(Refusal::BadGeometry);
@@ -286,9 +333,20 @@ impl Locator {
         let down = Downsampled::new(frame, cam, prior.height_agl_m, self.grid.pixel_m)?;
         let mut best: Option<(Fix, Option<RejectReason>)> = None;
         let mut last_err = None;
-        for &scale in &self.cfg.scales {
-            match self.try_scale(&down, cam, prior, window, scale) {
-                Ok(c) => {
+        let combos = self
+            .cfg
+            .yaw_offsets_rad
+            .iter()
+            .flat_map(|y| self.cfg.scales.iter().map(move |s| (*y, *s)));
+        for (dyaw, scale) in combos {
+            let turned = CameraPose {
+                r_grid_cam: nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), dyaw)
+                    * prior.r_grid_cam,
+                ..*prior
+            };
+            match self.try_scale(&down, cam, &turned, window, scale) {
+                Ok(mut c) => {
+                    c.0.yaw_offset_rad = dyaw;
                     if best.as_ref().is_none_or(|b| c.0.score > b.0.score) {
                         best = Some(c);
                     }
@@ -298,7 +356,10 @@ impl Locator {
         }
         match best {
             Some((fix, None)) => Ok(fix),
-            Some((fix, Some(reason))) => Err(Refusal::Rejected { reason, fix: Box::new(fix) }),
+            Some((fix, Some(reason))) => Err(Refusal::Rejected {
+                reason,
+                fix: Box::new(fix),
+            }),
             None => Err(last_err.unwrap_or(Refusal::BadGeometry)),
         }
     }
@@ -313,7 +374,10 @@ impl Locator {
         scale: f64,
     ) -> Result<Prepared, Refusal> {
         if cam.validate().is_err() {
-            return Err(Refusal::BadFrame { width: frame.width(), height: frame.height() });
+            return Err(Refusal::BadFrame {
+                width: frame.width(),
+                height: frame.height(),
+            });
         }
         if prior.validate().is_err() {
             return Err(Refusal::BadGeometry);
@@ -324,7 +388,9 @@ impl Locator {
 
     /// Scores a prepared template (public for benchmarks of the match alone).
     pub fn score(&self, p: &Prepared) -> Result<crate::matcher::ScoreSurface, Refusal> {
-        Ok(self.matcher.score_surface(&p.template, &self.index, p.window)?)
+        Ok(self
+            .matcher
+            .score_surface(&p.template, &self.index, p.window)?)
     }
 
     fn prepare_down(
@@ -368,8 +434,16 @@ impl Locator {
         if !(min_x.is_finite() && max_x.is_finite() && min_y.is_finite() && max_y.is_finite()) {
             return Err(Refusal::BadGeometry);
         }
-        if min_x.abs().max(max_x.abs()).max(min_y.abs()).max(max_y.abs()) > 1e7 {
-            return Err(Refusal::OffMap { on_map_fraction: 0.0 });
+        if min_x
+            .abs()
+            .max(max_x.abs())
+            .max(min_y.abs())
+            .max(max_y.abs())
+            > 1e7
+        {
+            return Err(Refusal::OffMap {
+                on_map_fraction: 0.0,
+            });
         }
         let tx0 = min_x.floor();
         let ty0 = min_y.floor();
@@ -385,12 +459,20 @@ impl Locator {
         let oy = (ty0.max(0).min(mh) - (ty0 + th as isize).max(0).min(mh)).abs();
         let on_map = (ox * oy) as f64 / (tw * th) as f64;
         if on_map < self.cfg.min_on_map {
-            return Err(Refusal::OffMap { on_map_fraction: on_map });
+            return Err(Refusal::OffMap {
+                on_map_fraction: on_map,
+            });
         }
         // Window: k·σ clamped, per axis, in whole pixels.
         let half = |s: f64| -> isize {
-            let m = (self.cfg.k_sigma * s).min(window.radius_m).max(self.cfg.min_search_m.min(window.radius_m));
-            if m.is_finite() { (m / res).ceil().max(1.0) as isize } else { 1 }
+            let m = (self.cfg.k_sigma * s)
+                .min(window.radius_m)
+                .max(self.cfg.min_search_m.min(window.radius_m));
+            if m.is_finite() {
+                (m / res).ceil().max(1.0) as isize
+            } else {
+                1
+            }
         };
         let (rx, ry) = (half(window.sigma_east_m), half(window.sigma_north_m));
         let wx0 = (tx0 - rx).max(0);
@@ -398,9 +480,14 @@ impl Locator {
         let wx1 = (tx0 + tw as isize + rx).min(mw);
         let wy1 = (ty0 + th as isize + ry).min(mh);
         if wx1 - wx0 < tw as isize || wy1 - wy0 < th as isize {
-            return Err(Refusal::OffMap { on_map_fraction: on_map });
+            return Err(Refusal::OffMap {
+                on_map_fraction: on_map,
+            });
         }
-        let clipped = wx0 != tx0 - rx || wy0 != ty0 - ry || wx1 != tx0 + tw as isize + rx || wy1 != ty0 + th as isize + ry;
+        let clipped = wx0 != tx0 - rx
+            || wy0 != ty0 - ry
+            || wx1 != tx0 + tw as isize + rx
+            || wy1 != ty0 + th as isize + ry;
         let win = WindowRect {
             x0: wx0 as usize,
             y0: wy0 as usize,
@@ -426,7 +513,14 @@ impl Locator {
                 }
             }
         }
-        let template = Template::new(gray, mask, tw, th, &self.cfg.features)?;
+        let template = Template::with_features(
+            gray,
+            mask,
+            tw,
+            th,
+            &self.cfg.features,
+            self.matcher.needs_edges(),
+        )?;
         let inner = template.inner_mask.iter().filter(|m| **m).count();
         let texture = if inner > 0 {
             template.grad_mag.iter().sum::<f32>() as f64 / inner as f64 / 8.0
@@ -434,9 +528,20 @@ impl Locator {
             0.0
         };
         if texture < self.cfg.min_texture {
-            return Err(Refusal::TooFlat { texture, min: self.cfg.min_texture });
+            return Err(Refusal::TooFlat {
+                texture,
+                min: self.cfg.min_texture,
+            });
         }
-        Ok(Prepared { template, tx0, ty0, window: win, clipped, texture, scale })
+        Ok(Prepared {
+            template,
+            tx0,
+            ty0,
+            window: win,
+            clipped,
+            texture,
+            scale,
+        })
     }
 
     fn try_scale(
@@ -451,15 +556,22 @@ impl Locator {
         let surface = self.score(&p)?;
         let res = self.grid.pixel_m;
         let Some(pk) = trust::analyse(&surface, self.cfg.exclusion_m / res) else {
-            return Err(Refusal::TooFlat { texture: p.texture, min: self.cfg.min_texture });
+            return Err(Refusal::TooFlat {
+                texture: p.texture,
+                min: self.cfg.min_texture,
+            });
         };
         let dx = p.window.x0 as f64 + pk.x_sub - p.tx0 as f64;
         let dy = p.window.y0 as f64 + pk.y_sub - p.ty0 as f64;
-        let floor = (self.cfg.sigma_floor_m / res).powi(2);
+        let tilt_m = prior.height_agl_m * scale * self.cfg.tilt_sigma_rad;
+        let floor = (self.cfg.sigma_floor_m.powi(2) + tilt_m * tilt_m) / (res * res);
         let c = pk.cov_px2;
         let r2 = res * res;
         // Image rows grow southwards: north = −y, so the east/north cross term flips sign.
-        let cov = [[(c[0][0] + floor) * r2, -c[0][1] * r2], [-c[1][0] * r2, (c[1][1] + floor) * r2]];
+        let cov = [
+            [(c[0][0] + floor) * r2, -c[0][1] * r2],
+            [-c[1][0] * r2, (c[1][1] + floor) * r2],
+        ];
         let fix = Fix {
             east_m: prior.east_m + dx * res,
             north_m: prior.north_m - dy * res,
@@ -467,6 +579,7 @@ impl Locator {
             score: pk.best,
             peak_ratio: pk.peak_ratio,
             scale,
+            yaw_offset_rad: 0.0,
             window_clipped: p.clipped,
             texture: p.texture,
         };
@@ -496,7 +609,10 @@ impl Downsampled {
     fn new(frame: &image::GrayImage, cam: &Intrinsics, h: f64, res: f64) -> Result<Self, Refusal> {
         let (w, hgt) = frame.dimensions();
         if w == 0 || hgt == 0 || w != cam.width || hgt != cam.height {
-            return Err(Refusal::BadFrame { width: w, height: hgt });
+            return Err(Refusal::BadFrame {
+                width: w,
+                height: hgt,
+            });
         }
         if !(h.is_finite() && h > 0.0 && cam.fx > 0.0 && cam.fy > 0.0) {
             return Err(Refusal::BadGeometry);
@@ -505,7 +621,10 @@ impl Downsampled {
         let (fu, fv) = (f(cam.fx), f(cam.fy));
         let (dw, dh) = (w as usize / fu, hgt as usize / fv);
         if dw < 2 || dh < 2 {
-            return Err(Refusal::BadFrame { width: w, height: hgt });
+            return Err(Refusal::BadFrame {
+                width: w,
+                height: hgt,
+            });
         }
         let raw = frame.as_raw();
         let mut data = vec![0.0f32; dw * dh];
@@ -520,7 +639,13 @@ impl Downsampled {
                 data[y * dw + x] = s as f32 * inv;
             }
         }
-        Ok(Self { data, width: dw, height: dh, fu, fv })
+        Ok(Self {
+            data,
+            width: dw,
+            height: dh,
+            fu,
+            fv,
+        })
     }
 
     /// Bilinear sample at full-resolution frame pixel coordinates (pixel centres at +0.5).
@@ -528,7 +653,8 @@ impl Downsampled {
     fn sample(&self, u: f64, v: f64) -> Option<f32> {
         let x = u / self.fu as f64 - 0.5;
         let y = v / self.fv as f64 - 0.5;
-        if !(x >= 0.0 && y >= 0.0 && x <= (self.width - 1) as f64 && y <= (self.height - 1) as f64) {
+        if !(x >= 0.0 && y >= 0.0 && x <= (self.width - 1) as f64 && y <= (self.height - 1) as f64)
+        {
             return None;
         }
         let (x0, y0) = (x.floor() as usize, y.floor() as usize);

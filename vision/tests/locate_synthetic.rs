@@ -19,10 +19,17 @@ fn synthetic_map() -> Arc<GeoMap> {
     let mut blobs = Vec::new();
     for _ in 0..260 {
         let mut r = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 33) as f64 / (1u64 << 31) as f64
         };
-        blobs.push((r() * w as f64, r() * h as f64, 2.0 + 8.0 * r(), r() * 0.8 - 0.4));
+        blobs.push((
+            r() * w as f64,
+            r() * h as f64,
+            2.0 + 8.0 * r(),
+            r() * 0.8 - 0.4,
+        ));
     }
     let gray = GrayF32::from_fn(w, h, |x, y| {
         let mut v = 0.5;
@@ -48,23 +55,49 @@ fn pose(east: f64, north: f64, agl: f64, roll: f64, pitch: f64, yaw: f64) -> Cam
 }
 
 fn truth() -> CameraPose {
-    pose(500_000.0 + 800.0, 5_200_000.0 - 760.0, 600.0, -0.015, 0.02, 0.6)
+    pose(
+        500_000.0 + 800.0,
+        5_200_000.0 - 760.0,
+        600.0,
+        -0.015,
+        0.02,
+        0.6,
+    )
 }
 
 fn render(map: &GeoMap, p: &CameraPose) -> image::GrayImage {
     render_view(map, &cam(), p).unwrap()
 }
 
-const WINDOW: SearchWindow = SearchWindow { sigma_east_m: 20.0, sigma_north_m: 20.0, radius_m: 100.0 };
+const WINDOW: SearchWindow = SearchWindow {
+    sigma_east_m: 20.0,
+    sigma_north_m: 20.0,
+    radius_m: 100.0,
+};
 
 #[test]
 fn every_matcher_finds_a_rendered_view_within_three_metres_or_its_plateau() {
     let map = synthetic_map();
     let t = truth();
     let frame = render(&map, &t);
-    let prior = CameraPose { east_m: t.east_m + 37.0, north_m: t.north_m - 23.0, ..t };
-    for name in ["go", "ncc", "ncc-grad", "chamfer", "hausdorff-0.75", "hausdorff-modified", "search-count"] {
-        let cfg = LocateConfig { matcher: name.into(), ..LocateConfig::default() };
+    let prior = CameraPose {
+        east_m: t.east_m + 37.0,
+        north_m: t.north_m - 23.0,
+        ..t
+    };
+    for name in [
+        "go",
+        "ncc",
+        "ncc-grad",
+        "chamfer",
+        "hausdorff-0.75",
+        "hausdorff-modified",
+        "search-count",
+    ] {
+        let cfg = LocateConfig {
+            matcher: name.into(),
+            ..LocateConfig::default()
+        };
         let loc = Locator::new(map.clone(), cfg).unwrap();
         let fix = match loc.locate(&frame, &cam(), &prior, WINDOW) {
             Ok(f) => f,
@@ -76,9 +109,19 @@ fn every_matcher_finds_a_rendered_view_within_three_metres_or_its_plateau() {
         };
         let err = (fix.east_m - t.east_m).hypot(fix.north_m - t.north_m);
         // Rank Hausdorff and the edge count have plateaus (integer-like distances, counts).
-        let bound = if name.starts_with("hausdorff-0") || name == "search-count" { 15.0 } else { 3.0 };
-        assert!(err < bound, "{name}: error {err:.2} m > {bound} m, fix {fix:?}");
-        assert!(fix.cov_en_m2[0][0] >= 2.5f64.powi(2) * 0.999, "{name}: floor of the covariance");
+        let bound = if name.starts_with("hausdorff-0") || name == "search-count" {
+            15.0
+        } else {
+            3.0
+        };
+        assert!(
+            err < bound,
+            "{name}: error {err:.2} m > {bound} m, fix {fix:?}"
+        );
+        assert!(
+            fix.cov_en_m2[0][0] >= 2.5f64.powi(2) * 0.999,
+            "{name}: floor of the covariance"
+        );
     }
 }
 
@@ -88,7 +131,10 @@ fn locate_is_deterministic() {
     let t = truth();
     let frame = render(&map, &t);
     let loc = Locator::new(map, LocateConfig::default()).unwrap();
-    let prior = CameraPose { east_m: t.east_m - 12.0, ..t };
+    let prior = CameraPose {
+        east_m: t.east_m - 12.0,
+        ..t
+    };
     let a = loc.locate(&frame, &cam(), &prior, WINDOW);
     let b = loc.locate(&frame, &cam(), &prior, WINDOW);
     assert_eq!(a, b);
@@ -100,17 +146,38 @@ fn bad_inputs_are_refused_with_a_reason() {
     let t = truth();
     let loc = Locator::new(map.clone(), LocateConfig::default()).unwrap();
     let frame = render(&map, &t);
-    let far = CameraPose { east_m: t.east_m + 5_000.0, ..t };
-    assert!(matches!(loc.locate(&frame, &cam(), &far, WINDOW), Err(Refusal::OffMap { .. })));
+    let far = CameraPose {
+        east_m: t.east_m + 5_000.0,
+        ..t
+    };
+    assert!(matches!(
+        loc.locate(&frame, &cam(), &far, WINDOW),
+        Err(Refusal::OffMap { .. })
+    ));
     let flat = image::GrayImage::from_pixel(360, 288, image::Luma([128]));
-    assert!(matches!(loc.locate(&flat, &cam(), &t, WINDOW), Err(Refusal::TooFlat { .. })));
+    assert!(matches!(
+        loc.locate(&flat, &cam(), &t, WINDOW),
+        Err(Refusal::TooFlat { .. })
+    ));
     let small = image::GrayImage::new(10, 10);
-    assert!(matches!(loc.locate(&small, &cam(), &t, WINDOW), Err(Refusal::BadFrame { .. })));
+    assert!(matches!(
+        loc.locate(&small, &cam(), &t, WINDOW),
+        Err(Refusal::BadFrame { .. })
+    ));
     let sky = pose(t.east_m, t.north_m, 600.0, 0.0, 1.5, 0.0);
-    assert!(matches!(loc.locate(&frame, &cam(), &sky, WINDOW), Err(Refusal::BadGeometry)));
-    let neg = CameraPose { height_agl_m: -5.0, ..t };
+    assert!(matches!(
+        loc.locate(&frame, &cam(), &sky, WINDOW),
+        Err(Refusal::BadGeometry)
+    ));
+    let neg = CameraPose {
+        height_agl_m: -5.0,
+        ..t
+    };
     assert!(loc.locate(&frame, &cam(), &neg, WINDOW).is_err());
-    let nan = CameraPose { east_m: f64::NAN, ..t };
+    let nan = CameraPose {
+        east_m: f64::NAN,
+        ..t
+    };
     assert!(loc.locate(&frame, &cam(), &nan, WINDOW).is_err());
 }
 
@@ -119,8 +186,15 @@ fn a_scale_search_recovers_a_seventeen_percent_height_error() {
     let map = synthetic_map();
     let t = truth();
     let frame = render(&map, &t);
-    let told = CameraPose { height_agl_m: 600.0 / 1.17, east_m: t.east_m + 15.0, ..t };
-    let cfg = LocateConfig { scales: vec![0.85, 0.92, 1.0, 1.08, 1.17, 1.25], ..LocateConfig::default() };
+    let told = CameraPose {
+        height_agl_m: 600.0 / 1.17,
+        east_m: t.east_m + 15.0,
+        ..t
+    };
+    let cfg = LocateConfig {
+        scales: vec![0.85, 0.92, 1.0, 1.08, 1.17, 1.25],
+        ..LocateConfig::default()
+    };
     let loc = Locator::new(map, cfg).unwrap();
     let fix = loc.locate(&frame, &cam(), &told, WINDOW).unwrap();
     let err = (fix.east_m - t.east_m).hypot(fix.north_m - t.north_m);

@@ -41,7 +41,10 @@ pub fn sobel(data: &[f32], width: usize, height: usize) -> (Vec<f32>, Vec<f32>) 
 
 /// Gradient magnitude per pixel.
 pub fn magnitude(gx: &[f32], gy: &[f32]) -> Vec<f32> {
-    gx.iter().zip(gy).map(|(a, b)| (a * a + b * b).sqrt()).collect()
+    gx.iter()
+        .zip(gy)
+        .map(|(a, b)| (a * a + b * b).sqrt())
+        .collect()
 }
 
 /// Value at quantile `q` (0..=1) of the masked values; `None` when no pixel is masked in.

@@ -144,8 +144,9 @@ mod tests {
     fn forward_then_inverse_is_identity_times_len() {
         let (w, h) = (12, 10);
         let mut f = Fft2::new(w, h);
-        let orig: Vec<Complex32> =
-            (0..w * h).map(|i| Complex32::new((i % 7) as f32, (i % 3) as f32)).collect();
+        let orig: Vec<Complex32> = (0..w * h)
+            .map(|i| Complex32::new((i % 7) as f32, (i % 3) as f32))
+            .collect();
         let mut b = orig.clone();
         f.forward(&mut b);
         f.inverse(&mut b);
@@ -160,7 +161,11 @@ mod tests {
         let mut f = Fft2::new(w, h);
         let a: Vec<f32> = (0..w * h).map(|i| ((i * 37) % 11) as f32).collect();
         let b: Vec<f32> = (0..w * h).map(|i| ((i * 13) % 5) as f32 - 2.0).collect();
-        let mut z: Vec<Complex32> = a.iter().zip(&b).map(|(x, y)| Complex32::new(*x, *y)).collect();
+        let mut z: Vec<Complex32> = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| Complex32::new(*x, *y))
+            .collect();
         f.forward(&mut z);
         let mut fa = vec![Complex32::new(0.0, 0.0); w * h];
         let mut fb = fa.clone();

@@ -57,7 +57,8 @@ fn rank(values: &mut [f32], alpha: f64) -> f32 {
     if values.is_empty() {
         return f32::INFINITY;
     }
-    let k = ((alpha.clamp(1e-6, 1.0) * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1;
+    let k =
+        ((alpha.clamp(1e-6, 1.0) * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1;
     if k == values.len() - 1 {
         return values.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     }
@@ -78,6 +79,10 @@ impl Matcher for EdgeMatcher {
         &self.name
     }
 
+    fn needs_edges(&self) -> bool {
+        true
+    }
+
     fn score_surface(
         &self,
         t: &Template,
@@ -85,14 +90,16 @@ impl Matcher for EdgeMatcher {
         win: WindowRect,
     ) -> Result<ScoreSurface, MatchError> {
         map.check_window(win, t.width, t.height)?;
-        if t.edge_points.is_empty() {
+        if t.edge_points.is_empty() || t.dist.len() != t.width * t.height {
             return Err(MatchError::EmptyTemplate);
         }
         let (sw, sh) = (win.width + 1 - t.width, win.height + 1 - t.height);
         let mut data = vec![f32::NEG_INFINITY; sw * sh];
         let mw = map.width;
-        let needs_reverse =
-            matches!(self.score, EdgeScore::Hausdorff { .. } | EdgeScore::ModifiedHausdorff);
+        let needs_reverse = matches!(
+            self.score,
+            EdgeScore::Hausdorff { .. } | EdgeScore::ModifiedHausdorff
+        );
         // Map edge pixels of the window, in window coordinates.
         let map_edges: Vec<(usize, usize)> = if needs_reverse {
             (0..win.height)
@@ -139,7 +146,11 @@ impl Matcher for EdgeMatcher {
                             EdgeScore::Chamfer => mean(&fwd),
                             EdgeScore::DirectedHausdorff { alpha } => rank(&mut fwd, alpha),
                             EdgeScore::Hausdorff { alpha } => {
-                                let r = if rev.is_empty() { 0.0 } else { rank(&mut rev, alpha) };
+                                let r = if rev.is_empty() {
+                                    0.0
+                                } else {
+                                    rank(&mut rev, alpha)
+                                };
                                 rank(&mut fwd, alpha).max(r)
                             }
                             EdgeScore::ModifiedHausdorff => {
@@ -154,7 +165,11 @@ impl Matcher for EdgeMatcher {
                 data[oy * sw + ox] = s;
             }
         }
-        Ok(ScoreSurface { width: sw, height: sh, data })
+        Ok(ScoreSurface {
+            width: sw,
+            height: sh,
+            data,
+        })
     }
 }
 
@@ -165,7 +180,11 @@ pub fn naive_edge(t: &Template, map: &MapIndex, win: WindowRect, score: EdgeScor
         .filter(|i| map.edges[*i])
         .map(|i| ((i % map.width) as f32, (i / map.width) as f32))
         .collect();
-    let tpts: Vec<(f32, f32)> = t.edge_points.iter().map(|(x, y)| (*x as f32, *y as f32)).collect();
+    let tpts: Vec<(f32, f32)> = t
+        .edge_points
+        .iter()
+        .map(|(x, y)| (*x as f32, *y as f32))
+        .collect();
     let nearest = |p: (f32, f32), set: &[(f32, f32)]| -> f32 {
         set.iter()
             .map(|q| ((p.0 - q.0).powi(2) + (p.1 - q.1).powi(2)).sqrt())
@@ -175,8 +194,10 @@ pub fn naive_edge(t: &Template, map: &MapIndex, win: WindowRect, score: EdgeScor
     for oy in 0..sh {
         for ox in 0..sw {
             let (gx, gy) = ((win.x0 + ox) as f32, (win.y0 + oy) as f32);
-            let mut fwd: Vec<f32> =
-                tpts.iter().map(|p| nearest((p.0 + gx, p.1 + gy), &all_map)).collect();
+            let mut fwd: Vec<f32> = tpts
+                .iter()
+                .map(|p| nearest((p.0 + gx, p.1 + gy), &all_map))
+                .collect();
             let mut rev: Vec<f32> = Vec::new();
             for y in 0..win.height {
                 for x in 0..win.width {
@@ -200,7 +221,11 @@ pub fn naive_edge(t: &Template, map: &MapIndex, win: WindowRect, score: EdgeScor
                 EdgeScore::Chamfer => mean(&fwd),
                 EdgeScore::DirectedHausdorff { alpha } => rank(&mut fwd, alpha),
                 EdgeScore::Hausdorff { alpha } => {
-                    let r = if rev.is_empty() { 0.0 } else { rank(&mut rev, alpha) };
+                    let r = if rev.is_empty() {
+                        0.0
+                    } else {
+                        rank(&mut rev, alpha)
+                    };
                     rank(&mut fwd, alpha).max(r)
                 }
                 EdgeScore::ModifiedHausdorff => {
@@ -211,7 +236,11 @@ pub fn naive_edge(t: &Template, map: &MapIndex, win: WindowRect, score: EdgeScor
             data[oy * sw + ox] = -d;
         }
     }
-    ScoreSurface { width: sw, height: sh, data }
+    ScoreSurface {
+        width: sw,
+        height: sh,
+        data,
+    }
 }
 
 #[cfg(test)]
@@ -223,7 +252,9 @@ mod tests {
         let mut s = seed.wrapping_add(0x9E3779B97F4A7C15);
         (0..n)
             .map(|_| {
-                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 (s >> 40) as f32 / (1u64 << 24) as f32
             })
             .collect()

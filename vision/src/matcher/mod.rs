@@ -66,7 +66,10 @@ pub struct FeatureConfig {
 
 impl Default for FeatureConfig {
     fn default() -> Self {
-        Self { edge_quantile: 0.85, orientation_eps_rel: 1.0 }
+        Self {
+            edge_quantile: 0.85,
+            orientation_eps_rel: 1.0,
+        }
     }
 }
 
@@ -136,16 +139,31 @@ impl MapIndex {
         cfg: &FeatureConfig,
     ) -> Result<Self, MatchError> {
         if width == 0 || height == 0 || gray.len() != width * height {
-            return Err(MatchError::BadRaster { width, height, len: gray.len() });
+            return Err(MatchError::BadRaster {
+                width,
+                height,
+                len: gray.len(),
+            });
         }
         let (gx, gy) = features::sobel(&gray, width, height);
         let grad_mag = features::magnitude(&gx, &gy);
         let edges = features::edges(&grad_mag, None, cfg.edge_quantile, 1e-6);
         let dist = features::distance_transform(&edges, width, height);
-        let med = features::masked_quantile(&grad_mag, None, 0.5).unwrap_or(1.0).max(1e-6);
+        let med = features::masked_quantile(&grad_mag, None, 0.5)
+            .unwrap_or(1.0)
+            .max(1e-6);
         let orient = features::orientation_image(&gx, &gy, med * cfg.orientation_eps_rel);
         let orient_energy = orient.iter().map(|c| c.norm_sqr()).collect();
-        Ok(Self { width, height, gray, grad_mag, edges, dist, orient, orient_energy })
+        Ok(Self {
+            width,
+            height,
+            gray,
+            grad_mag,
+            edges,
+            dist,
+            orient,
+            orient_energy,
+        })
     }
 
     /// Bytes held by the derived rasters (everything but `gray`).
@@ -193,7 +211,7 @@ pub struct Template {
     pub mask: Vec<bool>,
     /// Sobel magnitude (0 outside the eroded mask).
     pub grad_mag: Vec<f32>,
-    /// Edge pixels.
+    /// Edge pixels (empty when built without edge features).
     pub edges: Vec<bool>,
     /// Edge pixel coordinates `(x, y)`.
     pub edge_points: Vec<(u16, u16)>,
@@ -216,12 +234,34 @@ impl Template {
         height: usize,
         cfg: &FeatureConfig,
     ) -> Result<Self, MatchError> {
+        Self::with_features(gray, mask, width, height, cfg, true)
+    }
+
+    /// As [`Template::new`]; `edges = false` skips the edge map and its distance transform
+    /// (the correlation matchers do not use them).
+    pub fn with_features(
+        gray: Vec<f32>,
+        mask: Vec<bool>,
+        width: usize,
+        height: usize,
+        cfg: &FeatureConfig,
+        edges: bool,
+    ) -> Result<Self, MatchError> {
+        let want_edges = edges;
         let n = width * height;
         if width == 0 || height == 0 || gray.len() != n || mask.len() != n {
-            return Err(MatchError::BadRaster { width, height, len: gray.len() });
+            return Err(MatchError::BadRaster {
+                width,
+                height,
+                len: gray.len(),
+            });
         }
         if width > u16::MAX as usize || height > u16::MAX as usize {
-            return Err(MatchError::BadRaster { width, height, len: gray.len() });
+            return Err(MatchError::BadRaster {
+                width,
+                height,
+                len: gray.len(),
+            });
         }
         let mut inner_mask = vec![false; n];
         for y in 1..height.saturating_sub(1) {
@@ -238,7 +278,11 @@ impl Template {
                 inner_mask[y * width + x] = all;
             }
         }
-        let gray: Vec<f32> = gray.iter().zip(&mask).map(|(g, m)| if *m { *g } else { 0.0 }).collect();
+        let gray: Vec<f32> = gray
+            .iter()
+            .zip(&mask)
+            .map(|(g, m)| if *m { *g } else { 0.0 })
+            .collect();
         let (mut gx, mut gy) = features::sobel(&gray, width, height);
         for i in 0..n {
             if !inner_mask[i] {
@@ -247,16 +291,32 @@ impl Template {
             }
         }
         let grad_mag = features::magnitude(&gx, &gy);
-        let edges = features::edges(&grad_mag, Some(&inner_mask), cfg.edge_quantile, 1e-6);
-        let edge_points = (0..n)
-            .filter(|i| edges[*i])
-            .map(|i| ((i % width) as u16, (i / width) as u16))
-            .collect();
-        let dist = features::distance_transform(&edges, width, height);
+        let (edges, edge_points, dist) = if want_edges {
+            let edges = features::edges(&grad_mag, Some(&inner_mask), cfg.edge_quantile, 1e-6);
+            let edge_points = (0..n)
+                .filter(|i| edges[*i])
+                .map(|i| ((i % width) as u16, (i / width) as u16))
+                .collect();
+            let dist = features::distance_transform(&edges, width, height);
+            (edges, edge_points, dist)
+        } else {
+            (Vec::new(), Vec::new(), Vec::new())
+        };
         let med = features::masked_quantile(&grad_mag, Some(&inner_mask), 0.5).unwrap_or(1.0);
         let orient =
             features::orientation_image(&gx, &gy, (med * cfg.orientation_eps_rel).max(1e-6));
-        Ok(Self { width, height, gray, mask, grad_mag, edges, edge_points, dist, orient, inner_mask })
+        Ok(Self {
+            width,
+            height,
+            gray,
+            mask,
+            grad_mag,
+            edges,
+            edge_points,
+            dist,
+            orient,
+            inner_mask,
+        })
     }
 
     /// Number of pixels covered by the frame.
@@ -269,6 +329,10 @@ impl Template {
 pub trait Matcher: Send + Sync {
     /// Short stable name (used in reports and configuration).
     fn name(&self) -> &str;
+    /// Whether the template needs its edge map and distance transform.
+    fn needs_edges(&self) -> bool {
+        false
+    }
     /// Score surface of `template` over `window` of `map`.
     fn score_surface(
         &self,
@@ -281,11 +345,17 @@ pub trait Matcher: Send + Sync {
 /// Every matcher of this module by name, for evaluation and configuration.
 pub fn matcher_by_name(name: &str) -> Option<Box<dyn Matcher>> {
     Some(match name {
-        "ncc" => Box::new(NccMatcher { channel: Channel::Gray }),
-        "ncc-grad" => Box::new(NccMatcher { channel: Channel::GradMag }),
+        "ncc" => Box::new(NccMatcher {
+            channel: Channel::Gray,
+        }),
+        "ncc-grad" => Box::new(NccMatcher {
+            channel: Channel::GradMag,
+        }),
         "go" => Box::new(GoMatcher),
         "chamfer" => Box::new(EdgeMatcher::new(EdgeScore::Chamfer)),
-        "hausdorff-directed" => Box::new(EdgeMatcher::new(EdgeScore::DirectedHausdorff { alpha: 1.0 })),
+        "hausdorff-directed" => Box::new(EdgeMatcher::new(EdgeScore::DirectedHausdorff {
+            alpha: 1.0,
+        })),
         "hausdorff" => Box::new(EdgeMatcher::new(EdgeScore::Hausdorff { alpha: 1.0 })),
         "hausdorff-0.75" => Box::new(EdgeMatcher::new(EdgeScore::Hausdorff { alpha: 0.75 })),
         "hausdorff-0.5" => Box::new(EdgeMatcher::new(EdgeScore::Hausdorff { alpha: 0.5 })),

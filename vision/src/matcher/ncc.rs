@@ -66,7 +66,13 @@ impl Matcher for NccMatcher {
         if n < 2.0 {
             return Err(MatchError::EmptyTemplate);
         }
-        let tmean = tvals.iter().zip(tmask).filter(|(_, m)| **m).map(|(v, _)| *v as f64).sum::<f64>() / n;
+        let tmean = tvals
+            .iter()
+            .zip(tmask)
+            .filter(|(_, m)| **m)
+            .map(|(v, _)| *v as f64)
+            .sum::<f64>()
+            / n;
         let tz: Vec<f32> = tvals
             .iter()
             .zip(tmask)
@@ -75,15 +81,24 @@ impl Matcher for NccMatcher {
         let tnorm2: f64 = tz.iter().map(|v| (*v as f64) * (*v as f64)).sum();
         let (sw, sh) = surface_dims(t, win);
         if tnorm2 <= 1e-12 {
-            return Ok(ScoreSurface { width: sw, height: sh, data: vec![f32::NEG_INFINITY; sw * sh] });
+            return Ok(ScoreSurface {
+                width: sw,
+                height: sh,
+                data: vec![f32::NEG_INFINITY; sw * sh],
+            });
         }
         // Window, mean-subtracted (keeps Σw² − (Σw)²/n well conditioned in f32).
-        let wsum: f64 = crop(mvals, map.width, win).flatten().map(|v| *v as f64).sum();
+        let wsum: f64 = crop(mvals, map.width, win)
+            .flatten()
+            .map(|v| *v as f64)
+            .sum();
         let wmean = (wsum / (win.width * win.height) as f64) as f32;
         let (p, q) = (next_fast_len(win.width), next_fast_len(win.height));
         let mut fft = Fft2::new(p, q);
         if tmask.iter().all(|m| *m) {
-            return Ok(full_mask_ncc(&mut fft, &tz, tnorm2, t, mvals, map.width, win, wmean));
+            return Ok(full_mask_ncc(
+                &mut fft, &tz, tnorm2, t, mvals, map.width, win, wmean,
+            ));
         }
         let mut z1 = vec![C0; p * q];
         for (y, row) in crop(mvals, map.width, win).enumerate() {
@@ -131,7 +146,11 @@ impl Matcher for NccMatcher {
                 }
             }
         }
-        Ok(ScoreSurface { width: sw, height: sh, data })
+        Ok(ScoreSurface {
+            width: sw,
+            height: sh,
+            data,
+        })
     }
 }
 
@@ -153,7 +172,11 @@ impl Matcher for GoMatcher {
         }
         let (sw, sh) = surface_dims(t, win);
         if tnorm2 <= 1e-12 {
-            return Ok(ScoreSurface { width: sw, height: sh, data: vec![f32::NEG_INFINITY; sw * sh] });
+            return Ok(ScoreSurface {
+                width: sw,
+                height: sh,
+                data: vec![f32::NEG_INFINITY; sw * sh],
+            });
         }
         let (p, q) = (next_fast_len(win.width), next_fast_len(win.height));
         let mut fft = Fft2::new(p, q);
@@ -208,7 +231,11 @@ impl Matcher for GoMatcher {
                 }
             }
         }
-        Ok(ScoreSurface { width: sw, height: sh, data })
+        Ok(ScoreSurface {
+            width: sw,
+            height: sh,
+            data,
+        })
     }
 }
 
@@ -262,7 +289,8 @@ fn full_mask_ncc(
     let n = (t.width * t.height) as f64;
     let mut data = vec![f32::NEG_INFINITY; sw * sh];
     let box_sum = |s: &[f64], x: usize, y: usize| -> f64 {
-        s[(y + t.height) * sat_w + x + t.width] - s[y * sat_w + x + t.width]
+        s[(y + t.height) * sat_w + x + t.width]
+            - s[y * sat_w + x + t.width]
             - s[(y + t.height) * sat_w + x]
             + s[y * sat_w + x]
     };
@@ -277,7 +305,11 @@ fn full_mask_ncc(
             }
         }
     }
-    ScoreSurface { width: sw, height: sh, data }
+    ScoreSurface {
+        width: sw,
+        height: sh,
+        data,
+    }
 }
 
 /// Naive masked zero-mean NCC (reference for tests; O(window · template)).
@@ -314,7 +346,11 @@ pub fn naive_ncc(t: &Template, map: &MapIndex, win: WindowRect, channel: Channel
             }
         }
     }
-    ScoreSurface { width: sw, height: sh, data }
+    ScoreSurface {
+        width: sw,
+        height: sh,
+        data,
+    }
 }
 
 /// Naive gradient-orientation correlation (reference for tests).
@@ -340,7 +376,11 @@ pub fn naive_go(t: &Template, map: &MapIndex, win: WindowRect) -> ScoreSurface {
             }
         }
     }
-    ScoreSurface { width: sw, height: sh, data }
+    ScoreSurface {
+        width: sw,
+        height: sh,
+        data,
+    }
 }
 
 #[cfg(test)]
@@ -352,17 +392,28 @@ mod tests {
         let mut s = seed.wrapping_add(0x9E3779B97F4A7C15);
         (0..n)
             .map(|_| {
-                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 (s >> 40) as f32 / (1u64 << 24) as f32
             })
             .collect()
     }
 
-    fn setup(seed: u64, mw: usize, mh: usize, tw: usize, th: usize, holes: bool)
-        -> (MapIndex, Template, WindowRect) {
+    fn setup(
+        seed: u64,
+        mw: usize,
+        mh: usize,
+        tw: usize,
+        th: usize,
+        holes: bool,
+    ) -> (MapIndex, Template, WindowRect) {
         let cfg = FeatureConfig::default();
         let map = MapIndex::new(lcg(seed, mw * mh), mw, mh, &cfg).unwrap();
-        let (ox, oy) = (seed as usize % (mw - tw + 1), (seed as usize / 7) % (mh - th + 1));
+        let (ox, oy) = (
+            seed as usize % (mw - tw + 1),
+            (seed as usize / 7) % (mh - th + 1),
+        );
         let mut tg = vec![0.0; tw * th];
         let mut mask = vec![true; tw * th];
         let noise = lcg(seed + 1, tw * th);
@@ -375,7 +426,16 @@ mod tests {
             }
         }
         let t = Template::new(tg, mask, tw, th, &cfg).unwrap();
-        (map, t, WindowRect { x0: 0, y0: 0, width: mw, height: mh })
+        (
+            map,
+            t,
+            WindowRect {
+                x0: 0,
+                y0: 0,
+                width: mw,
+                height: mh,
+            },
+        )
     }
 
     proptest::proptest! {
@@ -413,9 +473,16 @@ mod tests {
     fn ncc_peaks_at_the_true_offset() {
         let (map, t, win) = setup(1234, 40, 30, 16, 12, true);
         let (ox, oy) = (1234 % 25, (1234 / 7) % 19);
-        for m in [&NccMatcher { channel: Channel::Gray } as &dyn Matcher, &GoMatcher] {
+        for m in [
+            &NccMatcher {
+                channel: Channel::Gray,
+            } as &dyn Matcher,
+            &GoMatcher,
+        ] {
             let s = m.score_surface(&t, &map, win).unwrap();
-            let best = (0..s.data.len()).max_by(|a, b| s.data[*a].total_cmp(&s.data[*b])).unwrap();
+            let best = (0..s.data.len())
+                .max_by(|a, b| s.data[*a].total_cmp(&s.data[*b]))
+                .unwrap();
             assert_eq!((best % s.width, best / s.width), (ox, oy), "{}", m.name());
         }
     }

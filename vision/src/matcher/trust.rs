@@ -65,7 +65,11 @@ pub fn analyse(s: &ScoreSurface, exclusion_px: f64) -> Option<PeakAnalysis> {
             (Some(a), Some(b)) if a.is_finite() && b.is_finite() => {
                 let (a, b) = (a as f64, b as f64);
                 let den = a - 2.0 * c + b;
-                if den < -1e-12 { (0.5 * (a - b) / den).clamp(-0.5, 0.5) } else { 0.0 }
+                if den < -1e-12 {
+                    (0.5 * (a - b) / den).clamp(-0.5, 0.5)
+                } else {
+                    0.0
+                }
             }
             _ => 0.0,
         }
@@ -75,7 +79,11 @@ pub fn analyse(s: &ScoreSurface, exclusion_px: f64) -> Option<PeakAnalysis> {
     let x_sub = x as f64 + sub(left, best, s.get(x + 1, y));
     let y_sub = y as f64 + sub(up, best, s.get(x, y + 1));
     let span = best - median;
-    let peak_ratio = if span > 1e-12 { ((second - median) / span).clamp(0.0, 1.0) } else { 1.0 };
+    let peak_ratio = if span > 1e-12 {
+        ((second - median) / span).clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
     // Mass above the runner-up, within the exclusion disc, around the sub-pixel peak.
     let r = exclusion_px.ceil() as isize;
     let (mut m, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0);
@@ -105,7 +113,18 @@ pub fn analyse(s: &ScoreSurface, exclusion_px: f64) -> Option<PeakAnalysis> {
         [[0.0, 0.0], [0.0, 0.0]]
     };
     let on_border = x == 0 || y == 0 || x + 1 >= w || y + 1 >= h;
-    Some(PeakAnalysis { x, y, x_sub, y_sub, best, second, median, peak_ratio, cov_px2, on_border })
+    Some(PeakAnalysis {
+        x,
+        y,
+        x_sub,
+        y_sub,
+        best,
+        second,
+        median,
+        peak_ratio,
+        cov_px2,
+        on_border,
+    })
 }
 
 #[cfg(test)]
@@ -119,14 +138,21 @@ mod tests {
                 (-((x - cx).powi(2) + (y - cy).powi(2)) / (2.0 * s * s)).exp() as f32
             })
             .collect();
-        ScoreSurface { width: w, height: h, data }
+        ScoreSurface {
+            width: w,
+            height: h,
+            data,
+        }
     }
 
     #[test]
     fn sub_pixel_peak_of_a_gaussian_is_within_a_tenth_of_a_pixel() {
         let s = gaussian_surface(21, 17, 9.3, 7.8, 1.5);
         let p = analyse(&s, 4.0).unwrap();
-        assert!((p.x_sub - 9.3).abs() < 0.1 && (p.y_sub - 7.8).abs() < 0.1, "{p:?}");
+        assert!(
+            (p.x_sub - 9.3).abs() < 0.1 && (p.y_sub - 7.8).abs() < 0.1,
+            "{p:?}"
+        );
         assert!(p.peak_ratio < 0.1, "single peak ratio {}", p.peak_ratio);
         assert!(!p.on_border);
     }
@@ -136,13 +162,25 @@ mod tests {
         let a = gaussian_surface(31, 11, 6.0, 5.0, 1.0);
         let b = gaussian_surface(31, 11, 24.0, 5.0, 1.0);
         let data = a.data.iter().zip(&b.data).map(|(x, y)| x.max(*y)).collect();
-        let p = analyse(&ScoreSurface { width: 31, height: 11, data }, 4.0).unwrap();
+        let p = analyse(
+            &ScoreSurface {
+                width: 31,
+                height: 11,
+                data,
+            },
+            4.0,
+        )
+        .unwrap();
         assert!(p.peak_ratio > 0.95, "ratio {}", p.peak_ratio);
     }
 
     #[test]
     fn empty_surface_has_no_peak() {
-        let s = ScoreSurface { width: 3, height: 1, data: vec![f32::NEG_INFINITY; 3] };
+        let s = ScoreSurface {
+            width: 3,
+            height: 1,
+            data: vec![f32::NEG_INFINITY; 3],
+        };
         assert!(analyse(&s, 2.0).is_none());
     }
 }
