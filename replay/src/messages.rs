@@ -172,14 +172,14 @@ pub struct FixEvent {
     pub fused: bool,
     /// Why it was refused or rejected, if it was.
     pub reason: Option<String>,
-    /// Fix position, local north/east (m).
-    pub north_east_m: [f64; 2],
+    /// Fix position, local north/east (m); `None` when the matcher gave none.
+    pub north_east_m: Option<[f64; 2]>,
     /// 1σ of the fix, north/east (m).
-    pub sigma_north_east_m: [f64; 2],
-    /// Innovation north/east (m).
-    pub innovation_m: [f64; 2],
+    pub sigma_north_east_m: Option<[f64; 2]>,
+    /// Innovation north/east (m), when the filter evaluated the fix.
+    pub innovation_m: Option<[f64; 2]>,
     /// Test ratio `innov² / (gate² · innov_var)` (largest over axes); > 1 is rejected.
-    pub test_ratio: f64,
+    pub test_ratio: Option<f64>,
     /// Matcher score of the peak.
-    pub score: f64,
+    pub score: Option<f64>,
 }

@@ -567,18 +567,19 @@ impl NavLoop {
                     matched: false,
                     fused: false,
                     reason: Some("late: not ready at its fusion time".into()),
-                    north_east_m: [f64::NAN; 2],
-                    sigma_north_east_m: [f64::NAN; 2],
-                    innovation_m: [f64::NAN; 2],
-                    test_ratio: f64::NAN,
-                    score: f64::NAN,
+                    north_east_m: None,
+                    sigma_north_east_m: None,
+                    innovation_m: None,
+                    test_ratio: None,
+                    score: None,
                 };
                 self.summary.fix_marks.push((p.exposure.as_secs_f64(), false, [f64::NAN; 2]));
                 self.send(Output::Fix(Stamped::new(now, event)));
                 continue;
             };
             let event = self.fuse_fix(&p, result.outcome);
-            self.summary.fix_marks.push((p.exposure.as_secs_f64(), event.fused, event.north_east_m));
+            let at = event.north_east_m.unwrap_or([f64::NAN; 2]);
+            self.summary.fix_marks.push((p.exposure.as_secs_f64(), event.fused, at));
             self.send(Output::Fix(Stamped::new(now, event)));
         }
     }
@@ -589,11 +590,11 @@ impl NavLoop {
             matched: false,
             fused: false,
             reason: None,
-            north_east_m: [f64::NAN; 2],
-            sigma_north_east_m: [f64::NAN; 2],
-            innovation_m: [f64::NAN; 2],
-            test_ratio: f64::NAN,
-            score: f64::NAN,
+            north_east_m: None,
+            sigma_north_east_m: None,
+            innovation_m: None,
+            test_ratio: None,
+            score: None,
         };
         let (mut fix, score) = match outcome {
             VisionOutcome::Fix { east_m, north_m, cov_en_m2, score } => ((east_m, north_m, cov_en_m2), score),
@@ -604,7 +605,7 @@ impl NavLoop {
             }
         };
         event.matched = true;
-        event.score = score;
+        event.score = Some(score);
         let f = &self.cfg.faults;
         let injected = f.wrong_fix_fraction > 0.0 && unit_hash(f.seed, 2 * p.id) < f.wrong_fix_fraction;
         if injected {
@@ -627,12 +628,12 @@ impl NavLoop {
         let cov_en = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
         let floor = self.cfg.vision.min_sigma_m.powi(2);
         let cov = j * cov_en * j.transpose() + Matrix2::identity() * floor;
-        event.north_east_m = [z.x, z.y];
-        event.sigma_north_east_m = [cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt()];
+        event.north_east_m = Some([z.x, z.y]);
+        event.sigma_north_east_m = Some([cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt()]);
         match st.nav.fuse_horizontal_position(p.exposure, z, cov) {
             Ok(r) => {
-                event.innovation_m = [r.innovation[0], r.innovation[1]];
-                event.test_ratio = r.test_ratio;
+                event.innovation_m = Some([r.innovation[0], r.innovation[1]]);
+                event.test_ratio = Some(r.test_ratio);
                 event.fused = r.accepted;
                 if r.accepted {
                     self.summary.counters.fixes_accepted += 1;

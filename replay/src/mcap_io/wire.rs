@@ -260,10 +260,13 @@ fn all_finite(m: &LogMessage) -> bool {
         }
         LogMessage::NavFix(s) => {
             let f = &s.msg;
-            ok(&f.north_east_m)
-                && ok(&f.sigma_north_east_m)
-                && ok(&f.innovation_m)
-                && ok(&[f.test_ratio, f.score])
+            let pair = |p: &Option<[f64; 2]>| p.as_ref().is_none_or(|v| ok(v));
+            let one = |x: Option<f64>| x.is_none_or(f64::is_finite);
+            pair(&f.north_east_m)
+                && pair(&f.sigma_north_east_m)
+                && pair(&f.innovation_m)
+                && one(f.test_ratio)
+                && one(f.score)
         }
         LogMessage::CameraCalibration(s) => {
             let c = &s.msg;
