@@ -19,7 +19,7 @@ use crossbeam_channel::bounded;
 use hdrhistogram::Histogram;
 use orthonav_filter::TimeNs;
 use orthonav_replay::Stamped;
-use orthonav_vision::locate::{LocateConfig, Locator};
+use orthonav_vision::locate::Locator;
 use orthonav_vision::map::GeoMap;
 use serde::Serialize;
 use std::path::PathBuf;
@@ -161,7 +161,7 @@ fn trial(a: &BenchLoopArgs, inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: 
     let (ins_core, vision_core) = (cores.first().copied(), cores.get(1).copied());
     let geometry = map.map(|m| MapGeometry { crs: m.crs.clone(), ground_alt_m: None });
     let locator = match map {
-        Some(m) => Some(Locator::new(m.clone(), LocateConfig::default()).map_err(|e| ServiceError::input(DEFAULT_MAP, e))?),
+        Some(m) => Some(Locator::new(m.clone(), crate::replay_cmd::service_locate_config()).map_err(|e| ServiceError::input(DEFAULT_MAP, e))?),
         None => None,
     };
     let imu_period = {

@@ -28,9 +28,14 @@ pub struct AidingConfig {
     /// GPS aids the filter until this many seconds after the log starts; after it GPS is only the
     /// reference of the error figures. `None`: denied right after the start-up alignment.
     pub gps_denied_after_s: Option<f64>,
-    /// In-flight alignment: how long GPS aids the filter after initialisation before it may be
-    /// denied (s). Heading becomes observable from GPS only through accelerations.
+    /// In-flight alignment: the least time GPS aids the filter after initialisation before it is
+    /// denied (s), when no denial time is given.
     pub alignment_s: f64,
+    /// The alignment also waits for the heading 1σ to fall below this (rad): heading becomes
+    /// observable from GPS positions only through accelerations (a turn).
+    pub aligned_yaw_sigma_rad: f64,
+    /// The longest alignment (s): GPS is denied then even if the heading has not converged.
+    pub max_alignment_s: f64,
     /// IMU averaging time before the first GPS fix for coarse levelling (s).
     pub leveling_s: f64,
     /// Initial 1σ attitude error about north/east (rad).
@@ -47,6 +52,8 @@ pub struct AidingConfig {
     pub baro_sigma_m: f64,
     /// Floor on the GPS horizontal 1σ used in the filter (m).
     pub gps_min_sigma_m: f64,
+    /// 1σ per axis of a GPS velocity, when the receiver reports one (m/s).
+    pub gps_velocity_sigma_m_s: f64,
 }
 
 impl Default for AidingConfig {
@@ -54,6 +61,8 @@ impl Default for AidingConfig {
         AidingConfig {
             gps_denied_after_s: None,
             alignment_s: 20.0,
+            aligned_yaw_sigma_rad: 0.5f64.to_radians(),
+            max_alignment_s: 120.0,
             leveling_s: 0.5,
             init_sigma_tilt_rad: 2f64.to_radians(),
             init_sigma_yaw_rad: 10f64.to_radians(),
@@ -62,6 +71,7 @@ impl Default for AidingConfig {
             use_baro: true,
             baro_sigma_m: 1.0,
             gps_min_sigma_m: 0.5,
+            gps_velocity_sigma_m_s: 0.3,
         }
     }
 }

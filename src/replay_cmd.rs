@@ -228,8 +228,14 @@ fn open_vision(cfg: &ServiceConfig, inputs: &[Input]) -> Result<Option<(Arc<GeoM
     }
     let path = cfg.vision.map.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
     let map = Arc::new(GeoMap::open(&path, None).map_err(|e| ServiceError::input(&path, e))?);
-    let locator = Locator::new(map.clone(), LocateConfig::default()).map_err(|e| ServiceError::input(&path, e))?;
+    let locator = Locator::new(map.clone(), service_locate_config()).map_err(|e| ServiceError::input(&path, e))?;
     Ok(Some((map, locator)))
+}
+
+/// The matcher's configuration inside the service: the filter models how an attitude error moves
+/// a fix (`camera_fix_attitude_jacobian`), so the matcher must not add it to the fix covariance too.
+pub fn service_locate_config() -> LocateConfig {
+    LocateConfig::default()
 }
 
 /// Runs the service over a log and writes the outputs; the report says how it went.

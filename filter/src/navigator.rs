@@ -17,7 +17,7 @@ use crate::config::{FilterConfig, InitialState};
 use crate::earth::LocalFrame;
 use crate::eskf::{self, ProcessNoise};
 use crate::mechanization::{GravityModel, propagate_nominal};
-use crate::state::{Covariance, I_POS, I_VEL, N_STATES, NominalState};
+use crate::state::{Covariance, I_ATT, I_POS, I_VEL, N_STATES, NominalState};
 use crate::time::TimeNs;
 use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};
 use thiserror::Error;
@@ -165,6 +165,8 @@ enum Fix {
     Horizontal {
         ne_m: Vector2<f64>,
         cov_m2: Matrix2<f64>,
+        /// ∂z/∂δθ: how an attitude error moves the fix (zero for a pure position fix).
+        att_m_per_rad: SMatrix<f64, 2, 3>,
     },
     Position {
         ned_m: Vector3<f64>,
@@ -419,10 +421,15 @@ impl Navigator {
         fix: &Fix,
     ) -> Result<UpdateReport, FuseError> {
         match fix {
-            Fix::Horizontal { ne_m, cov_m2 } => {
+            Fix::Horizontal {
+                ne_m,
+                cov_m2,
+                att_m_per_rad,
+            } => {
                 let mut h = SMatrix::<f64, 2, N_STATES>::zeros();
                 h[(0, I_POS)] = 1.0;
                 h[(1, I_POS + 1)] = 1.0;
+                h.fixed_view_mut::<2, 3>(0, I_ATT).copy_from(att_m_per_rad);
                 let nu = ne_m - x.pos_ned_m.xy();
                 run(gate, x, p, &h, &nu, cov_m2)
             }
@@ -512,7 +519,24 @@ impl Navigator {
         north_east_m: Vector2<f64>,
         cov_m2: Matrix2<f64>,
     ) -> Result<UpdateReport, FuseError> {
-        if !(finite(north_east_m.iter()) && spd(&cov_m2)) {
+        self.fuse_horizontal_position_coupled(t_meas, north_east_m, cov_m2, SMatrix::zeros())
+    }
+
+    /// Fuse a horizontal position fix whose value depends on the attitude it was computed with:
+    /// `z = p_NE + M·δθ + noise`, with `M = att_m_per_rad` (m/rad, columns δθ about N, E, D).
+    ///
+    /// A camera fix is one: the matcher projects the frame with the estimated attitude, so a tilt
+    /// error δθ shifts the fix by about height × δθ (more when the camera looks obliquely, and a
+    /// heading error then shifts it too). Modelling it makes the attitude observable from the
+    /// fixes instead of letting a tilt error masquerade as a position error.
+    pub fn fuse_horizontal_position_coupled(
+        &mut self,
+        t_meas: TimeNs,
+        north_east_m: Vector2<f64>,
+        cov_m2: Matrix2<f64>,
+        att_m_per_rad: SMatrix<f64, 2, 3>,
+    ) -> Result<UpdateReport, FuseError> {
+        if !(finite(north_east_m.iter()) && finite(att_m_per_rad.iter()) && spd(&cov_m2)) {
             return Err(FuseError::InvalidMeasurement);
         }
         self.fuse(
@@ -520,6 +544,7 @@ impl Navigator {
             Fix::Horizontal {
                 ne_m: north_east_m,
                 cov_m2,
+                att_m_per_rad,
             },
         )
     }

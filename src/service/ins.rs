@@ -6,9 +6,9 @@ use super::{Input, Output, Pacing};
 use crate::config::ServiceConfig;
 use crate::metrics::{ErrorStats, NeesAccumulator};
 use crossbeam_channel::Sender;
-use nalgebra::{Matrix2, Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, Rotation3, SMatrix, UnitQuaternion, Vector2, Vector3};
 use orthonav_filter::earth::{Geodetic, LocalFrame};
-use orthonav_filter::state::{NominalState, POS, VEL};
+use orthonav_filter::state::{ATT, NominalState, POS, VEL};
 use orthonav_filter::{InitialState, Navigator, TimeNs, coarse_level};
 use orthonav_replay::{
     CameraCalibration, CameraFrame, FixEvent, GpsFix, LogOrigin, NavState, Stamped, TruthPose,
@@ -142,6 +142,21 @@ struct PendingFix {
     exposure: TimeNs,
     due: TimeNs,
     height_m: f64,
+    /// How an attitude error at the exposure moves the fix (m/rad).
+    att_m_per_rad: SMatrix<f64, 2, 3>,
+}
+
+/// `∂fix/∂δθ` of a camera fix: the matcher projects the frame with the estimated attitude, so a
+/// true attitude `Exp(δθ)·R̂` moves the ground point seen along the optical axis `d̂` (local NED)
+/// and with it the fix: `z − p = h·(d/d_D − d̂/d̂_D)` horizontally, linearised at `δθ = 0`.
+pub fn camera_fix_attitude_jacobian(optical_axis_ned: &Vector3<f64>, height_agl_m: f64) -> SMatrix<f64, 2, 3> {
+    let d = optical_axis_ned;
+    let dz = d.z;
+    if dz.abs() < 1e-3 {
+        return SMatrix::zeros();
+    }
+    let jf = nalgebra::Matrix2x3::new(1.0 / dz, 0.0, -d.x / (dz * dz), 0.0, 1.0 / dz, -d.y / (dz * dz));
+    -(jf * d.cross_matrix()) * height_agl_m
 }
 
 struct Aligned {
@@ -149,6 +164,8 @@ struct Aligned {
     ins_only: Navigator,
     frame: LocalFrame,
     denied_at: TimeNs,
+    /// Start of the in-flight alignment.
+    aligned_from: TimeNs,
 }
 
 /// The INS loop. Single-threaded and deterministic: [`NavLoop::handle`] consumes the log's messages
@@ -176,6 +193,9 @@ pub struct NavLoop {
     pending: VecDeque<PendingFix>,
     next_frame_id: u64,
     frame_counter: u64,
+    /// Frames in a row the matcher refused or the gate rejected: the search window doubles with
+    /// each (up to `max_radius_m`), so a filter that lost the map finds it again.
+    misses_in_a_row: u32,
     next_publish: TimeNs,
     publish_period: TimeNs,
     reference: VecDeque<(TimeNs, Geodetic)>,
@@ -223,6 +243,7 @@ impl NavLoop {
             pending: VecDeque::new(),
             next_frame_id: 0,
             frame_counter: 0,
+            misses_in_a_row: 0,
             next_publish: TimeNs::ZERO,
             publish_period: period,
             reference: VecDeque::new(),
@@ -309,6 +330,7 @@ impl NavLoop {
             }
         }
         let _ = st.ins_only.predict(m.t, gyro, accel);
+        self.check_alignment(m.t);
         self.dispatch_frames(m.t, vision);
         self.evaluate_reference();
         if m.t >= self.next_publish {
@@ -346,6 +368,28 @@ impl NavLoop {
         });
         self.summary.tracks.push(([state.pos_ned_m[0], state.pos_ned_m[1]], [ins.x, ins.y], reference));
         self.send(Output::State(Stamped::new(t, state)))
+    }
+
+    /// Without an explicit denial time, GPS is denied once the in-flight alignment is done: at
+    /// least `alignment_s` of GPS aiding and a heading 1σ below `aligned_yaw_sigma_rad` (heading
+    /// is observable from position aiding only through accelerations, i.e. after a turn), or
+    /// `max_alignment_s` at the latest.
+    fn check_alignment(&mut self, t: TimeNs) {
+        let a = &self.cfg.aiding;
+        let Some(st) = self.state.as_mut() else { return };
+        if a.gps_denied_after_s.is_some() || st.denied_at != TimeNs(i64::MAX) {
+            return;
+        }
+        let aided_s = (t - st.aligned_from).as_secs_f64();
+        let yaw_sigma = st.nav.covariance()[(ATT.start + 2, ATT.start + 2)].max(0.0).sqrt();
+        if (aided_s >= a.alignment_s && yaw_sigma <= a.aligned_yaw_sigma_rad) || aided_s >= a.max_alignment_s {
+            st.denied_at = t;
+            self.summary.gps_denied_at_s = Some(t.as_secs_f64());
+            tracing::info!(
+                "aligned after {aided_s:.1} s of GPS aiding (heading 1σ {:.2}°): GPS denied from {t}",
+                yaw_sigma.to_degrees()
+            );
+        }
     }
 
     fn send(&self, m: Output) -> bool {
@@ -390,6 +434,12 @@ impl NavLoop {
             Err(e) => tracing::warn!("GPS fix at {}: {e}", m.t),
         }
         let _ = st.ins_only.fuse_position(m.t, pos, cov);
+        if let Some(v) = g.vel_ned_m_s.filter(finite3) {
+            let sv = self.cfg.aiding.gps_velocity_sigma_m_s;
+            let cov = Matrix3::identity() * (sv * sv);
+            let _ = st.nav.fuse_velocity(m.t, Vector3::from(v), cov);
+            let _ = st.ins_only.fuse_velocity(m.t, Vector3::from(v), cov);
+        }
     }
 
     fn try_initialise(&mut self, m: Stamped<GpsFix>) {
@@ -444,12 +494,14 @@ impl NavLoop {
             sigma_accel_bias_m_s2: [a.init_sigma_accel_bias_m_s2; 3],
         };
         let t0 = t_imu;
+        // An explicit denial time is kept; otherwise GPS is denied when the alignment is done
+        // (see `check_alignment`), and until then the planned time is "never".
         let denied_at = match a.gps_denied_after_s {
             Some(s) => self.first_imu.unwrap_or(t0) + TimeNs::from_secs_f64(s),
-            None => t0 + TimeNs::from_secs_f64(a.alignment_s),
+            None => TimeNs(i64::MAX),
         };
         tracing::info!(
-            "initialised at {t0}: roll {:.2}° pitch {:.2}° yaw {:.1}° speed {:.1} m/s; GPS denied from {denied_at}",
+            "initialised at {t0}: roll {:.2}° pitch {:.2}° yaw {:.1}° speed {:.1} m/s",
             roll.to_degrees(),
             pitch.to_degrees(),
             yaw.to_degrees(),
@@ -457,8 +509,10 @@ impl NavLoop {
         );
         let nav = Navigator::new(frame, t0, init.clone(), self.cfg.filter.clone());
         let ins_only = Navigator::new(frame, t0, init, self.cfg.filter.clone());
-        self.summary.gps_denied_at_s = Some(denied_at.as_secs_f64());
-        self.state = Some(Aligned { nav, ins_only, frame, denied_at });
+        if a.gps_denied_after_s.is_some() {
+            self.summary.gps_denied_at_s = Some(denied_at.as_secs_f64());
+        }
+        self.state = Some(Aligned { nav, ins_only, frame, denied_at, aligned_from: t0 });
         self.next_publish = t0;
     }
 
@@ -545,12 +599,15 @@ impl NavLoop {
             let sn = cov[(POS.start, POS.start)].max(0.0).sqrt();
             let se = cov[(POS.start + 1, POS.start + 1)].max(0.0).sqrt();
             let v = &self.cfg.vision;
-            let radius = (v.search_k_sigma * sn.max(se)).clamp(v.min_radius_m, v.max_radius_m);
-            let window = SearchWindow { sigma_east_m: se, sigma_north_m: sn, radius_m: radius };
+            let growth = f64::from(1u32 << self.misses_in_a_row.min(4));
+            let radius = (v.search_k_sigma * sn.max(se) * growth).clamp(v.min_radius_m, v.max_radius_m);
+            let window = SearchWindow { sigma_east_m: se.max(radius / 3.0), sigma_north_m: sn.max(radius / 3.0), radius_m: radius };
             let due = frame.t + TimeNs::from_secs_f64(self.cfg.vision.fusion_delay_s);
             let request = VisionRequest { id, exposure: frame.t, frame: frame.msg, intrinsics: intr.clone(), prior: pose, window };
+            let axis = nominal.q_ned_body * (mount * Vector3::z());
+            let att_m_per_rad = camera_fix_attitude_jacobian(&axis, g.height_m - ground);
             if vision.submit(request) {
-                self.pending.push_back(PendingFix { id, exposure: frame.t, due, height_m: g.height_m });
+                self.pending.push_back(PendingFix { id, exposure: frame.t, due, height_m: g.height_m, att_m_per_rad });
             }
         }
     }
@@ -578,6 +635,7 @@ impl NavLoop {
                 continue;
             };
             let event = self.fuse_fix(&p, result.outcome);
+            self.misses_in_a_row = if event.fused { 0 } else { self.misses_in_a_row.saturating_add(1) };
             let at = event.north_east_m.unwrap_or([f64::NAN; 2]);
             self.summary.fix_marks.push((p.exposure.as_secs_f64(), event.fused, at));
             self.send(Output::Fix(Stamped::new(now, event)));
@@ -630,7 +688,7 @@ impl NavLoop {
         let cov = j * cov_en * j.transpose() + Matrix2::identity() * floor;
         event.north_east_m = Some([z.x, z.y]);
         event.sigma_north_east_m = Some([cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt()]);
-        match st.nav.fuse_horizontal_position(p.exposure, z, cov) {
+        match st.nav.fuse_horizontal_position_coupled(p.exposure, z, cov, p.att_m_per_rad) {
             Ok(r) => {
                 event.innovation_m = Some([r.innovation[0], r.innovation[1]]);
                 event.test_ratio = Some(r.test_ratio);

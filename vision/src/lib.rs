@@ -12,6 +12,3 @@ pub mod preprocess;
 pub mod render;
 pub mod matcher;
 pub mod locate;
-pub mod map;
-pub mod matcher;
-pub mod render;
