@@ -54,10 +54,10 @@ fn check_at(schema: &Value, v: &Value, path: &str, out: &mut Vec<String>) {
         }
         _ => {}
     }
-    if let Some(c) = s.get("const") {
-        if c != v {
-            out.push(format!("{path}: expected {c}, found {v}"));
-        }
+    if let Some(c) = s.get("const")
+        && c != v
+    {
+        out.push(format!("{path}: expected {c}, found {v}"));
     }
     if let Some(Value::Array(alts)) = s.get("oneOf") {
         let n = alts
@@ -73,15 +73,15 @@ fn check_at(schema: &Value, v: &Value, path: &str, out: &mut Vec<String>) {
         }
     }
     if let Some(x) = v.as_f64() {
-        if let Some(min) = s.get("minimum").and_then(Value::as_f64) {
-            if x < min {
-                out.push(format!("{path}: {x} < minimum {min}"));
-            }
+        if let Some(min) = s.get("minimum").and_then(Value::as_f64)
+            && x < min
+        {
+            out.push(format!("{path}: {x} < minimum {min}"));
         }
-        if let Some(max) = s.get("maximum").and_then(Value::as_f64) {
-            if x > max {
-                out.push(format!("{path}: {x} > maximum {max}"));
-            }
+        if let Some(max) = s.get("maximum").and_then(Value::as_f64)
+            && x > max
+        {
+            out.push(format!("{path}: {x} > maximum {max}"));
         }
     }
     if let Some(obj) = v.as_object() {
@@ -101,15 +101,15 @@ fn check_at(schema: &Value, v: &Value, path: &str, out: &mut Vec<String>) {
         }
     }
     if let Some(arr) = v.as_array() {
-        if let Some(min) = s.get("minItems").and_then(Value::as_u64) {
-            if (arr.len() as u64) < min {
-                out.push(format!("{path}: {} items < minItems {min}", arr.len()));
-            }
+        if let Some(min) = s.get("minItems").and_then(Value::as_u64)
+            && (arr.len() as u64) < min
+        {
+            out.push(format!("{path}: {} items < minItems {min}", arr.len()));
         }
-        if let Some(max) = s.get("maxItems").and_then(Value::as_u64) {
-            if (arr.len() as u64) > max {
-                out.push(format!("{path}: {} items > maxItems {max}", arr.len()));
-            }
+        if let Some(max) = s.get("maxItems").and_then(Value::as_u64)
+            && (arr.len() as u64) > max
+        {
+            out.push(format!("{path}: {} items > maxItems {max}", arr.len()));
         }
         if let Some(items) = s.get("items") {
             for (i, item) in arr.iter().enumerate() {

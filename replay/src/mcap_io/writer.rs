@@ -194,10 +194,10 @@ impl LogWriter {
 
 impl Drop for LogWriter {
     fn drop(&mut self) {
-        if self.inner.is_some() {
-            if let Err(e) = self.finish_inner() {
-                tracing::warn!("finishing log on drop: {e}");
-            }
+        if self.inner.is_some()
+            && let Err(e) = self.finish_inner()
+        {
+            tracing::warn!("finishing log on drop: {e}");
         }
     }
 }

@@ -210,13 +210,13 @@ pub fn simulate(
     let origin = Geodetic::from_degrees(center.0, center.1, scenario.ground_alt_m);
     let frame0 = LocalFrame::new(origin);
     let mut waypoints_ne = Vec::new();
-    if f.pattern == Pattern::Waypoints {
-        if let Some(c) = &cam {
-            for wp in &f.waypoints_en_m {
-                let (lat, lon) = c.geodetic_deg_of(wp[0], wp[1]);
-                let p = frame0.to_ned(&Geodetic::from_degrees(lat, lon, scenario.ground_alt_m));
-                waypoints_ne.push([p.x, p.y]);
-            }
+    if f.pattern == Pattern::Waypoints
+        && let Some(c) = &cam
+    {
+        for wp in &f.waypoints_en_m {
+            let (lat, lon) = c.geodetic_deg_of(wp[0], wp[1]);
+            let p = frame0.to_ned(&Geodetic::from_degrees(lat, lon, scenario.ground_alt_m));
+            waypoints_ne.push([p.x, p.y]);
         }
     }
     let world = plan_world(scenario, center, &waypoints_ne)?;
@@ -340,13 +340,13 @@ fn run(
                 },
             )))?;
         }
-        if let Some(c) = cam {
-            if k % cam_every == 0 {
-                let frame = c
-                    .render(world, t, &mut r_cam)
-                    .map_err(|reason| SimError::Render { t: stamp, reason })?;
-                w.write(&LogMessage::CameraImage(Stamped::new(stamp, frame)))?;
-            }
+        if let Some(c) = cam
+            && k % cam_every == 0
+        {
+            let frame = c
+                .render(world, t, &mut r_cam)
+                .map_err(|reason| SimError::Render { t: stamp, reason })?;
+            w.write(&LogMessage::CameraImage(Stamped::new(stamp, frame)))?;
         }
         if k % report_every == 0 {
             progress(k as f64 / n as f64);
