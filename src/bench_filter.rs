@@ -177,7 +177,12 @@ mod tests {
     #[test]
     fn bench_runs_and_reports_positive_times() {
         let b = run(1000);
-        for x in [b.predict_ns, b.update_ns, b.eskf_predict_ns, b.eskf_update_ns] {
+        for x in [
+            b.predict_ns,
+            b.update_ns,
+            b.eskf_predict_ns,
+            b.eskf_update_ns,
+        ] {
             assert!(x.is_finite() && x > 0.0, "{b:?}");
         }
     }

@@ -93,7 +93,10 @@ pub struct LoopReport {
 
 /// CPU time of the calling thread (s).
 fn thread_cpu_s() -> f64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: clock_gettime writes into the timespec we own; CLOCK_THREAD_CPUTIME_ID is always valid on Linux.
     let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
     if rc != 0 {
@@ -104,7 +107,9 @@ fn thread_cpu_s() -> f64 {
 
 /// Asks for SCHED_FIFO priority for the calling thread; `true` if granted.
 fn try_realtime_priority(priority: i32) -> bool {
-    let param = libc::sched_param { sched_priority: priority };
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
     // SAFETY: pthread_self is the calling thread; the parameter struct lives for the call.
     unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) == 0 }
 }
@@ -154,18 +159,36 @@ struct Trial {
     imu_latencies_us: Vec<f64>,
 }
 
-fn trial(a: &BenchLoopArgs, inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: f64, seconds: f64) -> Result<Trial> {
+fn trial(
+    a: &BenchLoopArgs,
+    inputs: &[Input],
+    map: Option<&Arc<GeoMap>>,
+    speed: f64,
+    seconds: f64,
+) -> Result<Trial> {
     let cfg = load_config(None)?;
     let stop = stop_flag();
     let cores = core_affinity::get_core_ids().unwrap_or_default();
     let (ins_core, vision_core) = (cores.first().copied(), cores.get(1).copied());
-    let geometry = map.map(|m| MapGeometry { crs: m.crs.clone(), ground_alt_m: None });
+    let geometry = map.map(|m| MapGeometry {
+        crs: m.crs.clone(),
+        ground_alt_m: None,
+    });
     let locator = match map {
-        Some(m) => Some(Locator::new(m.clone(), crate::replay_cmd::service_locate_config()).map_err(|e| ServiceError::input(DEFAULT_MAP, e))?),
+        Some(m) => Some(
+            Locator::new(m.clone(), crate::replay_cmd::service_locate_config())
+                .map_err(|e| ServiceError::input(DEFAULT_MAP, e))?,
+        ),
         None => None,
     };
     let imu_period = {
-        let mut ts = inputs.iter().filter_map(|i| if let Input::Imu(m) = i { Some(m.t) } else { None });
+        let mut ts = inputs.iter().filter_map(|i| {
+            if let Input::Imu(m) = i {
+                Some(m.t)
+            } else {
+                None
+            }
+        });
         match (ts.next(), ts.next()) {
             (Some(a), Some(b)) if b > a => b - a,
             _ => TimeNs::from_millis(5),
@@ -204,13 +227,26 @@ fn trial(a: &BenchLoopArgs, inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: 
             let mut misses = 0u64;
             let mut steps = 0u64;
             let mut link = ThreadLink::new(req_tx, res_rx);
-            let mut nav = NavLoop::new(cfg2.clone(), Pacing::RealTime, geom2.clone(), Some(out_tx.clone()));
+            let mut nav = NavLoop::new(
+                cfg2.clone(),
+                Pacing::RealTime,
+                geom2.clone(),
+                Some(out_tx.clone()),
+            );
             let mut frames = 0u64;
             let mut late = 0u64;
             for item in in_rx {
                 match item {
                     Item::Lap => {
-                        let old = std::mem::replace(&mut nav, NavLoop::new(cfg2.clone(), Pacing::RealTime, geom2.clone(), Some(out_tx.clone())));
+                        let old = std::mem::replace(
+                            &mut nav,
+                            NavLoop::new(
+                                cfg2.clone(),
+                                Pacing::RealTime,
+                                geom2.clone(),
+                                Some(out_tx.clone()),
+                            ),
+                        );
                         let sum = old.finish(&mut link as &mut dyn VisionLink);
                         frames += sum.counters.frames;
                         late += sum.counters.fixes_dropped_late;
@@ -237,7 +273,18 @@ fn trial(a: &BenchLoopArgs, inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: 
             frames += sum.counters.frames;
             late += sum.counters.fixes_dropped_late;
             let vis_lat = link.latencies_ms.clone();
-            (thread_cpu_s() - c0, pinned, rt, hist, lat_us, misses, steps, frames, late, vis_lat)
+            (
+                thread_cpu_s() - c0,
+                pinned,
+                rt,
+                hist,
+                lat_us,
+                misses,
+                steps,
+                frames,
+                late,
+                vis_lat,
+            )
         });
         let start = Instant::now();
         let mut laps = 0u64;
@@ -273,11 +320,19 @@ fn trial(a: &BenchLoopArgs, inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: 
         (ins, vis, laps, ())
     });
     let _ = pinned_rt;
-    let (ins_cpu, ins_pinned, ins_rt, hist, lat_us, misses, steps, frames, late, vis_lat) =
-        ins_res.map_err(|_| ServiceError::Worker { thread: "ins", what: "panicked".into() })?;
+    let (ins_cpu, ins_pinned, ins_rt, hist, lat_us, misses, steps, frames, late, vis_lat) = ins_res
+        .map_err(|_| ServiceError::Worker {
+            thread: "ins",
+            what: "panicked".into(),
+        })?;
     let (vis_cpu, vis_pinned, vis_rt) = match vis_res {
         Some(Ok(v)) => v,
-        Some(Err(_)) => return Err(ServiceError::Worker { thread: "vision", what: "panicked".into() }),
+        Some(Err(_)) => {
+            return Err(ServiceError::Worker {
+                thread: "vision",
+                what: "panicked".into(),
+            });
+        }
         None => (0.0, true, true),
     };
     let mut vl = vis_lat;
@@ -297,10 +352,17 @@ fn trial(a: &BenchLoopArgs, inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: 
             imu_steps: steps,
             deadline_misses: misses,
             imu_latency_us: imu,
-            vision_latency_ms: MilliPercentiles { p50: pct(&vl, 0.5), p99: pct(&vl, 0.99), max: vl.last().copied().unwrap_or(f64::NAN) },
+            vision_latency_ms: MilliPercentiles {
+                p50: pct(&vl, 0.5),
+                p99: pct(&vl, 0.99),
+                max: vl.last().copied().unwrap_or(f64::NAN),
+            },
             frames,
             dropped_late: late,
-            cpu: CpuUse { ins_thread_pct: 100.0 * ins_cpu / seconds, vision_thread_pct: 100.0 * vis_cpu / seconds },
+            cpu: CpuUse {
+                ins_thread_pct: 100.0 * ins_cpu / seconds,
+                vision_thread_pct: 100.0 * vis_cpu / seconds,
+            },
             pinned: ins_pinned && vis_pinned,
             realtime_priority: ins_rt && vis_rt,
             max_speed: None,
@@ -313,10 +375,14 @@ fn trial(a: &BenchLoopArgs, inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: 
 /// `orthonav bench-loop`.
 pub fn run(a: &BenchLoopArgs) -> Result<()> {
     if !(a.seconds.is_finite() && a.seconds > 0.0 && a.speed.is_finite() && a.speed > 0.0) {
-        return Err(ServiceError::Usage("--seconds and --speed must be > 0".into()));
+        return Err(ServiceError::Usage(
+            "--seconds and --speed must be > 0".into(),
+        ));
     }
     if a.camera_rate.is_some_and(|r| !(r > 0.0 && r <= 25.0)) {
-        return Err(ServiceError::Usage("--camera-rate must be in (0, 25] Hz".into()));
+        return Err(ServiceError::Usage(
+            "--camera-rate must be in (0, 25] Hz".into(),
+        ));
     }
     let log_path = a.log.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_LOG));
     let log = load_log(&log_path)?;
@@ -326,7 +392,10 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
     }
     let has_frames = inputs.iter().any(|i| matches!(i, Input::Frame(_)));
     let map = if has_frames {
-        Some(Arc::new(GeoMap::open(std::path::Path::new(DEFAULT_MAP), None).map_err(|e| ServiceError::input(DEFAULT_MAP, e))?))
+        Some(Arc::new(
+            GeoMap::open(std::path::Path::new(DEFAULT_MAP), None)
+                .map_err(|e| ServiceError::input(DEFAULT_MAP, e))?,
+        ))
     } else {
         None
     };
@@ -339,13 +408,21 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         let mut s = a.speed.max(1.0) * 2.0;
         for _ in 0..8 {
             let r = trial(a, &inputs, map.as_ref(), s, a.seconds)?.report;
-            tracing::info!("speed {s:.1}×: {} misses, {} late", r.deadline_misses, r.dropped_late);
+            tracing::info!(
+                "speed {s:.1}×: {} misses, {} late",
+                r.deadline_misses,
+                r.dropped_late
+            );
             if ok(&r) {
                 lo = lo.max(s);
             } else {
                 hi = hi.min(s);
             }
-            s = if hi.is_finite() { (lo.max(1.0) * hi).sqrt() } else { s * 2.0 };
+            s = if hi.is_finite() {
+                (lo.max(1.0) * hi).sqrt()
+            } else {
+                s * 2.0
+            };
             if hi.is_finite() && hi / lo.max(1e-9) < 1.15 {
                 break;
             }
@@ -353,7 +430,13 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         t.report.max_speed = Some(lo);
     }
     std::fs::create_dir_all(&a.out).map_err(|e| ServiceError::output(&a.out, e))?;
-    plot::histogram(&a.out.join("imu_latency.png"), "IMU step latency (release → published state)", "latency (µs)", &t.imu_latencies_us, 60)?;
+    plot::histogram(
+        &a.out.join("imu_latency.png"),
+        "IMU step latency (release → published state)",
+        "latency (µs)",
+        &t.imu_latencies_us,
+        60,
+    )?;
     let p = a.out.join("bench_loop.json");
     let text = serde_json::to_string_pretty(&t.report).unwrap_or_default();
     std::fs::write(&p, text + "\n").map_err(|e| ServiceError::output(&p, e))?;
@@ -361,10 +444,31 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
     if a.json {
         println!("{}", serde_json::to_string(r).unwrap_or_default());
     } else {
-        println!("speed {:.1}× for {:.0} s ({} laps), pinned {}, real-time priority {}", r.speed, r.seconds, r.laps, r.pinned, r.realtime_priority);
-        println!("IMU steps {}: {} deadline misses; latency p50 {:.0} µs p99 {:.0} µs p99.9 {:.0} µs max {:.0} µs", r.imu_steps, r.deadline_misses, r.imu_latency_us.p50, r.imu_latency_us.p99, r.imu_latency_us.p999, r.imu_latency_us.max);
-        println!("frames {}: {} late; vision latency p50 {:.1} ms p99 {:.1} ms max {:.1} ms", r.frames, r.dropped_late, r.vision_latency_ms.p50, r.vision_latency_ms.p99, r.vision_latency_ms.max);
-        println!("CPU: INS thread {:.1} %, vision thread {:.1} %", r.cpu.ins_thread_pct, r.cpu.vision_thread_pct);
+        println!(
+            "speed {:.1}× for {:.0} s ({} laps), pinned {}, real-time priority {}",
+            r.speed, r.seconds, r.laps, r.pinned, r.realtime_priority
+        );
+        println!(
+            "IMU steps {}: {} deadline misses; latency p50 {:.0} µs p99 {:.0} µs p99.9 {:.0} µs max {:.0} µs",
+            r.imu_steps,
+            r.deadline_misses,
+            r.imu_latency_us.p50,
+            r.imu_latency_us.p99,
+            r.imu_latency_us.p999,
+            r.imu_latency_us.max
+        );
+        println!(
+            "frames {}: {} late; vision latency p50 {:.1} ms p99 {:.1} ms max {:.1} ms",
+            r.frames,
+            r.dropped_late,
+            r.vision_latency_ms.p50,
+            r.vision_latency_ms.p99,
+            r.vision_latency_ms.max
+        );
+        println!(
+            "CPU: INS thread {:.1} %, vision thread {:.1} %",
+            r.cpu.ins_thread_pct, r.cpu.vision_thread_pct
+        );
         if let Some(m) = r.max_speed {
             println!("max speed {m:.1}× with no deadline miss and no late fix");
         }

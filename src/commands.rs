@@ -29,7 +29,11 @@ pub fn load_config(path: Option<&Path>) -> Result<ServiceConfig> {
 }
 
 fn parse_outage(text: &str) -> Result<(f64, f64)> {
-    let bad = || ServiceError::Usage(format!("--camera-outage expects START,LEN in seconds, got {text:?}"));
+    let bad = || {
+        ServiceError::Usage(format!(
+            "--camera-outage expects START,LEN in seconds, got {text:?}"
+        ))
+    };
     let (a, b) = text.split_once(',').ok_or_else(bad)?;
     let start: f64 = a.trim().parse().map_err(|_| bad())?;
     let len: f64 = b.trim().parse().map_err(|_| bad())?;
@@ -44,7 +48,9 @@ pub fn replay(a: &ReplayArgs) -> Result<()> {
     let mut config = load_config(a.config.as_deref())?;
     if let Some(s) = a.gps_denied_after {
         if !(s.is_finite() && s >= 0.0) {
-            return Err(ServiceError::Usage(format!("--gps-denied-after must be ≥ 0 s, got {s}")));
+            return Err(ServiceError::Usage(format!(
+                "--gps-denied-after must be ≥ 0 s, got {s}"
+            )));
         }
         config.aiding.gps_denied_after_s = Some(s);
     }
@@ -53,7 +59,9 @@ pub fn replay(a: &ReplayArgs) -> Result<()> {
     }
     if let Some(f) = a.inject_wrong_fixes {
         if !(0.0..=1.0).contains(&f) {
-            return Err(ServiceError::Usage(format!("--inject-wrong-fixes must be in 0..=1, got {f}")));
+            return Err(ServiceError::Usage(format!(
+                "--inject-wrong-fixes must be in 0..=1, got {f}"
+            )));
         }
         config.faults.wrong_fix_fraction = f;
     }
@@ -64,7 +72,10 @@ pub fn replay(a: &ReplayArgs) -> Result<()> {
     }
     config.faults.vision_jitter_max_ms = a.vision_jitter_ms;
     if !(a.speed.is_finite() && a.speed > 0.0) {
-        return Err(ServiceError::Usage(format!("--speed must be > 0, got {}", a.speed)));
+        return Err(ServiceError::Usage(format!(
+            "--speed must be > 0, got {}",
+            a.speed
+        )));
     }
     if a.duration.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
         return Err(ServiceError::Usage("--duration must be > 0 s".into()));
@@ -73,7 +84,11 @@ pub fn replay(a: &ReplayArgs) -> Result<()> {
         log: a.log.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_LOG)),
         config,
         out: Some(a.out.clone()),
-        pacing: if a.realtime { Pacing::RealTime } else { Pacing::Replay },
+        pacing: if a.realtime {
+            Pacing::RealTime
+        } else {
+            Pacing::Replay
+        },
         speed: a.speed,
         duration_s: a.duration,
         stop: stop_flag(),
@@ -86,13 +101,32 @@ pub fn replay(a: &ReplayArgs) -> Result<()> {
         let h = &report.horizontal_error_m;
         let io = &report.ins_only.horizontal_error_m;
         println!("log            {}", report.log);
-        println!("duration       {:.1} s, GPS denied from {:?} s (errors against {})", report.duration_s, report.gps_denied_after_s, report.reference);
-        println!("horizontal     rms {:.2} m  p95 {:.2} m  max {:.2} m  final {:.2} m", h.rms, h.p95, h.max, h.final_m);
-        println!("INS only       rms {:.2} m  p95 {:.2} m  max {:.2} m  final {:.2} m", io.rms, io.p95, io.max, io.final_m);
+        println!(
+            "duration       {:.1} s, GPS denied from {:?} s (errors against {})",
+            report.duration_s, report.gps_denied_after_s, report.reference
+        );
+        println!(
+            "horizontal     rms {:.2} m  p95 {:.2} m  max {:.2} m  final {:.2} m",
+            h.rms, h.p95, h.max, h.final_m
+        );
+        println!(
+            "INS only       rms {:.2} m  p95 {:.2} m  max {:.2} m  final {:.2} m",
+            io.rms, io.p95, io.max, io.final_m
+        );
         let f = &report.fixes;
-        println!("fixes          {} frames: {} fused, {} rejected, {} late", f.frames, f.accepted, f.rejected, f.dropped_late);
-        println!("NEES (3 DOF)   mean {:.2}, {:.1} % inside 95 % bound", report.nees.mean, 100.0 * report.nees.frac_within_95);
-        println!("wall           {:.2} s ({:.0}× real time)", report.wall_s, report.realtime_factor);
+        println!(
+            "fixes          {} frames: {} fused, {} rejected, {} late",
+            f.frames, f.accepted, f.rejected, f.dropped_late
+        );
+        println!(
+            "NEES (3 DOF)   mean {:.2}, {:.1} % inside 95 % bound",
+            report.nees.mean,
+            100.0 * report.nees.frac_within_95
+        );
+        println!(
+            "wall           {:.2} s ({:.0}× real time)",
+            report.wall_s, report.realtime_factor
+        );
         println!("digest         {}", report.output_digest);
         println!("outputs        {}", a.out.display());
         if let Some(s) = &report.stopped {
@@ -100,7 +134,13 @@ pub fn replay(a: &ReplayArgs) -> Result<()> {
         }
     }
     if let Some(s) = &report.stopped {
-        return Err(ServiceError::input(&opts.log, format!("replay incomplete: {s}; outputs of the part processed are in {}", a.out.display())));
+        return Err(ServiceError::input(
+            &opts.log,
+            format!(
+                "replay incomplete: {s}; outputs of the part processed are in {}",
+                a.out.display()
+            ),
+        ));
     }
     Ok(())
 }
@@ -111,10 +151,17 @@ pub fn simulate(a: &SimulateArgs) -> Result<()> {
         .map_err(|e| ServiceError::input(&a.scenario, e))?;
     let base = a.scenario.parent().unwrap_or(Path::new("."));
     let bar = crate::progress::bar(true, 1000, "simulate");
-    let summary = orthonav_replay::simulate(&scenario, base, &a.output, &mut |f| bar.set_position((f * 1000.0) as u64))
-        .map_err(|e| ServiceError::input(&a.scenario, e))?;
+    let summary = orthonav_replay::simulate(&scenario, base, &a.output, &mut |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })
+    .map_err(|e| ServiceError::input(&a.scenario, e))?;
     bar.finish_and_clear();
-    println!("wrote {} ({:.1} s of flight, {} bytes)", a.output.display(), summary.duration_s, summary.file_bytes);
+    println!(
+        "wrote {} ({:.1} s of flight, {} bytes)",
+        a.output.display(),
+        summary.duration_s,
+        summary.file_bytes
+    );
     for (topic, n) in &summary.messages {
         println!("  {topic:<22} {n:>8}");
     }
@@ -138,21 +185,40 @@ pub fn info(a: &InfoArgs) -> Result<()> {
 /// `orthonav import`.
 pub fn import(a: &ImportArgs) -> Result<()> {
     let bar = crate::progress::bar(!a.json, 1000, "import");
-    let log = orthonav_replay::import::import_file(&a.log, &mut |f| bar.set_position((f * 1000.0) as u64))
-        .map_err(|e| ServiceError::input(&a.log, e))?;
+    let log = orthonav_replay::import::import_file(&a.log, &mut |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })
+    .map_err(|e| ServiceError::input(&a.log, e))?;
     bar.finish_and_clear();
     crate::reference::write_imported(&log, &a.output)?;
     let r = &log.report;
     if a.json {
         println!("{}", serde_json::to_string(r).unwrap_or_default());
     } else {
-        println!("{} → {}: {} IMU ({}), {} GPS, {} baro, {} autopilot estimates", log.source, a.output.display(), log.imu.len(), r.primary_imu.as_deref().unwrap_or("?"), log.gps.len(), log.baro.len(), log.autopilot.len());
+        println!(
+            "{} → {}: {} IMU ({}), {} GPS, {} baro, {} autopilot estimates",
+            log.source,
+            a.output.display(),
+            log.imu.len(),
+            r.primary_imu.as_deref().unwrap_or("?"),
+            log.gps.len(),
+            log.baro.len(),
+            log.autopilot.len()
+        );
         for n in &r.notes {
             println!("  note: {n}");
         }
     }
     if let Some(d) = &r.damage {
-        return Err(ServiceError::input(&a.log, format!("damaged at byte {}: {}; every complete record before it was imported into {}", d.byte_offset, d.reason, a.output.display())));
+        return Err(ServiceError::input(
+            &a.log,
+            format!(
+                "damaged at byte {}: {}; every complete record before it was imported into {}",
+                d.byte_offset,
+                d.reason,
+                a.output.display()
+            ),
+        ));
     }
     Ok(())
 }
@@ -160,25 +226,39 @@ pub fn import(a: &ImportArgs) -> Result<()> {
 /// `orthonav noise`.
 pub fn noise(a: &NoiseArgs) -> Result<()> {
     let imu = crate::reference::load_imu(&a.log)?;
-    let report = orthonav_replay::allan::imu_noise_report(&imu).map_err(|e| ServiceError::input(&a.log, e))?;
+    let report = orthonav_replay::allan::imu_noise_report(&imu)
+        .map_err(|e| ServiceError::input(&a.log, e))?;
     std::fs::create_dir_all(&a.out).map_err(|e| ServiceError::output(&a.out, e))?;
     crate::reference::plot_allan(&a.out.join("allan.png"), &report)?;
     let p = a.out.join("noise.json");
-    std::fs::write(&p, serde_json::to_string_pretty(&report).unwrap_or_default() + "\n").map_err(|e| ServiceError::output(&p, e))?;
+    std::fs::write(
+        &p,
+        serde_json::to_string_pretty(&report).unwrap_or_default() + "\n",
+    )
+    .map_err(|e| ServiceError::output(&p, e))?;
     if a.json {
         println!("{}", serde_json::to_string(&report).unwrap_or_default());
     } else {
-        println!("{} samples, {:.1} s at {:.1} Hz", report.samples, report.duration_s, report.sample_rate_hz);
+        println!(
+            "{} samples, {:.1} s at {:.1} Hz",
+            report.samples, report.duration_s, report.sample_rate_hz
+        );
         for (i, ax) in ["x", "y", "z"].iter().enumerate() {
             let g = &report.gyro[i];
             let acc = &report.accel[i];
             println!(
                 "gyro {ax}:  white {:.3e} rad/s/√Hz ({:.3} °/√h), bias instability {:.3e} rad/s at τ {:.1} s",
-                g.noise_density, report.gyro_arw_deg_per_sqrt_h[i], g.bias_instability, g.bias_instability_tau_s
+                g.noise_density,
+                report.gyro_arw_deg_per_sqrt_h[i],
+                g.bias_instability,
+                g.bias_instability_tau_s
             );
             println!(
                 "accel {ax}: white {:.3e} m/s²/√Hz ({:.0} µg/√Hz), bias instability {:.3e} m/s² at τ {:.1} s",
-                acc.noise_density, report.accel_vrw_ug_per_sqrt_hz[i], acc.bias_instability, acc.bias_instability_tau_s
+                acc.noise_density,
+                report.accel_vrw_ug_per_sqrt_hz[i],
+                acc.bias_instability,
+                acc.bias_instability_tau_s
             );
         }
         println!("outputs {}", a.out.display());
@@ -194,9 +274,22 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     } else {
         let f = &report.filter;
         let v = &report.vision;
-        println!("filter predict   {:>9.0} ns   eskf {:>9.0} ns   ratio {:.2}", f.predict_ns, f.eskf_predict_ns, f.predict_ns / f.eskf_predict_ns);
-        println!("filter update    {:>9.0} ns   eskf {:>9.0} ns   ratio {:.2}", f.update_ns, f.eskf_update_ns, f.update_ns / f.eskf_update_ns);
-        println!("vision pipeline  {:>9.3} ms   match {:.3} ms  ({} samples)", v.pipeline_ms, v.match_ms, v.samples);
+        println!(
+            "filter predict   {:>9.0} ns   eskf {:>9.0} ns   ratio {:.2}",
+            f.predict_ns,
+            f.eskf_predict_ns,
+            f.predict_ns / f.eskf_predict_ns
+        );
+        println!(
+            "filter update    {:>9.0} ns   eskf {:>9.0} ns   ratio {:.2}",
+            f.update_ns,
+            f.eskf_update_ns,
+            f.update_ns / f.eskf_update_ns
+        );
+        println!(
+            "vision pipeline  {:>9.3} ms   match {:.3} ms  ({} samples)",
+            v.pipeline_ms, v.match_ms, v.samples
+        );
     }
     Ok(())
 }

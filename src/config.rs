@@ -130,7 +130,10 @@ pub struct OutputConfig {
 
 impl Default for OutputConfig {
     fn default() -> Self {
-        OutputConfig { state_rate_hz: 50.0, plots: true }
+        OutputConfig {
+            state_rate_hz: 50.0,
+            plots: true,
+        }
     }
 }
 
@@ -154,16 +157,18 @@ pub struct FaultConfig {
 impl ServiceConfig {
     /// Reads a TOML configuration; relative paths in it are resolved against its folder.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| ServiceError::input(path, format!("cannot read: {e}")))?;
-        let mut cfg: ServiceConfig =
-            toml::from_str(&text).map_err(|e| ServiceError::input(path, format!("invalid config: {e}")))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ServiceError::input(path, format!("cannot read: {e}")))?;
+        let mut cfg: ServiceConfig = toml::from_str(&text)
+            .map_err(|e| ServiceError::input(path, format!("invalid config: {e}")))?;
         if let Some(map) = &cfg.vision.map {
             if map.is_relative() {
                 let base = path.parent().unwrap_or(Path::new("."));
                 cfg.vision.map = Some(base.join(map));
             }
         }
-        cfg.validate().map_err(|what| ServiceError::input(path, what))?;
+        cfg.validate()
+            .map_err(|what| ServiceError::input(path, what))?;
         Ok(cfg)
     }
 
@@ -172,15 +177,40 @@ impl ServiceConfig {
         let a = &self.aiding;
         let v = &self.vision;
         let checks: [(bool, &str); 9] = [
-            (a.alignment_s >= 0.0 && a.alignment_s.is_finite(), "aiding.alignment_s must be ≥ 0"),
-            (a.leveling_s > 0.0 && a.leveling_s.is_finite(), "aiding.leveling_s must be > 0"),
+            (
+                a.alignment_s >= 0.0 && a.alignment_s.is_finite(),
+                "aiding.alignment_s must be ≥ 0",
+            ),
+            (
+                a.leveling_s > 0.0 && a.leveling_s.is_finite(),
+                "aiding.leveling_s must be > 0",
+            ),
             (a.baro_sigma_m > 0.0, "aiding.baro_sigma_m must be > 0"),
-            (a.gps_denied_after_s.is_none_or(|s| s >= 0.0 && s.is_finite()), "aiding.gps_denied_after_s must be ≥ 0"),
-            (v.search_k_sigma > 0.0 && v.search_k_sigma.is_finite(), "vision.search_k_sigma must be > 0"),
-            (v.min_radius_m > 0.0 && v.max_radius_m >= v.min_radius_m, "vision.min_radius_m must be > 0 and ≤ max_radius_m"),
-            (v.fusion_delay_s >= 0.0 && v.fusion_delay_s < self.filter.delay_horizon_s, "vision.fusion_delay_s must be ≥ 0 and shorter than filter.delay_horizon_s"),
-            (v.frame_decimation >= 1, "vision.frame_decimation must be ≥ 1"),
-            (self.output.state_rate_hz > 0.0 && self.output.state_rate_hz.is_finite(), "output.state_rate_hz must be > 0"),
+            (
+                a.gps_denied_after_s
+                    .is_none_or(|s| s >= 0.0 && s.is_finite()),
+                "aiding.gps_denied_after_s must be ≥ 0",
+            ),
+            (
+                v.search_k_sigma > 0.0 && v.search_k_sigma.is_finite(),
+                "vision.search_k_sigma must be > 0",
+            ),
+            (
+                v.min_radius_m > 0.0 && v.max_radius_m >= v.min_radius_m,
+                "vision.min_radius_m must be > 0 and ≤ max_radius_m",
+            ),
+            (
+                v.fusion_delay_s >= 0.0 && v.fusion_delay_s < self.filter.delay_horizon_s,
+                "vision.fusion_delay_s must be ≥ 0 and shorter than filter.delay_horizon_s",
+            ),
+            (
+                v.frame_decimation >= 1,
+                "vision.frame_decimation must be ≥ 1",
+            ),
+            (
+                self.output.state_rate_hz > 0.0 && self.output.state_rate_hz.is_finite(),
+                "output.state_rate_hz must be > 0",
+            ),
         ];
         for (ok, what) in checks {
             if !ok {

@@ -93,14 +93,34 @@ fn run_once(cfg: &ServiceConfig, inputs: &[Input]) -> InsSummary {
 }
 
 fn error_at(s: &InsSummary, t_s: f64) -> f64 {
-    s.errors.iter().find(|e| e.t_s >= t_s - 1e-6).map_or(f64::NAN, |e| e.horizontal_m)
+    s.errors
+        .iter()
+        .find(|e| e.t_s >= t_s - 1e-6)
+        .map_or(f64::NAN, |e| e.horizontal_m)
 }
 
 /// Computes the drift report of a loaded log.
-pub fn drift(cfg: &ServiceConfig, log: &LoadedLog, deny_for_s: f64, every_s: f64) -> Result<(DriftReport, Vec<Vec<(f64, f64)>>)> {
+pub fn drift(
+    cfg: &ServiceConfig,
+    log: &LoadedLog,
+    deny_for_s: f64,
+    every_s: f64,
+) -> Result<(DriftReport, Vec<Vec<(f64, f64)>>)> {
     let inputs = &log.inputs;
-    let first = inputs.iter().find_map(|i| if let Input::Imu(m) = i { Some(m.t) } else { None });
-    let last = inputs.iter().rev().find_map(|i| if let Input::Imu(m) = i { Some(m.t) } else { None });
+    let first = inputs.iter().find_map(|i| {
+        if let Input::Imu(m) = i {
+            Some(m.t)
+        } else {
+            None
+        }
+    });
+    let last = inputs.iter().rev().find_map(|i| {
+        if let Input::Imu(m) = i {
+            Some(m.t)
+        } else {
+            None
+        }
+    });
     let (Some(first), Some(last)) = (first, last) else {
         return Err(ServiceError::Usage("the log has no IMU samples".into()));
     };
@@ -111,7 +131,10 @@ pub fn drift(cfg: &ServiceConfig, log: &LoadedLog, deny_for_s: f64, every_s: f64
     if aided.not_started.is_some() || aided.errors.is_empty() {
         return Err(ServiceError::Usage(format!(
             "cannot navigate on this log: {}",
-            aided.not_started.as_deref().unwrap_or("no GPS to compare against")
+            aided
+                .not_started
+                .as_deref()
+                .unwrap_or("no GPS to compare against")
         )));
     }
     let aligned_s = aided.errors.first().map_or(0.0, |e| e.t_s) + cfg.aiding.alignment_s;
@@ -130,8 +153,16 @@ pub fn drift(cfg: &ServiceConfig, log: &LoadedLog, deny_for_s: f64, every_s: f64
             .collect();
         per_window.push(Window {
             start_s: w,
-            drift_10s_m: if deny_for_s >= 10.0 { error_at(&s, w + 10.0) } else { f64::NAN },
-            drift_30s_m: if deny_for_s >= 30.0 { error_at(&s, w + 30.0) } else { f64::NAN },
+            drift_10s_m: if deny_for_s >= 10.0 {
+                error_at(&s, w + 10.0)
+            } else {
+                f64::NAN
+            },
+            drift_30s_m: if deny_for_s >= 30.0 {
+                error_at(&s, w + 30.0)
+            } else {
+                f64::NAN
+            },
             drift_end_m: curve.last().map_or(f64::NAN, |p| p.1),
         });
         curves.push(curve);
@@ -141,10 +172,18 @@ pub fn drift(cfg: &ServiceConfig, log: &LoadedLog, deny_for_s: f64, every_s: f64
         log: String::new(),
         windows: per_window.len(),
         deny_for_s,
-        horizontal_drift_m: Spread::of(&per_window.iter().map(|w| w.drift_end_m).collect::<Vec<_>>()),
-        horizontal_drift_10s_m: Spread::of(&per_window.iter().map(|w| w.drift_10s_m).collect::<Vec<_>>()),
-        horizontal_drift_30s_m: Spread::of(&per_window.iter().map(|w| w.drift_30s_m).collect::<Vec<_>>()),
-        aided_horizontal_error_m: Rms { rms: aided.aided_horizontal().rms },
+        horizontal_drift_m: Spread::of(
+            &per_window.iter().map(|w| w.drift_end_m).collect::<Vec<_>>(),
+        ),
+        horizontal_drift_10s_m: Spread::of(
+            &per_window.iter().map(|w| w.drift_10s_m).collect::<Vec<_>>(),
+        ),
+        horizontal_drift_30s_m: Spread::of(
+            &per_window.iter().map(|w| w.drift_30s_m).collect::<Vec<_>>(),
+        ),
+        aided_horizontal_error_m: Rms {
+            rms: aided.aided_horizontal().rms,
+        },
         autopilot_vs_gps_m: None,
         per_window,
     };
@@ -154,7 +193,9 @@ pub fn drift(cfg: &ServiceConfig, log: &LoadedLog, deny_for_s: f64, every_s: f64
 /// `orthonav drift`.
 pub fn run(a: &DriftArgs) -> Result<()> {
     if !(a.deny_for.is_finite() && a.deny_for > 0.0 && a.every.is_finite() && a.every > 0.0) {
-        return Err(ServiceError::Usage("--deny-for and --every must be > 0 s".into()));
+        return Err(ServiceError::Usage(
+            "--deny-for and --every must be > 0 s".into(),
+        ));
     }
     let cfg = load_config(a.config.as_deref())?;
     let log = load_log(&a.log)?;
@@ -168,25 +209,64 @@ pub fn run(a: &DriftArgs) -> Result<()> {
     let p = a.out.join("drift.json");
     let text = serde_json::to_string_pretty(&report).unwrap_or_default();
     std::fs::write(&p, text + "\n").map_err(|e| ServiceError::output(&p, e))?;
-    let palette = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75), RGBColor(227, 119, 194), RGBColor(127, 127, 127)];
-    let labels: Vec<String> = report.per_window.iter().map(|w| format!("from {:.0} s", w.start_s)).collect();
+    let palette = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+    ];
+    let labels: Vec<String> = report
+        .per_window
+        .iter()
+        .map(|w| format!("from {:.0} s", w.start_s))
+        .collect();
     let series: Vec<plot::Series<'_>> = curves
         .iter()
         .zip(&labels)
         .enumerate()
-        .map(|(i, (c, l))| plot::Series { label: l, points: c, color: palette[i % palette.len()] })
+        .map(|(i, (c, l))| plot::Series {
+            label: l,
+            points: c,
+            color: palette[i % palette.len()],
+        })
         .collect();
-    plot::error_vs_time(&a.out.join("drift.png"), "GPS-denied drift per window (against GPS)", "horizontal error (m)", &series, &[], &[])?;
+    plot::error_vs_time(
+        &a.out.join("drift.png"),
+        "GPS-denied drift per window (against GPS)",
+        "horizontal error (m)",
+        &series,
+        &[],
+        &[],
+    )?;
     if a.json {
         println!("{}", serde_json::to_string(&report).unwrap_or_default());
     } else {
         println!("log                 {}", report.log);
-        println!("windows             {} × {:.0} s", report.windows, report.deny_for_s);
-        let d = |x: &Spread| format!("median {:.2} m  p95 {:.2} m  max {:.2} m", x.median, x.p95, x.max);
+        println!(
+            "windows             {} × {:.0} s",
+            report.windows, report.deny_for_s
+        );
+        let d = |x: &Spread| {
+            format!(
+                "median {:.2} m  p95 {:.2} m  max {:.2} m",
+                x.median, x.p95, x.max
+            )
+        };
         println!("drift at 10 s       {}", d(&report.horizontal_drift_10s_m));
         println!("drift at 30 s       {}", d(&report.horizontal_drift_30s_m));
-        println!("drift at {:>4.0} s     {}", report.deny_for_s, d(&report.horizontal_drift_m));
-        println!("aided vs GPS        rms {:.2} m", report.aided_horizontal_error_m.rms);
+        println!(
+            "drift at {:>4.0} s     {}",
+            report.deny_for_s,
+            d(&report.horizontal_drift_m)
+        );
+        println!(
+            "aided vs GPS        rms {:.2} m",
+            report.aided_horizontal_error_m.rms
+        );
         if let Some(r) = report.autopilot_vs_gps_m {
             println!("autopilot vs GPS    rms {:.2} m", r.rms);
         }

@@ -57,20 +57,43 @@ pub struct MatchLine {
     pub reason: Option<String>,
 }
 
-const COLUMNS: [&str; 8] = ["id", "file", "agl", "roll_deg", "pitch_deg", "yaw_deg", "prior_east", "prior_north"];
+const COLUMNS: [&str; 8] = [
+    "id",
+    "file",
+    "agl",
+    "roll_deg",
+    "pitch_deg",
+    "yaw_deg",
+    "prior_east",
+    "prior_north",
+];
 
 /// Parses a queries CSV (`id,file,agl,roll_deg,pitch_deg,yaw_deg,prior_east,prior_north[,radius_m]`).
 pub fn parse_queries(path: &Path, text: &str, default_radius_m: f64) -> Result<Vec<Query>> {
     let base = path.parent().unwrap_or(Path::new("."));
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
     let Some((_, header)) = lines.next() else {
-        return Err(ServiceError::input(path, "empty file: expected a header line"));
+        return Err(ServiceError::input(
+            path,
+            "empty file: expected a header line",
+        ));
     };
     let cols: Vec<&str> = header.split(',').map(str::trim).collect();
     let index = |name: &str| cols.iter().position(|c| *c == name);
     let mut idx = [0usize; 8];
     for (k, name) in COLUMNS.iter().enumerate() {
-        idx[k] = index(name).ok_or_else(|| ServiceError::input(path, format!("line 1: missing column {name:?} (need {})", COLUMNS.join(","))))?;
+        idx[k] = index(name).ok_or_else(|| {
+            ServiceError::input(
+                path,
+                format!(
+                    "line 1: missing column {name:?} (need {})",
+                    COLUMNS.join(",")
+                ),
+            )
+        })?;
     }
     let radius_idx = index("radius_m");
     let mut out = Vec::new();
@@ -78,9 +101,21 @@ pub fn parse_queries(path: &Path, text: &str, default_radius_m: f64) -> Result<V
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         let get = |k: usize| fields.get(k).copied().unwrap_or("");
         let num = |col: usize, name: &str| -> Result<f64> {
-            let v: f64 = get(col).parse().map_err(|_| ServiceError::input(path, format!("line {}: column {name}: expected a number, got {:?}", n + 1, get(col))))?;
+            let v: f64 = get(col).parse().map_err(|_| {
+                ServiceError::input(
+                    path,
+                    format!(
+                        "line {}: column {name}: expected a number, got {:?}",
+                        n + 1,
+                        get(col)
+                    ),
+                )
+            })?;
             if !v.is_finite() {
-                return Err(ServiceError::input(path, format!("line {}: column {name}: not finite", n + 1)));
+                return Err(ServiceError::input(
+                    path,
+                    format!("line {}: column {name}: not finite", n + 1),
+                ));
             }
             Ok(v)
         };
@@ -90,7 +125,10 @@ pub fn parse_queries(path: &Path, text: &str, default_radius_m: f64) -> Result<V
         };
         let agl_m = num(idx[2], "agl")?;
         if agl_m <= 0.0 || radius_m <= 0.0 {
-            return Err(ServiceError::input(path, format!("line {}: agl and radius_m must be > 0", n + 1)));
+            return Err(ServiceError::input(
+                path,
+                format!("line {}: agl and radius_m must be > 0", n + 1),
+            ));
         }
         out.push(Query {
             id: get(idx[0]).to_string(),
@@ -109,8 +147,10 @@ pub fn parse_queries(path: &Path, text: &str, default_radius_m: f64) -> Result<V
 
 /// Reads the camera file (TOML: width, height, fx, fy, cx, cy; optional k1, k2).
 pub fn read_camera(path: &Path) -> Result<Intrinsics> {
-    let text = std::fs::read_to_string(path).map_err(|e| ServiceError::input(path, format!("cannot read: {e}")))?;
-    let intr: Intrinsics = toml::from_str(&text).map_err(|e| ServiceError::input(path, format!("invalid camera file: {e}")))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| ServiceError::input(path, format!("cannot read: {e}")))?;
+    let intr: Intrinsics = toml::from_str(&text)
+        .map_err(|e| ServiceError::input(path, format!("invalid camera file: {e}")))?;
     intr.validate().map_err(|e| ServiceError::input(path, e))?;
     Ok(intr)
 }
@@ -118,9 +158,20 @@ pub fn read_camera(path: &Path) -> Result<Intrinsics> {
 /// Runs one query.
 pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<MatchLine> {
     let t0 = Instant::now();
-    let img = image::open(&q.file).map_err(|e| ServiceError::input(&q.file, format!("cannot read image: {e}")))?.to_luma8();
+    let img = image::open(&q.file)
+        .map_err(|e| ServiceError::input(&q.file, format!("cannot read image: {e}")))?
+        .to_luma8();
     if img.width() != intr.width || img.height() != intr.height {
-        return Err(ServiceError::input(&q.file, format!("image is {}×{} px, the camera file says {}×{}", img.width(), img.height(), intr.width, intr.height)));
+        return Err(ServiceError::input(
+            &q.file,
+            format!(
+                "image is {}×{} px, the camera file says {}×{}",
+                img.width(),
+                img.height(),
+                intr.width,
+                intr.height
+            ),
+        ));
     }
     let pose = CameraPose::from_body(
         q.prior_east,
@@ -131,7 +182,11 @@ pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<Matc
         q.yaw_deg.to_radians(),
         nadir_mount(),
     );
-    let window = SearchWindow { sigma_east_m: q.radius_m / 3.0, sigma_north_m: q.radius_m / 3.0, radius_m: q.radius_m };
+    let window = SearchWindow {
+        sigma_east_m: q.radius_m / 3.0,
+        sigma_north_m: q.radius_m / 3.0,
+        radius_m: q.radius_m,
+    };
     let result = locator.locate(&img, intr, &pose, window);
     let time_ms = t0.elapsed().as_secs_f64() * 1e3;
     Ok(match result {
@@ -164,31 +219,63 @@ pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<Matc
 pub fn run(a: &MatchArgs) -> Result<()> {
     let intr = read_camera(&a.camera)?;
     let map = Arc::new(GeoMap::open(&a.map, None).map_err(|e| ServiceError::input(&a.map, e))?);
-    let locator = Locator::new(map, LocateConfig::default()).map_err(|e| ServiceError::input(&a.map, e))?;
+    let locator =
+        Locator::new(map, LocateConfig::default()).map_err(|e| ServiceError::input(&a.map, e))?;
     let queries = match (&a.queries, &a.frame) {
         (Some(q), _) => {
-            let text = std::fs::read_to_string(q).map_err(|e| ServiceError::input(q, format!("cannot read: {e}")))?;
+            let text = std::fs::read_to_string(q)
+                .map_err(|e| ServiceError::input(q, format!("cannot read: {e}")))?;
             parse_queries(q, &text, a.radius)?
         }
         (None, Some(f)) => {
             let (Some(e), Some(n), Some(agl)) = (a.prior_east, a.prior_north, a.agl) else {
-                return Err(ServiceError::Usage("--frame needs --prior-east, --prior-north and --agl".into()));
+                return Err(ServiceError::Usage(
+                    "--frame needs --prior-east, --prior-north and --agl".into(),
+                ));
             };
             if !(agl > 0.0 && a.radius > 0.0) {
                 return Err(ServiceError::Usage("--agl and --radius must be > 0".into()));
             }
-            vec![Query { id: "0".into(), file: f.clone(), agl_m: agl, roll_deg: a.roll, pitch_deg: a.pitch, yaw_deg: a.yaw, prior_east: e, prior_north: n, radius_m: a.radius }]
+            vec![Query {
+                id: "0".into(),
+                file: f.clone(),
+                agl_m: agl,
+                roll_deg: a.roll,
+                pitch_deg: a.pitch,
+                yaw_deg: a.yaw,
+                prior_east: e,
+                prior_north: n,
+                radius_m: a.radius,
+            }]
         }
-        (None, None) => return Err(ServiceError::Usage("give --frame (with the prior) or --queries Q.csv".into())),
+        (None, None) => {
+            return Err(ServiceError::Usage(
+                "give --frame (with the prior) or --queries Q.csv".into(),
+            ));
+        }
     };
     for q in &queries {
         let line = run_query(&locator, &intr, q)?;
         if a.json {
             println!("{}", serde_json::to_string(&line).unwrap_or_default());
         } else if line.accepted {
-            println!("{}: accepted east {:.2} north {:.2} (σ {:.2} / {:.2} m) score {:.3} in {:.2} ms", line.id, line.east, line.north, line.sigma_east_m.unwrap_or(f64::NAN), line.sigma_north_m.unwrap_or(f64::NAN), line.score.unwrap_or(f64::NAN), line.time_ms);
+            println!(
+                "{}: accepted east {:.2} north {:.2} (σ {:.2} / {:.2} m) score {:.3} in {:.2} ms",
+                line.id,
+                line.east,
+                line.north,
+                line.sigma_east_m.unwrap_or(f64::NAN),
+                line.sigma_north_m.unwrap_or(f64::NAN),
+                line.score.unwrap_or(f64::NAN),
+                line.time_ms
+            );
         } else {
-            println!("{}: refused ({}) in {:.2} ms", line.id, line.reason.as_deref().unwrap_or("?"), line.time_ms);
+            println!(
+                "{}: refused ({}) in {:.2} ms",
+                line.id,
+                line.reason.as_deref().unwrap_or("?"),
+                line.time_ms
+            );
         }
     }
     Ok(())

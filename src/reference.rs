@@ -14,21 +14,40 @@ pub const AUTOPILOT_TOPIC: &str = "/autopilot/location";
 /// Writes an imported log: `/origin`, `/imu`, `/gps`, `/baro` and the autopilot estimate, merged
 /// in time order. The writer finishes the file even when a write fails part-way.
 pub fn write_imported(log: &ImportedLog, out: &Path) -> Result<()> {
-    let werr = |e: orthonav_replay::LogError| ServiceError::output(out, std::io::Error::other(e.to_string()));
-    let mut msgs: Vec<LogMessage> = Vec::with_capacity(log.imu.len() + log.gps.len() + log.baro.len() + 1);
+    let werr = |e: orthonav_replay::LogError| {
+        ServiceError::output(out, std::io::Error::other(e.to_string()))
+    };
+    let mut msgs: Vec<LogMessage> =
+        Vec::with_capacity(log.imu.len() + log.gps.len() + log.baro.len() + 1);
     let origin = log
         .report
         .estimate_origin
         .as_ref()
         .map(|o| (o.lat_deg, o.lon_deg, o.alt_m))
-        .or_else(|| log.gps.first().map(|g| (g.msg.lat_deg, g.msg.lon_deg, g.msg.alt_m)));
-    let t0 = [log.imu.first().map(|m| m.t), log.gps.first().map(|m| m.t), log.baro.first().map(|m| m.t)]
-        .into_iter()
-        .flatten()
-        .min()
-        .unwrap_or_default();
+        .or_else(|| {
+            log.gps
+                .first()
+                .map(|g| (g.msg.lat_deg, g.msg.lon_deg, g.msg.alt_m))
+        });
+    let t0 = [
+        log.imu.first().map(|m| m.t),
+        log.gps.first().map(|m| m.t),
+        log.baro.first().map(|m| m.t),
+    ]
+    .into_iter()
+    .flatten()
+    .min()
+    .unwrap_or_default();
     if let Some((lat, lon, alt)) = origin {
-        msgs.push(LogMessage::Origin(Stamped::new(t0, LogOrigin { lat_deg: lat, lon_deg: lon, alt_m: alt, ground_alt_m: None })));
+        msgs.push(LogMessage::Origin(Stamped::new(
+            t0,
+            LogOrigin {
+                lat_deg: lat,
+                lon_deg: lon,
+                alt_m: alt,
+                ground_alt_m: None,
+            },
+        )));
     }
     msgs.extend(log.imu.iter().cloned().map(LogMessage::Imu));
     msgs.extend(log.gps.iter().cloned().map(LogMessage::Gps));
@@ -38,7 +57,9 @@ pub fn write_imported(log: &ImportedLog, out: &Path) -> Result<()> {
     for m in &msgs {
         w.write(m).map_err(werr)?;
     }
-    let schema = schema_text(schema_names::LOCATION_FIX).unwrap_or("").as_bytes();
+    let schema = schema_text(schema_names::LOCATION_FIX)
+        .unwrap_or("")
+        .as_bytes();
     for e in &log.autopilot {
         let fix = GpsFix {
             lat_deg: e.msg.lat_deg,
@@ -48,8 +69,17 @@ pub fn write_imported(log: &ImportedLog, out: &Path) -> Result<()> {
             sigma_vertical_m: f64::NAN,
             vel_ned_m_s: e.msg.vel_ned_m_s,
         };
-        let json = LogMessage::NavLocation(Stamped::new(e.t, fix)).to_json().map_err(|why| ServiceError::output(out, std::io::Error::other(why)))?;
-        w.write_raw(AUTOPILOT_TOPIC, schema_names::LOCATION_FIX, schema, e.t, &json).map_err(werr)?;
+        let json = LogMessage::NavLocation(Stamped::new(e.t, fix))
+            .to_json()
+            .map_err(|why| ServiceError::output(out, std::io::Error::other(why)))?;
+        w.write_raw(
+            AUTOPILOT_TOPIC,
+            schema_names::LOCATION_FIX,
+            schema,
+            e.t,
+            &json,
+        )
+        .map_err(werr)?;
     }
     w.finish().map_err(werr)?;
     Ok(())
@@ -57,13 +87,27 @@ pub fn write_imported(log: &ImportedLog, out: &Path) -> Result<()> {
 
 /// IMU samples of a log: MCAP (ours), DataFlash or ULog.
 pub fn load_imu(path: &Path) -> Result<Vec<Stamped<ImuSample>>> {
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
     if ext == "bin" || ext == "ulg" {
-        let log = orthonav_replay::import::import_file(path, &mut |_| {}).map_err(|e| ServiceError::input(path, e))?;
+        let log = orthonav_replay::import::import_file(path, &mut |_| {})
+            .map_err(|e| ServiceError::input(path, e))?;
         return Ok(log.imu);
     }
     let reader = LogReader::open(path).map_err(|e| ServiceError::input(path, e))?;
-    Ok(reader.messages().filter_map(|m| if let Ok(LogMessage::Imu(s)) = m { Some(s) } else { None }).collect())
+    Ok(reader
+        .messages()
+        .filter_map(|m| {
+            if let Ok(LogMessage::Imu(s)) = m {
+                Some(s)
+            } else {
+                None
+            }
+        })
+        .collect())
 }
 
 /// RMS horizontal distance (m) of the autopilot's estimate from the GPS fixes of the log, at the
@@ -101,8 +145,16 @@ pub fn autopilot_vs_gps(path: &Path) -> Result<Option<f64>> {
         }
         let (ta, la, lo) = est[j];
         let (tb, lb, lob) = est[j + 1];
-        let f = if tb > ta { (t - ta) as f64 / (tb - ta) as f64 } else { 0.0 };
-        let e = frame.to_ned(&Geodetic::from_degrees(la + f * (lb - la), lo + f * (lob - lo), alt));
+        let f = if tb > ta {
+            (t - ta) as f64 / (tb - ta) as f64
+        } else {
+            0.0
+        };
+        let e = frame.to_ned(&Geodetic::from_degrees(
+            la + f * (lb - la),
+            lo + f * (lob - lo),
+            alt,
+        ));
         let g = frame.to_ned(&Geodetic::from_degrees(lat, lon, alt));
         sum += (e.x - g.x).powi(2) + (e.y - g.y).powi(2);
         n += 1;
@@ -113,17 +165,31 @@ pub fn autopilot_vs_gps(path: &Path) -> Result<Option<f64>> {
 /// Allan deviation curves of the six IMU axes on log-log axes.
 pub fn plot_allan(path: &Path, r: &orthonav_replay::allan::NoiseReport) -> Result<()> {
     use plotters::prelude::*;
-    let perr = |e: &dyn std::fmt::Display| ServiceError::output(path, std::io::Error::other(e.to_string()));
+    let perr = |e: &dyn std::fmt::Display| {
+        ServiceError::output(path, std::io::Error::other(e.to_string()))
+    };
     crate::plot::ensure_font();
     let root = BitMapBackend::new(path, (1200, 550)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| perr(&e))?;
     let (left, right) = root.split_horizontally(600);
-    let colors = [RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(31, 119, 180)];
+    let colors = [
+        RGBColor(214, 39, 40),
+        RGBColor(44, 160, 44),
+        RGBColor(31, 119, 180),
+    ];
     for (area, axes, title, unit) in [
         (&left, &r.gyro, "Gyroscope Allan deviation", "σ (rad/s)"),
-        (&right, &r.accel, "Accelerometer Allan deviation", "σ (m/s²)"),
+        (
+            &right,
+            &r.accel,
+            "Accelerometer Allan deviation",
+            "σ (m/s²)",
+        ),
     ] {
-        let pts = axes.iter().flat_map(|a| a.curve.iter().copied()).filter(|p| p.0 > 0.0 && p.1 > 0.0);
+        let pts = axes
+            .iter()
+            .flat_map(|a| a.curve.iter().copied())
+            .filter(|p| p.0 > 0.0 && p.1 > 0.0);
         let (mut t0, mut t1, mut s0, mut s1) = (f64::INFINITY, 0.0f64, f64::INFINITY, 0.0f64);
         for (t, s) in pts {
             t0 = t0.min(t);
@@ -141,16 +207,32 @@ pub fn plot_allan(path: &Path, r: &orthonav_replay::allan::NoiseReport) -> Resul
             .y_label_area_size(70)
             .build_cartesian_2d((t0..t1).log_scale(), (s0 * 0.8..s1 * 1.25).log_scale())
             .map_err(|e| perr(&e))?;
-        chart.configure_mesh().x_desc("τ (s)").y_desc(unit).label_style(("sans-serif", 13)).draw().map_err(|e| perr(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("τ (s)")
+            .y_desc(unit)
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(|e| perr(&e))?;
         for (k, a) in axes.iter().enumerate() {
             let c = colors[k];
             chart
-                .draw_series(LineSeries::new(a.curve.iter().copied().filter(|p| p.1 > 0.0), c.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    a.curve.iter().copied().filter(|p| p.1 > 0.0),
+                    c.stroke_width(2),
+                ))
                 .map_err(|e| perr(&e))?
                 .label(["x", "y", "z"][k])
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
         }
-        chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).draw().map_err(|e| perr(&e))?;
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .draw()
+            .map_err(|e| perr(&e))?;
     }
     root.present().map_err(|e| perr(&e))?;
     Ok(())

@@ -132,8 +132,11 @@ struct McapSink {
 
 impl NavSink for McapSink {
     fn state(&mut self, m: &Stamped<NavState>) -> std::result::Result<(), String> {
-        let Some(w) = self.writer.as_mut() else { return Ok(()) };
-        w.write(&LogMessage::NavState(m.clone())).map_err(|e| e.to_string())?;
+        let Some(w) = self.writer.as_mut() else {
+            return Ok(());
+        };
+        w.write(&LogMessage::NavState(m.clone()))
+            .map_err(|e| e.to_string())?;
         let s = &m.msg;
         let loc = GpsFix {
             lat_deg: s.lat_deg,
@@ -143,12 +146,16 @@ impl NavSink for McapSink {
             sigma_vertical_m: s.sigma_pos_ned_m[2],
             vel_ned_m_s: Some(s.vel_ned_m_s),
         };
-        w.write(&LogMessage::NavLocation(Stamped::new(m.t, loc))).map_err(|e| e.to_string())
+        w.write(&LogMessage::NavLocation(Stamped::new(m.t, loc)))
+            .map_err(|e| e.to_string())
     }
 
     fn fix(&mut self, m: &Stamped<FixEvent>) -> std::result::Result<(), String> {
-        let Some(w) = self.writer.as_mut() else { return Ok(()) };
-        w.write(&LogMessage::NavFix(m.clone())).map_err(|e| e.to_string())
+        let Some(w) = self.writer.as_mut() else {
+            return Ok(());
+        };
+        w.write(&LogMessage::NavFix(m.clone()))
+            .map_err(|e| e.to_string())
     }
 
     fn finish(&mut self) -> std::result::Result<(), String> {
@@ -169,7 +176,10 @@ pub fn to_input(m: LogMessage) -> Option<Input> {
         LogMessage::Gps(s) => Input::Gps(s),
         LogMessage::Truth(s) => Input::Truth(s),
         LogMessage::Origin(s) => Input::Origin(s.msg),
-        LogMessage::NavState(_) | LogMessage::NavLocation(_) | LogMessage::NavFix(_) | LogMessage::Other { .. } => {
+        LogMessage::NavState(_)
+        | LogMessage::NavLocation(_)
+        | LogMessage::NavFix(_)
+        | LogMessage::Other { .. } => {
             return None;
         }
     })
@@ -208,8 +218,14 @@ pub fn load_log(path: &Path) -> Result<LoadedLog> {
     if let Some(s) = &stopped {
         tracing::warn!("{s}; replaying every complete message before it");
     }
-    let inputs = ReplayClock::new(messages).filter_map(|tick| to_input(tick.msg)).collect();
-    Ok(LoadedLog { inputs, stopped, decode_errors })
+    let inputs = ReplayClock::new(messages)
+        .filter_map(|tick| to_input(tick.msg))
+        .collect();
+    Ok(LoadedLog {
+        inputs,
+        stopped,
+        decode_errors,
+    })
 }
 
 /// Whether a log has camera frames (vision needs a map only then).
@@ -226,9 +242,14 @@ fn open_vision(cfg: &ServiceConfig, inputs: &[Input]) -> Result<Option<(Arc<GeoM
         tracing::info!("the log has no camera frames: INS + baro (+ GPS before denial) only");
         return Ok(None);
     }
-    let path = cfg.vision.map.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
+    let path = cfg
+        .vision
+        .map
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
     let map = Arc::new(GeoMap::open(&path, None).map_err(|e| ServiceError::input(&path, e))?);
-    let locator = Locator::new(map.clone(), service_locate_config()).map_err(|e| ServiceError::input(&path, e))?;
+    let locator = Locator::new(map.clone(), service_locate_config())
+        .map_err(|e| ServiceError::input(&path, e))?;
     Ok(Some((map, locator)))
 }
 
@@ -242,7 +263,11 @@ pub fn service_locate_config() -> LocateConfig {
 pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
     let wall0 = Instant::now();
     let log = load_log(&opts.log)?;
-    let LoadedLog { mut inputs, stopped: read_stop, decode_errors } = log;
+    let LoadedLog {
+        mut inputs,
+        stopped: read_stop,
+        decode_errors,
+    } = log;
     if let Some(d) = opts.duration_s {
         let first = inputs.iter().find_map(Input::stamp).unwrap_or(TimeNs::ZERO);
         let end = first + TimeNs::from_secs_f64(d);
@@ -260,7 +285,8 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
     let sink: Option<Box<dyn NavSink>> = match &opts.out {
         Some(dir) => {
             let p = dir.join("nav.mcap");
-            let w = LogWriter::create(&p).map_err(|e| ServiceError::output(&p, std::io::Error::other(e)))?;
+            let w = LogWriter::create(&p)
+                .map_err(|e| ServiceError::output(&p, std::io::Error::other(e)))?;
             Some(Box::new(McapSink { writer: Some(w) }))
         }
         None => None,
@@ -285,17 +311,20 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         let output_thread = std::thread::Builder::new()
             .name("output".into())
             .spawn_scoped(s, move || output::writer(out_rx, csv, sink));
-        let ins_thread = std::thread::Builder::new().name("ins".into()).spawn_scoped(s, move || {
-            let mut link = ThreadLink::new(req_tx, res_rx);
-            let mut nav = NavLoop::new(cfg, pacing, geometry, Some(out_tx));
-            for input in in_rx {
-                if !nav.handle(input, &mut link) {
-                    break;
-                }
-            }
-            let summary = nav.finish(&mut link as &mut dyn VisionLink);
-            (summary, link.match_ms)
-        });
+        let ins_thread =
+            std::thread::Builder::new()
+                .name("ins".into())
+                .spawn_scoped(s, move || {
+                    let mut link = ThreadLink::new(req_tx, res_rx);
+                    let mut nav = NavLoop::new(cfg, pacing, geometry, Some(out_tx));
+                    for input in in_rx {
+                        if !nav.handle(input, &mut link) {
+                            break;
+                        }
+                    }
+                    let summary = nav.finish(&mut link as &mut dyn VisionLink);
+                    (summary, link.match_ms)
+                });
         let bar = crate::progress::bar(opts.progress, total as u64, "replay");
         let mut stop_reason = read_stop.clone();
         let first_t = inputs.iter().find_map(Input::stamp);
@@ -323,8 +352,12 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         }
         bar.finish_and_clear();
         drop(in_tx);
-        let joined = ins_thread.map_err(|e| e.to_string()).and_then(|h| h.join().map_err(panic_text));
-        let outs = output_thread.map_err(|e| e.to_string()).and_then(|h| h.join().map_err(panic_text));
+        let joined = ins_thread
+            .map_err(|e| e.to_string())
+            .and_then(|h| h.join().map_err(panic_text));
+        let outs = output_thread
+            .map_err(|e| e.to_string())
+            .and_then(|h| h.join().map_err(panic_text));
         if let Some(Ok(h)) = vision_thread
             && let Err(p) = h.join()
         {
@@ -333,21 +366,38 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         (joined, outs, (), stop_reason)
     });
     let _ = latencies;
-    let (summary, match_ms) = ins.map_err(|what| ServiceError::Worker { thread: "ins", what })?;
-    let outs: OutputSummary =
-        outs.map_err(|what| ServiceError::Worker { thread: "output", what })??;
+    let (summary, match_ms) = ins.map_err(|what| ServiceError::Worker {
+        thread: "ins",
+        what,
+    })?;
+    let outs: OutputSummary = outs.map_err(|what| ServiceError::Worker {
+        thread: "output",
+        what,
+    })??;
     let wall_s = wall0.elapsed().as_secs_f64();
-    let report = build_report(opts, &summary, &outs, &match_ms, wall_s, stop_reason, decode_errors);
+    let report = build_report(
+        opts,
+        &summary,
+        &outs,
+        &match_ms,
+        wall_s,
+        stop_reason,
+        decode_errors,
+    );
     if let Some(dir) = &opts.out {
         let p = dir.join("report.json");
-        let text = serde_json::to_string_pretty(&report).map_err(|e| ServiceError::output(&p, e.into()))?;
+        let text = serde_json::to_string_pretty(&report)
+            .map_err(|e| ServiceError::output(&p, e.into()))?;
         std::fs::write(&p, text + "\n").map_err(|e| ServiceError::output(&p, e))?;
         if opts.config.output.plots {
             write_plots(dir, &summary, map_for_plots.as_deref())?;
         }
     }
     if let Some(why) = &summary.not_started {
-        return Err(ServiceError::input(&opts.log, format!("cannot navigate: {why}")));
+        return Err(ServiceError::input(
+            &opts.log,
+            format!("cannot navigate: {why}"),
+        ));
     }
     Ok(report)
 }
@@ -369,7 +419,10 @@ fn build_report(
     decode_errors: u64,
 ) -> ReplayReport {
     let c = &s.counters;
-    let duration_s = s.time_range.map(|(a, b)| (b - a).as_secs_f64()).unwrap_or(0.0);
+    let duration_s = s
+        .time_range
+        .map(|(a, b)| (b - a).as_secs_f64())
+        .unwrap_or(0.0);
     let mut m = match_ms.to_vec();
     m.sort_by(f64::total_cmp);
     ReplayReport {
@@ -393,9 +446,17 @@ fn build_report(
             refused_by_matcher: c.fixes_refused,
             rejected_by_gate: c.fixes_gated,
         },
-        nees: NeesReport { mean: s.nees.mean(), frac_within_95: s.nees.frac_within_95(), dof: s.nees.dof() },
+        nees: NeesReport {
+            mean: s.nees.mean(),
+            frac_within_95: s.nees.frac_within_95(),
+            dof: s.nees.dof(),
+        },
         wall_s,
-        realtime_factor: if wall_s > 0.0 { duration_s / wall_s } else { f64::NAN },
+        realtime_factor: if wall_s > 0.0 {
+            duration_s / wall_s
+        } else {
+            f64::NAN
+        },
         output_digest: outs.digest.clone(),
         vision_match_ms_p50: crate::metrics::percentile_sorted(&m, 0.5),
         decode_errors,
@@ -406,7 +467,11 @@ fn build_report(
 fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> Result<()> {
     let aided: Vec<(f64, f64)> = s.errors.iter().map(|e| (e.t_s, e.horizontal_m)).collect();
     let bound: Vec<(f64, f64)> = s.errors.iter().map(|e| (e.t_s, e.bound_3sigma_m)).collect();
-    let ins: Vec<(f64, f64)> = s.errors.iter().map(|e| (e.t_s, e.ins_only_horizontal_m)).collect();
+    let ins: Vec<(f64, f64)> = s
+        .errors
+        .iter()
+        .map(|e| (e.t_s, e.ins_only_horizontal_m))
+        .collect();
     let fused: Vec<f64> = s.fix_marks.iter().filter(|f| f.1).map(|f| f.0).collect();
     let refused: Vec<f64> = s.fix_marks.iter().filter(|f| !f.1).map(|f| f.0).collect();
     plot::error_vs_time(
@@ -414,8 +479,16 @@ fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> Result<()> {
         "Horizontal position error, GPS denied (vision-aided)",
         "horizontal error (m)",
         &[
-            plot::Series { label: "vision-aided error", points: &aided, color: RGBColor(20, 60, 200) },
-            plot::Series { label: "3σ bound", points: &bound, color: RGBColor(150, 150, 150) },
+            plot::Series {
+                label: "vision-aided error",
+                points: &aided,
+                color: RGBColor(20, 60, 200),
+            },
+            plot::Series {
+                label: "3σ bound",
+                points: &bound,
+                color: RGBColor(150, 150, 150),
+            },
         ],
         &fused,
         &refused,
@@ -425,13 +498,23 @@ fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> Result<()> {
         "Horizontal position error: vision-aided vs INS only",
         "horizontal error (m)",
         &[
-            plot::Series { label: "INS only", points: &ins, color: RGBColor(200, 40, 40) },
-            plot::Series { label: "vision-aided", points: &aided, color: RGBColor(20, 60, 200) },
+            plot::Series {
+                label: "INS only",
+                points: &ins,
+                color: RGBColor(200, 40, 40),
+            },
+            plot::Series {
+                label: "vision-aided",
+                points: &aided,
+                color: RGBColor(20, 60, 200),
+            },
         ],
         &[],
         &[],
     )?;
-    let (Some(map), Some(origin)) = (map, s.origin) else { return Ok(()) };
+    let (Some(map), Some(origin)) = (map, s.origin) else {
+        return Ok(());
+    };
     let frame = orthonav_filter::earth::LocalFrame::new(Geodetic::from_degrees(
         origin.lat_deg,
         origin.lon_deg,
@@ -444,8 +527,12 @@ fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> Result<()> {
     let est: Vec<(f64, f64)> = s.tracks.iter().map(|t| to_map(t.0)).collect();
     let ins_t: Vec<(f64, f64)> = s.tracks.iter().map(|t| to_map(t.1)).collect();
     let refer: Vec<(f64, f64)> = s.tracks.iter().filter_map(|t| t.2.map(to_map)).collect();
-    let fixes: Vec<(f64, f64)> =
-        s.fix_marks.iter().filter(|f| f.1 && f.2[0].is_finite()).map(|f| to_map(f.2)).collect();
+    let fixes: Vec<(f64, f64)> = s
+        .fix_marks
+        .iter()
+        .filter(|f| f.1 && f.2[0].is_finite())
+        .map(|f| to_map(f.2))
+        .collect();
     let gray = &map.gray;
     let value = |c: u32, r: u32| gray.get_pixel(c, r).0[0];
     let (min_e, _, _, max_n) = map.extent();
@@ -462,10 +549,30 @@ fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> Result<()> {
         "Track over the navigation map",
         &bg,
         &[
-            plot::Track { label: if s.reference_is_truth { "truth" } else { "GPS" }, points: &refer, color: RGBColor(0, 170, 0), dots: false },
-            plot::Track { label: "INS only", points: &ins_t, color: RGBColor(220, 40, 40), dots: false },
-            plot::Track { label: "vision-aided", points: &est, color: RGBColor(30, 80, 230), dots: false },
-            plot::Track { label: "fused fixes", points: &fixes, color: RGBColor(250, 200, 0), dots: true },
+            plot::Track {
+                label: if s.reference_is_truth { "truth" } else { "GPS" },
+                points: &refer,
+                color: RGBColor(0, 170, 0),
+                dots: false,
+            },
+            plot::Track {
+                label: "INS only",
+                points: &ins_t,
+                color: RGBColor(220, 40, 40),
+                dots: false,
+            },
+            plot::Track {
+                label: "vision-aided",
+                points: &est,
+                color: RGBColor(30, 80, 230),
+                dots: false,
+            },
+            plot::Track {
+                label: "fused fixes",
+                points: &fixes,
+                color: RGBColor(250, 200, 0),
+                dots: true,
+            },
         ],
     )
 }

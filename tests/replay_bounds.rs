@@ -12,7 +12,13 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn replay(out: Option<&Path>, jitter_ms: u64, pacing: Pacing, speed: f64, duration_s: Option<f64>) -> ReplayReport {
+fn replay(
+    out: Option<&Path>,
+    jitter_ms: u64,
+    pacing: Pacing,
+    speed: f64,
+    duration_s: Option<f64>,
+) -> ReplayReport {
     let mut config = load_config(None).expect("default config");
     config.vision.map = Some(root().join("data/naip_2018.tif"));
     config.faults.vision_jitter_max_ms = jitter_ms;
@@ -40,9 +46,23 @@ fn gps_denied_default_flight_stays_bounded_and_beats_ins_only() {
     assert!(h.rms <= 5.0, "horizontal RMS {:.2} m > 5 m", h.rms);
     assert!(h.max <= 15.0, "horizontal max {:.2} m > 15 m", h.max);
     assert!(h.final_m <= 10.0, "final error {:.2} m > 10 m", h.final_m);
-    assert!(ins.final_m >= 5.0 * h.final_m, "INS-only final {:.1} m is not ≥ 5× the aided {:.2} m", ins.final_m, h.final_m);
-    assert!(r.nees.frac_within_95 >= 0.9, "only {:.3} of epochs inside the 95 % NEES bound", r.nees.frac_within_95);
-    assert!(r.fixes.accepted > r.fixes.frames / 2, "{} of {} frames fused", r.fixes.accepted, r.fixes.frames);
+    assert!(
+        ins.final_m >= 5.0 * h.final_m,
+        "INS-only final {:.1} m is not ≥ 5× the aided {:.2} m",
+        ins.final_m,
+        h.final_m
+    );
+    assert!(
+        r.nees.frac_within_95 >= 0.9,
+        "only {:.3} of epochs inside the 95 % NEES bound",
+        r.nees.frac_within_95
+    );
+    assert!(
+        r.fixes.accepted > r.fixes.frames / 2,
+        "{} of {} frames fused",
+        r.fixes.accepted,
+        r.fixes.frames
+    );
 }
 
 #[test]
@@ -56,8 +76,14 @@ fn thread_timing_does_not_change_the_output() {
         digests.push(r.output_digest.clone());
         bytes.push(std::fs::read(out.join("nav.mcap")).expect("nav.mcap"));
     }
-    assert!(digests.windows(2).all(|w| w[0] == w[1]), "digests differ: {digests:?}");
-    assert!(bytes.windows(2).all(|w| w[0] == w[1]), "nav.mcap bytes differ between runs");
+    assert!(
+        digests.windows(2).all(|w| w[0] == w[1]),
+        "digests differ: {digests:?}"
+    );
+    assert!(
+        bytes.windows(2).all(|w| w[0] == w[1]),
+        "nav.mcap bytes differ between runs"
+    );
 }
 
 #[test]

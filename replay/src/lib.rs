@@ -3,8 +3,8 @@
 #![deny(missing_docs)]
 
 pub mod allan;
-pub mod import;
 pub mod clock;
+pub mod import;
 pub mod info;
 pub mod mcap_io;
 pub mod messages;

@@ -104,7 +104,14 @@ pub struct InsSummary {
 
 impl InsSummary {
     fn denied(&self, f: impl Fn(&ErrorSample) -> f64) -> ErrorStats {
-        ErrorStats::of(&self.errors.iter().filter(|e| e.gps_denied).map(f).collect::<Vec<_>>())
+        ErrorStats::of(
+            &self
+                .errors
+                .iter()
+                .filter(|e| e.gps_denied)
+                .map(f)
+                .collect::<Vec<_>>(),
+        )
     }
     /// Horizontal error statistics of the aided run while GPS was denied.
     pub fn horizontal(&self) -> ErrorStats {
@@ -124,7 +131,14 @@ impl InsSummary {
     }
     /// Horizontal error statistics while GPS aided the filter.
     pub fn aided_horizontal(&self) -> ErrorStats {
-        ErrorStats::of(&self.errors.iter().filter(|e| !e.gps_denied).map(|e| e.horizontal_m).collect::<Vec<_>>())
+        ErrorStats::of(
+            &self
+                .errors
+                .iter()
+                .filter(|e| !e.gps_denied)
+                .map(|e| e.horizontal_m)
+                .collect::<Vec<_>>(),
+        )
     }
 }
 
@@ -149,13 +163,23 @@ struct PendingFix {
 /// `∂fix/∂δθ` of a camera fix: the matcher projects the frame with the estimated attitude, so a
 /// true attitude `Exp(δθ)·R̂` moves the ground point seen along the optical axis `d̂` (local NED)
 /// and with it the fix: `z − p = h·(d/d_D − d̂/d̂_D)` horizontally, linearised at `δθ = 0`.
-pub fn camera_fix_attitude_jacobian(optical_axis_ned: &Vector3<f64>, height_agl_m: f64) -> SMatrix<f64, 2, 3> {
+pub fn camera_fix_attitude_jacobian(
+    optical_axis_ned: &Vector3<f64>,
+    height_agl_m: f64,
+) -> SMatrix<f64, 2, 3> {
     let d = optical_axis_ned;
     let dz = d.z;
     if dz.abs() < 1e-3 {
         return SMatrix::zeros();
     }
-    let jf = nalgebra::Matrix2x3::new(1.0 / dz, 0.0, -d.x / (dz * dz), 0.0, 1.0 / dz, -d.y / (dz * dz));
+    let jf = nalgebra::Matrix2x3::new(
+        1.0 / dz,
+        0.0,
+        -d.x / (dz * dz),
+        0.0,
+        1.0 / dz,
+        -d.y / (dz * dz),
+    );
     -(jf * d.cross_matrix()) * height_agl_m
 }
 
@@ -218,7 +242,12 @@ fn unit_hash(seed: u64, index: u64) -> f64 {
 impl NavLoop {
     /// A loop publishing to `out` (`None`: summary only); `geometry` is `None` when there is no
     /// map (no vision aiding).
-    pub fn new(cfg: ServiceConfig, pacing: Pacing, geometry: Option<MapGeometry>, out: Option<Sender<Output>>) -> Self {
+    pub fn new(
+        cfg: ServiceConfig,
+        pacing: Pacing,
+        geometry: Option<MapGeometry>,
+        out: Option<Sender<Output>>,
+    ) -> Self {
         let period = TimeNs::from_secs_f64(1.0 / cfg.output.state_rate_hz);
         NavLoop {
             cfg,
@@ -247,7 +276,10 @@ impl NavLoop {
             next_publish: TimeNs::ZERO,
             publish_period: period,
             reference: VecDeque::new(),
-            summary: InsSummary { nees: NeesAccumulator::new(3), ..Default::default() },
+            summary: InsSummary {
+                nees: NeesAccumulator::new(3),
+                ..Default::default()
+            },
         }
     }
 
@@ -321,7 +353,9 @@ impl NavLoop {
             return true;
         }
         self.fuse_due_fixes(m.t, vision);
-        let Some(st) = self.state.as_mut() else { return true };
+        let Some(st) = self.state.as_mut() else {
+            return true;
+        };
         match st.nav.predict(m.t, gyro, accel) {
             Ok(()) => self.summary.counters.imu_steps += 1,
             Err(e) => {
@@ -340,7 +374,11 @@ impl NavLoop {
         true
     }
 
-    fn nav_state(frame: &LocalFrame, n: &NominalState, p: &orthonav_filter::state::Covariance) -> NavState {
+    fn nav_state(
+        frame: &LocalFrame,
+        n: &NominalState,
+        p: &orthonav_filter::state::Covariance,
+    ) -> NavState {
         let g = frame.to_geodetic(&n.pos_ned_m);
         let q = n.q_ned_body.quaternion();
         let sd = |i: usize| p[(i, i)].max(0.0).sqrt();
@@ -359,14 +397,20 @@ impl NavLoop {
     }
 
     fn publish(&mut self, t: TimeNs) -> bool {
-        let Some(st) = self.state.as_ref() else { return true };
+        let Some(st) = self.state.as_ref() else {
+            return true;
+        };
         let state = Self::nav_state(&st.frame, st.nav.nominal(), st.nav.covariance());
         let ins = st.ins_only.nominal().pos_ned_m;
         let reference = self.reference.back().map(|(_, g)| {
             let p = st.frame.to_ned(g);
             [p.x, p.y]
         });
-        self.summary.tracks.push(([state.pos_ned_m[0], state.pos_ned_m[1]], [ins.x, ins.y], reference));
+        self.summary.tracks.push((
+            [state.pos_ned_m[0], state.pos_ned_m[1]],
+            [ins.x, ins.y],
+            reference,
+        ));
         self.send(Output::State(Stamped::new(t, state)))
     }
 
@@ -376,13 +420,19 @@ impl NavLoop {
     /// `max_alignment_s` at the latest.
     fn check_alignment(&mut self, t: TimeNs) {
         let a = &self.cfg.aiding;
-        let Some(st) = self.state.as_mut() else { return };
+        let Some(st) = self.state.as_mut() else {
+            return;
+        };
         if a.gps_denied_after_s.is_some() || st.denied_at != TimeNs(i64::MAX) {
             return;
         }
         let aided_s = (t - st.aligned_from).as_secs_f64();
-        let yaw_sigma = st.nav.covariance()[(ATT.start + 2, ATT.start + 2)].max(0.0).sqrt();
-        if (aided_s >= a.alignment_s && yaw_sigma <= a.aligned_yaw_sigma_rad) || aided_s >= a.max_alignment_s {
+        let yaw_sigma = st.nav.covariance()[(ATT.start + 2, ATT.start + 2)]
+            .max(0.0)
+            .sqrt();
+        if (aided_s >= a.alignment_s && yaw_sigma <= a.aligned_yaw_sigma_rad)
+            || aided_s >= a.max_alignment_s
+        {
             st.denied_at = t;
             self.summary.gps_denied_at_s = Some(t.as_secs_f64());
             tracing::info!(
@@ -420,7 +470,9 @@ impl NavLoop {
             self.try_initialise(m);
             return;
         }
-        let Some(st) = self.state.as_mut() else { return };
+        let Some(st) = self.state.as_mut() else {
+            return;
+        };
         if m.t >= st.denied_at {
             return;
         }
@@ -462,9 +514,21 @@ impl NavLoop {
             ground_alt_m: None,
         });
         self.summary.origin = Some(origin);
-        let frame = LocalFrame::new(Geodetic::from_degrees(origin.lat_deg, origin.lon_deg, origin.alt_m));
-        let p1 = frame.to_ned(&Geodetic::from_degrees(first.msg.lat_deg, first.msg.lon_deg, first.msg.alt_m));
-        let p2 = frame.to_ned(&Geodetic::from_degrees(m.msg.lat_deg, m.msg.lon_deg, m.msg.alt_m));
+        let frame = LocalFrame::new(Geodetic::from_degrees(
+            origin.lat_deg,
+            origin.lon_deg,
+            origin.alt_m,
+        ));
+        let p1 = frame.to_ned(&Geodetic::from_degrees(
+            first.msg.lat_deg,
+            first.msg.lon_deg,
+            first.msg.alt_m,
+        ));
+        let p2 = frame.to_ned(&Geodetic::from_degrees(
+            m.msg.lat_deg,
+            m.msg.lon_deg,
+            m.msg.alt_m,
+        ));
         let vel = match m.msg.vel_ned_m_s {
             Some(v) if finite3(&v) => Vector3::from(v),
             _ => (p2 - p1) / dt,
@@ -512,17 +576,26 @@ impl NavLoop {
         if a.gps_denied_after_s.is_some() {
             self.summary.gps_denied_at_s = Some(denied_at.as_secs_f64());
         }
-        self.state = Some(Aligned { nav, ins_only, frame, denied_at, aligned_from: t0 });
+        self.state = Some(Aligned {
+            nav,
+            ins_only,
+            frame,
+            denied_at,
+            aligned_from: t0,
+        });
         self.next_publish = t0;
     }
 
     fn baro(&mut self, t: TimeNs, alt_m: f64) {
-        if !alt_m.is_finite() || alt_m.abs() > 100_000.0 || self.last_baro_t.is_some_and(|l| t <= l) {
+        if !alt_m.is_finite() || alt_m.abs() > 100_000.0 || self.last_baro_t.is_some_and(|l| t <= l)
+        {
             self.summary.counters.aiding_invalid += 1;
             return;
         }
         self.last_baro_t = Some(t);
-        let Some(st) = self.state.as_mut() else { return };
+        let Some(st) = self.state.as_mut() else {
+            return;
+        };
         // Calibrate the baro offset against GPS height while GPS aids the filter.
         if t < st.denied_at
             && let Some((tg, h)) = self.last_gps_alt
@@ -536,7 +609,10 @@ impl NavLoop {
         }
         let offset = self.baro_offset_sum / f64::from(self.baro_offset_n);
         let here = st.frame.to_geodetic(&st.nav.nominal().pos_ned_m);
-        let measured = Geodetic { height_m: alt_m + offset, ..here };
+        let measured = Geodetic {
+            height_m: alt_m + offset,
+            ..here
+        };
         let down = st.frame.to_ned(&measured).z;
         let var = self.cfg.aiding.baro_sigma_m.powi(2);
         match st.nav.fuse_height(t, down, var) {
@@ -545,7 +621,13 @@ impl NavLoop {
             Err(e) => tracing::debug!("baro at {t}: {e}"),
         }
         let here_ins = st.frame.to_geodetic(&st.ins_only.nominal().pos_ned_m);
-        let down_ins = st.frame.to_ned(&Geodetic { height_m: alt_m + offset, ..here_ins }).z;
+        let down_ins = st
+            .frame
+            .to_ned(&Geodetic {
+                height_m: alt_m + offset,
+                ..here_ins
+            })
+            .z;
         let _ = st.ins_only.fuse_height(t, down_ins, var);
     }
 
@@ -578,10 +660,14 @@ impl NavLoop {
     /// estimate at the exposure time.
     fn dispatch_frames(&mut self, now: TimeNs, vision: &mut dyn VisionLink) {
         while self.waiting_frames.front().is_some_and(|(_, f)| f.t <= now) {
-            let Some((id, frame)) = self.waiting_frames.pop_front() else { break };
-            let (Some(st), Some(geom), Some((intr, mount))) =
-                (self.state.as_ref(), self.geometry.as_ref(), self.intrinsics.as_ref())
-            else {
+            let Some((id, frame)) = self.waiting_frames.pop_front() else {
+                break;
+            };
+            let (Some(st), Some(geom), Some((intr, mount))) = (
+                self.state.as_ref(),
+                self.geometry.as_ref(),
+                self.intrinsics.as_ref(),
+            ) else {
                 continue;
             };
             let Some((nominal, cov)) = st.nav.state_at(frame.t) else {
@@ -590,24 +676,52 @@ impl NavLoop {
             };
             let g = st.frame.to_geodetic(&nominal.pos_ned_m);
             let (east, north) = geom.crs.from_geodetic(g.lat_rad, g.lon_rad);
-            let ground = geom.ground_alt_m.or(self.origin.and_then(|o| o.ground_alt_m)).unwrap_or(0.0);
+            let ground = geom
+                .ground_alt_m
+                .or(self.origin.and_then(|o| o.ground_alt_m))
+                .unwrap_or(0.0);
             let gamma = geom.crs.grid_convergence_rad(east, north);
             let r_grid_local = Rotation3::from_axis_angle(&Vector3::z_axis(), -gamma)
-                * Rotation3::from_matrix_unchecked(st.frame.r_local_from_ned_at(&nominal.pos_ned_m).transpose());
+                * Rotation3::from_matrix_unchecked(
+                    st.frame.r_local_from_ned_at(&nominal.pos_ned_m).transpose(),
+                );
             let r_grid_cam = r_grid_local * nominal.q_ned_body.to_rotation_matrix() * mount;
-            let pose = CameraPose { east_m: east, north_m: north, height_agl_m: g.height_m - ground, r_grid_cam };
+            let pose = CameraPose {
+                east_m: east,
+                north_m: north,
+                height_agl_m: g.height_m - ground,
+                r_grid_cam,
+            };
             let sn = cov[(POS.start, POS.start)].max(0.0).sqrt();
             let se = cov[(POS.start + 1, POS.start + 1)].max(0.0).sqrt();
             let v = &self.cfg.vision;
             let growth = f64::from(1u32 << self.misses_in_a_row.min(4));
-            let radius = (v.search_k_sigma * sn.max(se) * growth).clamp(v.min_radius_m, v.max_radius_m);
-            let window = SearchWindow { sigma_east_m: se.max(radius / 3.0), sigma_north_m: sn.max(radius / 3.0), radius_m: radius };
+            let radius =
+                (v.search_k_sigma * sn.max(se) * growth).clamp(v.min_radius_m, v.max_radius_m);
+            let window = SearchWindow {
+                sigma_east_m: se.max(radius / 3.0),
+                sigma_north_m: sn.max(radius / 3.0),
+                radius_m: radius,
+            };
             let due = frame.t + TimeNs::from_secs_f64(self.cfg.vision.fusion_delay_s);
-            let request = VisionRequest { id, exposure: frame.t, frame: frame.msg, intrinsics: intr.clone(), prior: pose, window };
+            let request = VisionRequest {
+                id,
+                exposure: frame.t,
+                frame: frame.msg,
+                intrinsics: intr.clone(),
+                prior: pose,
+                window,
+            };
             let axis = nominal.q_ned_body * (mount * Vector3::z());
             let att_m_per_rad = camera_fix_attitude_jacobian(&axis, g.height_m - ground);
             if vision.submit(request) {
-                self.pending.push_back(PendingFix { id, exposure: frame.t, due, height_m: g.height_m, att_m_per_rad });
+                self.pending.push_back(PendingFix {
+                    id,
+                    exposure: frame.t,
+                    due,
+                    height_m: g.height_m,
+                    att_m_per_rad,
+                });
             }
         }
     }
@@ -615,7 +729,9 @@ impl NavLoop {
     /// Fuses, at their exposure times, the fixes whose fusion time has come before `now`.
     fn fuse_due_fixes(&mut self, now: TimeNs, vision: &mut dyn VisionLink) {
         while self.pending.front().is_some_and(|p| p.due <= now) {
-            let Some(p) = self.pending.pop_front() else { break };
+            let Some(p) = self.pending.pop_front() else {
+                break;
+            };
             let wait = self.pacing == Pacing::Replay;
             let Some(result) = vision.collect(p.id, wait) else {
                 self.summary.counters.fixes_dropped_late += 1;
@@ -630,14 +746,22 @@ impl NavLoop {
                     test_ratio: None,
                     score: None,
                 };
-                self.summary.fix_marks.push((p.exposure.as_secs_f64(), false, [f64::NAN; 2]));
+                self.summary
+                    .fix_marks
+                    .push((p.exposure.as_secs_f64(), false, [f64::NAN; 2]));
                 self.send(Output::Fix(Stamped::new(now, event)));
                 continue;
             };
             let event = self.fuse_fix(&p, result.outcome);
-            self.misses_in_a_row = if event.fused { 0 } else { self.misses_in_a_row.saturating_add(1) };
+            self.misses_in_a_row = if event.fused {
+                0
+            } else {
+                self.misses_in_a_row.saturating_add(1)
+            };
             let at = event.north_east_m.unwrap_or([f64::NAN; 2]);
-            self.summary.fix_marks.push((p.exposure.as_secs_f64(), event.fused, at));
+            self.summary
+                .fix_marks
+                .push((p.exposure.as_secs_f64(), event.fused, at));
             self.send(Output::Fix(Stamped::new(now, event)));
         }
     }
@@ -655,7 +779,12 @@ impl NavLoop {
             score: None,
         };
         let (mut fix, score) = match outcome {
-            VisionOutcome::Fix { east_m, north_m, cov_en_m2, score } => ((east_m, north_m, cov_en_m2), score),
+            VisionOutcome::Fix {
+                east_m,
+                north_m,
+                cov_en_m2,
+                score,
+            } => ((east_m, north_m, cov_en_m2), score),
             VisionOutcome::Refused(reason) => {
                 self.summary.counters.fixes_refused += 1;
                 event.reason = Some(reason);
@@ -665,7 +794,8 @@ impl NavLoop {
         event.matched = true;
         event.score = Some(score);
         let f = &self.cfg.faults;
-        let injected = f.wrong_fix_fraction > 0.0 && unit_hash(f.seed, 2 * p.id) < f.wrong_fix_fraction;
+        let injected =
+            f.wrong_fix_fraction > 0.0 && unit_hash(f.seed, 2 * p.id) < f.wrong_fix_fraction;
         if injected {
             let dist = 50.0 + 450.0 * unit_hash(f.seed, 2 * p.id + 1);
             let dir = std::f64::consts::TAU * unit_hash(f.seed ^ 0xA5A5, p.id);
@@ -673,22 +803,34 @@ impl NavLoop {
             fix.1 += dist * dir.cos();
             self.summary.counters.wrong_fixes_injected += 1;
         }
-        let (Some(st), Some(geom)) = (self.state.as_mut(), self.geometry.as_ref()) else { return event };
+        let (Some(st), Some(geom)) = (self.state.as_mut(), self.geometry.as_ref()) else {
+            return event;
+        };
         // Map grid (east, north) → local (north, east), with the Jacobian for the covariance.
         let to_local = |e: f64, n: f64| {
             let (lat, lon) = geom.crs.to_geodetic(e, n);
-            let v = st.frame.to_ned(&Geodetic { lat_rad: lat, lon_rad: lon, height_m: p.height_m });
+            let v = st.frame.to_ned(&Geodetic {
+                lat_rad: lat,
+                lon_rad: lon,
+                height_m: p.height_m,
+            });
             Vector2::new(v.x, v.y)
         };
         let z = to_local(fix.0, fix.1);
-        let j = nalgebra::Matrix2::from_columns(&[to_local(fix.0 + 1.0, fix.1) - z, to_local(fix.0, fix.1 + 1.0) - z]);
+        let j = nalgebra::Matrix2::from_columns(&[
+            to_local(fix.0 + 1.0, fix.1) - z,
+            to_local(fix.0, fix.1 + 1.0) - z,
+        ]);
         let c = fix.2;
         let cov_en = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
         let floor = self.cfg.vision.min_sigma_m.powi(2);
         let cov = j * cov_en * j.transpose() + Matrix2::identity() * floor;
         event.north_east_m = Some([z.x, z.y]);
         event.sigma_north_east_m = Some([cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt()]);
-        match st.nav.fuse_horizontal_position_coupled(p.exposure, z, cov, p.att_m_per_rad) {
+        match st
+            .nav
+            .fuse_horizontal_position_coupled(p.exposure, z, cov, p.att_m_per_rad)
+        {
             Ok(r) => {
                 event.innovation_m = Some([r.innovation[0], r.innovation[1]]);
                 event.test_ratio = Some(r.test_ratio);
@@ -720,15 +862,20 @@ impl NavLoop {
             self.summary.reference_is_truth = true;
             self.reference.clear();
         }
-        self.reference.push_back((m.t, Geodetic::from_degrees(t.lat_deg, t.lon_deg, t.alt_m)));
+        self.reference
+            .push_back((m.t, Geodetic::from_degrees(t.lat_deg, t.lon_deg, t.alt_m)));
     }
 
     /// Compares the published estimate with every reference sample the filter has reached.
     fn evaluate_reference(&mut self) {
-        let Some(st) = self.state.as_ref() else { return };
+        let Some(st) = self.state.as_ref() else {
+            return;
+        };
         let now = st.nav.time();
         while self.reference.len() > 1 && self.reference.front().is_some_and(|(t, _)| *t <= now) {
-            let Some((t, g)) = self.reference.pop_front() else { break };
+            let Some((t, g)) = self.reference.pop_front() else {
+                break;
+            };
             let gps_denied = t >= st.denied_at;
             let truth = st.frame.to_ned(&g);
             let dt = (t - now).as_secs_f64();
@@ -739,7 +886,10 @@ impl NavLoop {
             let e = est - truth;
             let e_ins = est_ins - truth;
             let p = st.nav.covariance();
-            let bound = 3.0 * (p[(POS.start, POS.start)] + p[(POS.start + 1, POS.start + 1)]).max(0.0).sqrt();
+            let bound = 3.0
+                * (p[(POS.start, POS.start)] + p[(POS.start + 1, POS.start + 1)])
+                    .max(0.0)
+                    .sqrt();
             let pp = p.fixed_view::<3, 3>(POS.start, POS.start).into_owned();
             if gps_denied && let Some(inv) = pp.try_inverse() {
                 self.summary.nees.push((e.transpose() * inv * e)[(0, 0)]);

@@ -37,7 +37,8 @@ pub const CSV_HEADER: &str = "t_s,lat_deg,lon_deg,alt_m,north_m,east_m,down_m,vn
 fn csv_line(m: &Stamped<NavState>) -> String {
     let s = &m.msg;
     let [w, x, y, z] = s.q_ned_body;
-    let (roll, pitch, yaw) = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)).euler_angles();
+    let (roll, pitch, yaw) =
+        UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)).euler_angles();
     format!(
         "{:.3},{:.8},{:.8},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}\n",
         m.t.as_secs_f64(),
@@ -77,12 +78,20 @@ impl OutputDigest {
 
     /// The hex digest.
     pub fn hex(self) -> String {
-        self.0.finalize().iter().map(|b| format!("{b:02x}")).collect()
+        self.0
+            .finalize()
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
     }
 }
 
 /// The output thread's body: writes until the channel closes, then finishes every file.
-pub fn writer(outputs: Receiver<Output>, csv_path: Option<PathBuf>, mut sink: Option<Box<dyn NavSink>>) -> Result<OutputSummary> {
+pub fn writer(
+    outputs: Receiver<Output>,
+    csv_path: Option<PathBuf>,
+    mut sink: Option<Box<dyn NavSink>>,
+) -> Result<OutputSummary> {
     let mut csv = match &csv_path {
         Some(p) => {
             let f = std::fs::File::create(p).map_err(|e| ServiceError::output(p, e))?;
@@ -116,7 +125,10 @@ pub fn writer(outputs: Receiver<Output>, csv_path: Option<PathBuf>, mut sink: Op
             }
         };
         if let Err(e) = res {
-            first_error = Some(ServiceError::output(Path::new("nav.mcap"), std::io::Error::other(e)));
+            first_error = Some(ServiceError::output(
+                Path::new("nav.mcap"),
+                std::io::Error::other(e),
+            ));
         }
     }
     if let Some((mut w, p)) = csv
@@ -127,7 +139,10 @@ pub fn writer(outputs: Receiver<Output>, csv_path: Option<PathBuf>, mut sink: Op
     if let Some(k) = sink.as_mut()
         && let Err(e) = k.finish()
     {
-        first_error.get_or_insert(ServiceError::output(Path::new("nav.mcap"), std::io::Error::other(e)));
+        first_error.get_or_insert(ServiceError::output(
+            Path::new("nav.mcap"),
+            std::io::Error::other(e),
+        ));
     }
     summary.digest = digest.hex();
     match first_error {

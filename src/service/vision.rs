@@ -69,7 +69,11 @@ pub trait VisionLink {
 pub fn decode_frame(frame: &CameraFrame, intr: &Intrinsics) -> Result<image::GrayImage, String> {
     let img = match frame.format {
         ImageFormat::Jpeg | ImageFormat::Png => {
-            let fmt = if frame.format == ImageFormat::Jpeg { image::ImageFormat::Jpeg } else { image::ImageFormat::Png };
+            let fmt = if frame.format == ImageFormat::Jpeg {
+                image::ImageFormat::Jpeg
+            } else {
+                image::ImageFormat::Png
+            };
             image::load_from_memory_with_format(&frame.data, fmt)
                 .map_err(|e| format!("frame does not decode: {e}"))?
                 .to_luma8()
@@ -77,7 +81,12 @@ pub fn decode_frame(frame: &CameraFrame, intr: &Intrinsics) -> Result<image::Gra
         ImageFormat::Mono8 => {
             let need = frame.width as usize * frame.height as usize;
             if frame.data.len() != need {
-                return Err(format!("mono8 frame has {} bytes, {}×{} needs {need}", frame.data.len(), frame.width, frame.height));
+                return Err(format!(
+                    "mono8 frame has {} bytes, {}×{} needs {need}",
+                    frame.data.len(),
+                    frame.width,
+                    frame.height
+                ));
             }
             image::GrayImage::from_raw(frame.width, frame.height, frame.data.clone())
                 .ok_or_else(|| "mono8 frame of the wrong size".to_string())?
@@ -102,25 +111,47 @@ pub fn process(locator: &Locator, req: &VisionRequest) -> VisionOutcome {
         Err(why) => return VisionOutcome::Refused(why),
     };
     match locator.locate(&img, &req.intrinsics, &req.prior, req.window) {
-        Ok(fix) => VisionOutcome::Fix { east_m: fix.east_m, north_m: fix.north_m, cov_en_m2: fix.cov_en_m2, score: fix.score },
+        Ok(fix) => VisionOutcome::Fix {
+            east_m: fix.east_m,
+            north_m: fix.north_m,
+            cov_en_m2: fix.cov_en_m2,
+            score: fix.score,
+        },
         Err(refusal) => VisionOutcome::Refused(refusal.to_string()),
     }
 }
 
 /// The vision thread's body: answers requests in order until the request channel closes.
 /// `jitter_max_ms` adds a random wall-clock delay to each answer (timing must not matter).
-pub fn worker(locator: Locator, requests: Receiver<(Instant, VisionRequest)>, results: Sender<VisionResult>, jitter_max_ms: u64) {
+pub fn worker(
+    locator: Locator,
+    requests: Receiver<(Instant, VisionRequest)>,
+    results: Sender<VisionResult>,
+    jitter_max_ms: u64,
+) {
     let mut lcg: u64 = 0x2545_F491_4F6C_DD1D;
     for (sent, req) in requests {
         let t0 = Instant::now();
         let outcome = process(&locator, &req);
         let match_ms = t0.elapsed().as_secs_f64() * 1e3;
         if jitter_max_ms > 0 {
-            lcg = lcg.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
-            std::thread::sleep(Duration::from_micros((lcg >> 33) % (jitter_max_ms * 1000 + 1)));
+            lcg = lcg
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            std::thread::sleep(Duration::from_micros(
+                (lcg >> 33) % (jitter_max_ms * 1000 + 1),
+            ));
         }
         let latency_ms = sent.elapsed().as_secs_f64() * 1e3;
-        if results.send(VisionResult { id: req.id, outcome, latency_ms, match_ms }).is_err() {
+        if results
+            .send(VisionResult {
+                id: req.id,
+                outcome,
+                latency_ms,
+                match_ms,
+            })
+            .is_err()
+        {
             return;
         }
     }
@@ -139,8 +170,17 @@ pub struct ThreadLink {
 
 impl ThreadLink {
     /// A link over the two channels of a running [`worker`].
-    pub fn new(requests: Sender<(Instant, VisionRequest)>, results: Receiver<VisionResult>) -> Self {
-        ThreadLink { requests, results, early: BTreeMap::new(), latencies_ms: Vec::new(), match_ms: Vec::new() }
+    pub fn new(
+        requests: Sender<(Instant, VisionRequest)>,
+        results: Receiver<VisionResult>,
+    ) -> Self {
+        ThreadLink {
+            requests,
+            results,
+            early: BTreeMap::new(),
+            latencies_ms: Vec::new(),
+            match_ms: Vec::new(),
+        }
     }
 
     fn take(&mut self, id: u64, r: VisionResult) -> Option<VisionResult> {

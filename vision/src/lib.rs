@@ -7,8 +7,8 @@
 
 pub mod camera;
 pub mod crs;
+pub mod locate;
 pub mod map;
+pub mod matcher;
 pub mod preprocess;
 pub mod render;
-pub mod matcher;
-pub mod locate;
