@@ -159,19 +159,13 @@ struct Trial {
     imu_latencies_us: Vec<f64>,
 }
 
-fn trial(
-    a: &BenchLoopArgs,
-    inputs: &[Input],
-    map: Option<&Arc<GeoMap>>,
-    speed: f64,
-    seconds: f64,
-) -> Result<Trial> {
+fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: f64, seconds: f64) -> Result<Trial> {
     let cfg = load_config(None)?;
     let stop = stop_flag();
     let cores = core_affinity::get_core_ids().unwrap_or_default();
     let (ins_core, vision_core) = (cores.first().copied(), cores.get(1).copied());
     let geometry = map.map(|m| MapGeometry {
-        crs: m.crs.clone(),
+        crs: m.crs,
         ground_alt_m: None,
     });
     let locator = match map {
@@ -205,7 +199,7 @@ fn trial(
     let (res_tx, res_rx) = bounded::<VisionResult>(64);
     let deadline_slack = Duration::from_secs_f64(imu_period.as_secs_f64() / speed);
     let wall = Duration::from_secs_f64(seconds);
-    let (ins_res, vis_res, laps, pinned_rt) = std::thread::scope(|s| {
+    let (ins_res, vis_res, laps) = std::thread::scope(|s| {
         let vision_thread = locator.map(|loc| {
             s.spawn(move || {
                 let pinned = pin(vision_core);
@@ -317,9 +311,8 @@ fn trial(
         let ins = ins_thread.join();
         let vis = vision_thread.map(|h| h.join());
         let _ = drain.join();
-        (ins, vis, laps, ())
+        (ins, vis, laps)
     });
-    let _ = pinned_rt;
     let (ins_cpu, ins_pinned, ins_rt, hist, lat_us, misses, steps, frames, late, vis_lat) = ins_res
         .map_err(|_| ServiceError::Worker {
             thread: "ins",
@@ -344,7 +337,6 @@ fn trial(
         p999: h.value_at_quantile(0.999) as f64,
         max: h.max() as f64,
     });
-    let _ = a;
     Ok(Trial {
         report: LoopReport {
             speed,
@@ -399,7 +391,7 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
     } else {
         None
     };
-    let mut t = trial(a, &inputs, map.as_ref(), a.speed, a.seconds)?;
+    let mut t = trial(&inputs, map.as_ref(), a.speed, a.seconds)?;
     if a.find_max_speed {
         // Bisection on a log scale between a speed that held and one that failed.
         let ok = |r: &LoopReport| r.deadline_misses == 0 && r.dropped_late == 0;
@@ -407,7 +399,7 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         let mut hi = f64::INFINITY;
         let mut s = a.speed.max(1.0) * 2.0;
         for _ in 0..8 {
-            let r = trial(a, &inputs, map.as_ref(), s, a.seconds)?.report;
+            let r = trial(&inputs, map.as_ref(), s, a.seconds)?.report;
             tracing::info!(
                 "speed {s:.1}×: {} misses, {} late",
                 r.deadline_misses,

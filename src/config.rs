@@ -161,11 +161,11 @@ impl ServiceConfig {
             .map_err(|e| ServiceError::input(path, format!("cannot read: {e}")))?;
         let mut cfg: ServiceConfig = toml::from_str(&text)
             .map_err(|e| ServiceError::input(path, format!("invalid config: {e}")))?;
-        if let Some(map) = &cfg.vision.map {
-            if map.is_relative() {
-                let base = path.parent().unwrap_or(Path::new("."));
-                cfg.vision.map = Some(base.join(map));
-            }
+        if let Some(map) = &cfg.vision.map
+            && map.is_relative()
+        {
+            let base = path.parent().unwrap_or(Path::new("."));
+            cfg.vision.map = Some(base.join(map));
         }
         cfg.validate()
             .map_err(|what| ServiceError::input(path, what))?;

@@ -99,13 +99,16 @@ fn error_at(s: &InsSummary, t_s: f64) -> f64 {
         .map_or(f64::NAN, |e| e.horizontal_m)
 }
 
-/// Computes the drift report of a loaded log.
+/// Error against time since denial, `(s, m)`, of one window.
+pub type DriftCurve = Vec<(f64, f64)>;
+
+/// Computes the drift report of a loaded log, and each window's curve.
 pub fn drift(
     cfg: &ServiceConfig,
     log: &LoadedLog,
     deny_for_s: f64,
     every_s: f64,
-) -> Result<(DriftReport, Vec<Vec<(f64, f64)>>)> {
+) -> Result<(DriftReport, Vec<DriftCurve>)> {
     let inputs = &log.inputs;
     let first = inputs.iter().find_map(|i| {
         if let Input::Imu(m) = i {

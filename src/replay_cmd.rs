@@ -275,7 +275,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
     }
     let vision = open_vision(&opts.config, &inputs)?;
     let geometry = vision.as_ref().map(|(map, _)| MapGeometry {
-        crs: map.crs.clone(),
+        crs: map.crs,
         ground_alt_m: opts.config.vision.ground_alt_m,
     });
     let map_for_plots = vision.as_ref().map(|(m, _)| m.clone());
@@ -302,7 +302,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
     let pacing = opts.pacing;
     let total = inputs.len();
 
-    let (ins, outs, latencies, stop_reason) = std::thread::scope(|s| {
+    let (ins, outs, stop_reason) = std::thread::scope(|s| {
         let vision_thread = vision.map(|(_, locator)| {
             std::thread::Builder::new()
                 .name("vision".into())
@@ -363,9 +363,8 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         {
             tracing::error!("vision thread panicked: {}", panic_text(p));
         }
-        (joined, outs, (), stop_reason)
+        (joined, outs, stop_reason)
     });
-    let _ = latencies;
     let (summary, match_ms) = ins.map_err(|what| ServiceError::Worker {
         thread: "ins",
         what,

@@ -77,6 +77,9 @@ pub struct ErrorSample {
     pub ins_only_vertical_m: f64,
 }
 
+/// One published epoch of the tracks: aided estimate, INS-only, reference (local north/east, m).
+pub type TrackPoint = ([f64; 2], [f64; 2], Option<[f64; 2]>);
+
 /// What the INS thread hands back at the end of the run.
 #[derive(Debug, Clone, Default)]
 pub struct InsSummary {
@@ -97,7 +100,7 @@ pub struct InsSummary {
     /// Local frame origin used.
     pub origin: Option<LogOrigin>,
     /// Track of the aided estimate, INS-only and reference, local north/east (m), at the state rate.
-    pub tracks: Vec<([f64; 2], [f64; 2], Option<[f64; 2]>)>,
+    pub tracks: Vec<TrackPoint>,
     /// Why the run could not start navigating, if it never did.
     pub not_started: Option<String>,
 }
@@ -571,8 +574,8 @@ impl NavLoop {
             yaw.to_degrees(),
             vel.norm()
         );
-        let nav = Navigator::new(frame, t0, init.clone(), self.cfg.filter.clone());
-        let ins_only = Navigator::new(frame, t0, init, self.cfg.filter.clone());
+        let nav = Navigator::new(frame, t0, init, self.cfg.filter);
+        let ins_only = Navigator::new(frame, t0, init, self.cfg.filter);
         if a.gps_denied_after_s.is_some() {
             self.summary.gps_denied_at_s = Some(denied_at.as_secs_f64());
         }
@@ -640,7 +643,8 @@ impl NavLoop {
             return;
         }
         self.frame_counter += 1;
-        let decimated = (self.frame_counter - 1) % u64::from(self.cfg.vision.frame_decimation) != 0;
+        let decimated =
+            !(self.frame_counter - 1).is_multiple_of(u64::from(self.cfg.vision.frame_decimation));
         let f = &self.cfg.faults;
         let in_outage = f.camera_outage_start_s.is_some_and(|s| {
             let t = m.t.as_secs_f64();
@@ -708,7 +712,7 @@ impl NavLoop {
                 id,
                 exposure: frame.t,
                 frame: frame.msg,
-                intrinsics: intr.clone(),
+                intrinsics: *intr,
                 prior: pose,
                 window,
             };
