@@ -1,0 +1,309 @@
+//! Hostile input at every entry point: each ends with exit code 2 and a message that names the
+//! file (or argument) and what was wrong — never a panic, never a silent success.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = root().join("target/test-output/bad_input").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn orthonav(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_orthonav"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .unwrap()
+}
+
+/// Exit code 2, no panic, and stderr mentions every `needles`.
+fn assert_refused(out: &Output, needles: &[&str]) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "expected exit 2, got {:?}; stderr: {err}",
+        out.status.code()
+    );
+    assert!(!err.contains("panicked"), "panic: {err}");
+    for n in needles {
+        assert!(err.contains(n), "stderr does not mention {n:?}: {err}");
+    }
+}
+
+fn write(dir: &Path, name: &str, bytes: &[u8]) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, bytes).unwrap();
+    p.display().to_string()
+}
+
+#[test]
+fn missing_log_names_the_file() {
+    assert_refused(
+        &orthonav(&[
+            "replay",
+            "no/such/log.mcap",
+            "--out",
+            "target/test-output/x",
+        ]),
+        &["no/such/log.mcap"],
+    );
+}
+
+#[test]
+fn a_log_that_is_not_mcap_is_refused() {
+    let d = scratch("not_mcap");
+    let p = write(&d, "garbage.mcap", b"this is not an MCAP file at all");
+    assert_refused(
+        &orthonav(&["replay", &p, "--out", &d.join("out").display().to_string()]),
+        &["garbage.mcap"],
+    );
+    assert_refused(&orthonav(&["info", &p]), &["garbage.mcap"]);
+}
+
+#[test]
+fn an_empty_log_is_refused() {
+    let d = scratch("empty");
+    let p = write(&d, "empty.mcap", b"");
+    assert_refused(&orthonav(&["info", &p]), &["empty.mcap"]);
+}
+
+#[test]
+fn a_log_cut_in_the_middle_is_replayed_up_to_the_cut_and_reported() {
+    let d = scratch("cut");
+    let full = std::fs::read(root().join("data/default.mcap")).unwrap();
+    let p = write(&d, "cut.mcap", &full[..full.len() * 2 / 5]);
+    let out_dir = d.join("out");
+    let out = orthonav(&[
+        "replay",
+        &p,
+        "--out",
+        &out_dir.display().to_string(),
+        "--no-vision",
+    ]);
+    assert_refused(&out, &["cut.mcap", "incomplete"]);
+    let report: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(out_dir.join("report.json")).expect("report of the part"),
+    )
+    .unwrap();
+    assert_eq!(report["complete"], false);
+    assert!(
+        report["stopped"].as_str().unwrap().contains("byte"),
+        "{}",
+        report["stopped"]
+    );
+    assert!(
+        report["duration_s"].as_f64().unwrap() > 30.0,
+        "processed {} s",
+        report["duration_s"]
+    );
+    // The nav log of that part is a finished, readable MCAP.
+    let info = orthonav(&["info", &out_dir.join("nav.mcap").display().to_string()]);
+    assert_eq!(
+        info.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&info.stderr)
+    );
+}
+
+#[test]
+fn config_with_an_unknown_field_is_refused() {
+    let d = scratch("cfg_unknown");
+    let c = write(&d, "cfg.toml", b"[vision]\nsearch_k_sigmaa = 3.0\n");
+    assert_refused(
+        &orthonav(&["replay", "--config", &c, "--out", "target/test-output/x"]),
+        &["cfg.toml", "search_k_sigmaa"],
+    );
+}
+
+#[test]
+fn config_with_a_value_out_of_range_is_refused() {
+    let d = scratch("cfg_range");
+    let c = write(&d, "cfg.toml", b"[vision]\nsearch_k_sigma = -1.0\n");
+    assert_refused(
+        &orthonav(&["replay", "--config", &c, "--out", "target/test-output/x"]),
+        &["cfg.toml", "search_k_sigma"],
+    );
+}
+
+#[test]
+fn config_that_is_not_toml_is_refused() {
+    let d = scratch("cfg_syntax");
+    let c = write(&d, "cfg.toml", b"[vision\nthis is = = not toml");
+    assert_refused(
+        &orthonav(&["replay", "--config", &c, "--out", "target/test-output/x"]),
+        &["cfg.toml"],
+    );
+}
+
+#[test]
+fn bad_arguments_are_usage_errors() {
+    assert_refused(
+        &orthonav(&[
+            "replay",
+            "--realtime",
+            "--speed",
+            "0",
+            "--out",
+            "target/test-output/x",
+        ]),
+        &["speed"],
+    );
+    assert_refused(
+        &orthonav(&[
+            "replay",
+            "--camera-outage",
+            "ten",
+            "--out",
+            "target/test-output/x",
+        ]),
+        &["camera-outage"],
+    );
+    assert_refused(
+        &orthonav(&[
+            "replay",
+            "--inject-wrong-fixes",
+            "1.5",
+            "--out",
+            "target/test-output/x",
+        ]),
+        &["inject-wrong-fixes"],
+    );
+    assert_refused(&orthonav(&["fly-to-the-moon"]), &["fly-to-the-moon"]);
+}
+
+#[test]
+fn a_map_without_georeference_is_refused() {
+    let d = scratch("map_nogeo");
+    let img = image::GrayImage::from_pixel(64, 64, image::Luma([128]));
+    let map = d.join("plain.png");
+    img.save(&map).unwrap();
+    let cam = write(
+        &d,
+        "cam.toml",
+        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
+    );
+    let out = orthonav(&[
+        "match",
+        "--map",
+        &map.display().to_string(),
+        "--camera",
+        &cam,
+        "--frame",
+        &map.display().to_string(),
+        "--prior-east",
+        "0",
+        "--prior-north",
+        "0",
+        "--agl",
+        "600",
+    ]);
+    assert_refused(&out, &["plain.png"]);
+}
+
+#[test]
+fn a_camera_file_missing_fields_is_refused() {
+    let d = scratch("cam_fields");
+    let cam = write(&d, "cam.toml", b"width = 360\nheight = 288\nfx = 472.8\n");
+    let out = orthonav(&[
+        "match",
+        "--map",
+        "data/naip_2018.tif",
+        "--camera",
+        &cam,
+        "--frame",
+        "x.png",
+        "--prior-east",
+        "0",
+        "--prior-north",
+        "0",
+        "--agl",
+        "600",
+    ]);
+    assert_refused(&out, &["cam.toml"]);
+}
+
+#[test]
+fn a_frame_of_the_wrong_size_is_refused() {
+    let d = scratch("frame_size");
+    let frame = d.join("small.png");
+    image::GrayImage::from_pixel(100, 80, image::Luma([90]))
+        .save(&frame)
+        .unwrap();
+    let cam = write(
+        &d,
+        "cam.toml",
+        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
+    );
+    let out = orthonav(&[
+        "match",
+        "--map",
+        "data/naip_2018.tif",
+        "--camera",
+        &cam,
+        "--frame",
+        &frame.display().to_string(),
+        "--prior-east",
+        "488000",
+        "--prior-north",
+        "5207500",
+        "--agl",
+        "600",
+    ]);
+    assert_refused(&out, &["small.png", "360"]);
+}
+
+#[test]
+fn a_queries_csv_with_a_bad_number_names_the_line_and_column() {
+    let d = scratch("queries");
+    let q = write(&d, "q.csv", b"id,file,agl,roll_deg,pitch_deg,yaw_deg,prior_east,prior_north\n1,f.png,600,0,0,abc,488000,5207500\n");
+    let cam = write(
+        &d,
+        "cam.toml",
+        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
+    );
+    let out = orthonav(&[
+        "match",
+        "--map",
+        "data/naip_2018.tif",
+        "--camera",
+        &cam,
+        "--queries",
+        &q,
+        "--json",
+    ]);
+    assert_refused(&out, &["q.csv", "line 2", "yaw_deg"]);
+}
+
+#[test]
+fn an_import_of_garbage_is_refused() {
+    let d = scratch("import");
+    let p = write(&d, "log.bin", &[0x55u8; 4096]);
+    assert_refused(
+        &orthonav(&["import", &p, "-o", &d.join("o.mcap").display().to_string()]),
+        &["log.bin"],
+    );
+}
+
+#[test]
+fn a_scenario_with_a_bad_field_is_refused() {
+    let d = scratch("scenario");
+    let s = write(&d, "s.toml", b"duration_s = -5\n");
+    assert_refused(
+        &orthonav(&[
+            "simulate",
+            &s,
+            "-o",
+            &d.join("o.mcap").display().to_string(),
+        ]),
+        &["s.toml"],
+    );
+}
