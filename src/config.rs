@@ -54,6 +54,8 @@ pub struct AidingConfig {
     pub gps_min_sigma_m: f64,
     /// 1σ per axis of a GPS velocity, when the receiver reports one (m/s).
     pub gps_velocity_sigma_m_s: f64,
+    /// GPS fixes rejected in a row before position and velocity are reset to GPS.
+    pub gps_reset_after_rejections: u32,
 }
 
 impl Default for AidingConfig {
@@ -72,6 +74,7 @@ impl Default for AidingConfig {
             baro_sigma_m: 1.0,
             gps_min_sigma_m: 0.5,
             gps_velocity_sigma_m_s: 0.3,
+            gps_reset_after_rejections: 10,
         }
     }
 }

@@ -65,8 +65,9 @@ pub fn write_imported(log: &ImportedLog, out: &Path) -> Result<()> {
             lat_deg: e.msg.lat_deg,
             lon_deg: e.msg.lon_deg,
             alt_m: e.msg.alt_m,
-            sigma_horizontal_m: f64::NAN,
-            sigma_vertical_m: f64::NAN,
+            // The autopilot logs no uncertainty with its estimate: 0 here means unknown.
+            sigma_horizontal_m: 0.0,
+            sigma_vertical_m: 0.0,
             vel_ned_m_s: e.msg.vel_ned_m_s,
         };
         let json = LogMessage::NavLocation(Stamped::new(e.t, fix))

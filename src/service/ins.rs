@@ -8,7 +8,7 @@ use crate::metrics::{ErrorStats, NeesAccumulator};
 use crossbeam_channel::Sender;
 use nalgebra::{Matrix2, Matrix3, Rotation3, SMatrix, UnitQuaternion, Vector2, Vector3};
 use orthonav_filter::earth::{Geodetic, LocalFrame};
-use orthonav_filter::state::{ATT, NominalState, POS, VEL};
+use orthonav_filter::state::{ATT, BA, NominalState, POS, VEL};
 use orthonav_filter::{InitialState, Navigator, TimeNs, coarse_level};
 use orthonav_replay::{
     CameraCalibration, CameraFrame, FixEvent, GpsFix, LogOrigin, NavState, Stamped, TruthPose,
@@ -34,6 +34,8 @@ pub struct Counters {
     pub gps_fused: u64,
     /// GPS fixes rejected by the gate.
     pub gps_rejected: u64,
+    /// Resets of position and velocity to GPS after too many rejections in a row.
+    pub gps_resets: u64,
     /// GPS or baro samples refused as invalid (NaN, out of range, stamp going backwards).
     pub aiding_invalid: u64,
     /// Baro samples fused.
@@ -223,10 +225,45 @@ pub struct NavLoop {
     /// Frames in a row the matcher refused or the gate rejected: the search window doubles with
     /// each (up to `max_radius_m`), so a filter that lost the map finds it again.
     misses_in_a_row: u32,
+    /// GPS fixes in a row rejected by the gate.
+    gps_rejects_in_a_row: u32,
+    /// GPS and baro messages stamped after the filter's time (real logs: between IMU samples).
+    early_aiding: VecDeque<Input>,
     next_publish: TimeNs,
     publish_period: TimeNs,
     reference: VecDeque<(TimeNs, Geodetic)>,
     summary: InsSummary,
+}
+
+/// A navigator restarted at its own time with position (and velocity) from GPS, keeping its
+/// attitude and accelerometer bias, with the given 1σ (position per axis, velocity, tilt, yaw).
+fn reset_to_gps(
+    nav: &Navigator,
+    pos: Vector3<f64>,
+    vel: Option<Vector3<f64>>,
+    sigmas: ([f64; 3], f64, f64, f64),
+) -> Navigator {
+    let (sp, sv, tilt, yaw) = sigmas;
+    let p = nav.covariance();
+    let sd = |i: usize| p[(i, i)].max(0.0).sqrt();
+    let n = nav.nominal();
+    let nominal = NominalState {
+        pos_ned_m: pos,
+        vel_ned_m_s: vel.unwrap_or(n.vel_ned_m_s),
+        ..*n
+    };
+    let init = InitialState {
+        nominal,
+        sigma_pos_ned_m: sp,
+        sigma_vel_ned_m_s: [sv; 3],
+        sigma_att_rad: [
+            sd(ATT.start).max(tilt),
+            sd(ATT.start + 1).max(tilt),
+            sd(ATT.start + 2).max(yaw),
+        ],
+        sigma_accel_bias_m_s2: [sd(BA.start), sd(BA.start + 1), sd(BA.start + 2)],
+    };
+    Navigator::new(*nav.frame(), nav.time(), init, *nav.config())
 }
 
 fn finite3(v: &[f64; 3]) -> bool {
@@ -276,6 +313,8 @@ impl NavLoop {
             next_frame_id: 0,
             frame_counter: 0,
             misses_in_a_row: 0,
+            gps_rejects_in_a_row: 0,
+            early_aiding: VecDeque::new(),
             next_publish: TimeNs::ZERO,
             publish_period: period,
             reference: VecDeque::new(),
@@ -296,6 +335,10 @@ impl NavLoop {
             }
             Input::Calibration(c) => self.set_calibration(&c),
             Input::Imu(m) => return self.imu(m, vision),
+            // Aiding stamped after the filter's time waits for the IMU step that reaches it.
+            Input::Baro(_) | Input::Gps(_) if self.is_ahead(&input) => {
+                self.early_aiding.push_back(input)
+            }
             Input::Baro(m) => self.baro(m.t, m.msg.pressure_alt_m),
             Input::Gps(m) => self.gps(m),
             Input::Frame(m) => self.frame(m),
@@ -367,6 +410,7 @@ impl NavLoop {
             }
         }
         let _ = st.ins_only.predict(m.t, gyro, accel);
+        self.apply_early_aiding();
         self.check_alignment(m.t);
         self.dispatch_frames(m.t, vision);
         self.evaluate_reference();
@@ -445,6 +489,32 @@ impl NavLoop {
         }
     }
 
+    /// Whether an aiding message is stamped after the filter's current time.
+    fn is_ahead(&self, input: &Input) -> bool {
+        match (self.state.as_ref(), input.stamp()) {
+            (Some(st), Some(t)) => t > st.nav.time(),
+            _ => false,
+        }
+    }
+
+    /// Applies the waiting aiding messages the filter has reached, in their order.
+    fn apply_early_aiding(&mut self) {
+        let Some(now) = self.state.as_ref().map(|s| s.nav.time()) else {
+            return;
+        };
+        while self
+            .early_aiding
+            .front()
+            .is_some_and(|i| i.stamp().is_some_and(|t| t <= now))
+        {
+            match self.early_aiding.pop_front() {
+                Some(Input::Baro(m)) => self.baro(m.t, m.msg.pressure_alt_m),
+                Some(Input::Gps(m)) => self.gps(m),
+                _ => {}
+            }
+        }
+    }
+
     fn send(&self, m: Output) -> bool {
         self.out.as_ref().is_none_or(|o| o.send(m).is_ok())
     }
@@ -483,12 +553,40 @@ impl NavLoop {
         let sh = g.sigma_horizontal_m.max(self.cfg.aiding.gps_min_sigma_m);
         let sv = g.sigma_vertical_m.max(self.cfg.aiding.gps_min_sigma_m);
         let cov = Matrix3::from_diagonal(&Vector3::new(sh * sh, sh * sh, sv * sv));
+        let vel = g.vel_ned_m_s.filter(finite3).map(Vector3::from);
         match st.nav.fuse_position(m.t, pos, cov) {
-            Ok(r) if r.accepted => self.summary.counters.gps_fused += 1,
-            Ok(_) => self.summary.counters.gps_rejected += 1,
+            Ok(r) if r.accepted => {
+                self.summary.counters.gps_fused += 1;
+                self.gps_rejects_in_a_row = 0;
+            }
+            Ok(_) => {
+                self.summary.counters.gps_rejected += 1;
+                self.gps_rejects_in_a_row += 1;
+            }
             Err(e) => tracing::warn!("GPS fix at {}: {e}", m.t),
         }
         let _ = st.ins_only.fuse_position(m.t, pos, cov);
+        let a = &self.cfg.aiding;
+        if self.gps_rejects_in_a_row >= a.gps_reset_after_rejections {
+            // The estimate has left GPS for good: reset position (and velocity) to GPS, as EKF2
+            // does after its rejection timeout, and count it.
+            tracing::warn!(
+                "{} GPS fixes rejected in a row: position reset to GPS at {}",
+                self.gps_rejects_in_a_row,
+                m.t
+            );
+            let sigmas = (
+                [sh, sh, sv],
+                a.init_sigma_vel_m_s,
+                a.init_sigma_tilt_rad,
+                a.init_sigma_yaw_rad,
+            );
+            st.nav = reset_to_gps(&st.nav, pos, vel, sigmas);
+            st.ins_only = reset_to_gps(&st.ins_only, pos, vel, sigmas);
+            self.gps_rejects_in_a_row = 0;
+            self.summary.counters.gps_resets += 1;
+            return;
+        }
         if let Some(v) = g.vel_ned_m_s.filter(finite3) {
             let sv = self.cfg.aiding.gps_velocity_sigma_m_s;
             let cov = Matrix3::identity() * (sv * sv);
