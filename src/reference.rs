@@ -212,6 +212,8 @@ pub fn plot_allan(path: &Path, r: &orthonav_replay::allan::NoiseReport) -> Resul
             .configure_mesh()
             .x_desc("τ (s)")
             .y_desc(unit)
+            .x_label_formatter(&|v| format!("{v:.2}"))
+            .y_label_formatter(&|v| format!("{v:.1e}"))
             .label_style(("sans-serif", 13))
             .draw()
             .map_err(|e| perr(&e))?;
