@@ -115,3 +115,37 @@ fn tempdir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).expect("test output dir");
     d
 }
+
+#[test]
+fn thesis_equivalent_300_m_flight_stays_within_10_m_rms() {
+    let dir = tempdir("thesis300");
+    let scenario_path = root().join("data/thesis300.toml");
+    let scenario = orthonav_replay::Scenario::from_toml_file(&scenario_path).expect("scenario");
+    let log = dir.join("thesis300.mcap");
+    orthonav_replay::simulate(&scenario, &root().join("data"), &log, &mut |_| {})
+        .expect("simulate");
+    let mut config = load_config(None).expect("default config");
+    config.vision.map = Some(root().join("data/naip_2018.tif"));
+    config.output.plots = false;
+    let opts = ReplayOptions {
+        log,
+        config,
+        out: None,
+        pacing: Pacing::Replay,
+        speed: 1.0,
+        duration_s: None,
+        stop: Arc::new(AtomicBool::new(false)),
+        progress: false,
+    };
+    let r = replay_cmd::run(&opts).expect("replay");
+    let h = r.horizontal_error_m;
+    eprintln!(
+        "300 m: rms {:.2} p95 {:.2} max {:.2} final {:.2} m",
+        h.rms, h.p95, h.max, h.final_m
+    );
+    assert!(
+        h.rms <= 10.0,
+        "horizontal RMS {:.2} m > 10 m at 300 m",
+        h.rms
+    );
+}
