@@ -307,3 +307,115 @@ fn a_scenario_with_a_bad_field_is_refused() {
         &["s.toml"],
     );
 }
+
+#[test]
+fn a_zero_replay_duration_is_a_usage_error() {
+    assert_refused(
+        &orthonav(&["replay", "--duration", "0", "--out", "target/test-output/x"]),
+        &["duration"],
+    );
+}
+
+#[test]
+fn a_queries_csv_without_a_required_column_is_refused() {
+    let d = scratch("queries_col");
+    let q = write(
+        &d,
+        "q.csv",
+        b"id,file,agl,roll_deg,pitch_deg,prior_east,prior_north\n1,f.png,600,0,0,488000,5207500\n",
+    );
+    let cam = write(
+        &d,
+        "cam.toml",
+        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
+    );
+    let out = orthonav(&[
+        "match",
+        "--map",
+        "data/naip_2018.tif",
+        "--camera",
+        &cam,
+        "--queries",
+        &q,
+    ]);
+    assert_refused(&out, &["q.csv", "yaw_deg"]);
+}
+
+#[test]
+fn a_truncated_map_is_refused() {
+    let d = scratch("map_cut");
+    let full = std::fs::read(root().join("data/naip_2018.tif")).unwrap();
+    let map = write(&d, "cut.tif", &full[..full.len() / 3]);
+    let cam = write(
+        &d,
+        "cam.toml",
+        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
+    );
+    let out = orthonav(&[
+        "match",
+        "--map",
+        &map,
+        "--camera",
+        &cam,
+        "--frame",
+        "x.png",
+        "--prior-east",
+        "0",
+        "--prior-north",
+        "0",
+        "--agl",
+        "600",
+    ]);
+    assert_refused(&out, &["cut.tif"]);
+}
+
+#[test]
+fn drift_and_loop_bench_arguments_are_checked() {
+    assert_refused(
+        &orthonav(&[
+            "drift",
+            "data/default.mcap",
+            "--deny-for",
+            "-1",
+            "--out",
+            "target/test-output/x",
+        ]),
+        &["deny-for"],
+    );
+    assert_refused(
+        &orthonav(&[
+            "bench-loop",
+            "--camera-rate",
+            "100",
+            "--out",
+            "target/test-output/x",
+        ]),
+        &["camera-rate"],
+    );
+}
+
+#[test]
+fn a_noise_report_needs_imu_samples() {
+    let d = scratch("noise");
+    let p = write(&d, "garbage.ulg", &[0x42u8; 2048]);
+    assert_refused(
+        &orthonav(&["noise", &p, "--out", &d.join("o").display().to_string()]),
+        &["garbage.ulg"],
+    );
+}
+
+#[test]
+fn a_frame_without_its_prior_is_a_usage_error() {
+    assert_refused(
+        &orthonav(&[
+            "match",
+            "--map",
+            "data/naip_2018.tif",
+            "--camera",
+            "c.toml",
+            "--frame",
+            "x.png",
+        ]),
+        &["prior"],
+    );
+}
