@@ -376,7 +376,7 @@ fn drift_and_loop_bench_arguments_are_checked() {
             "drift",
             "data/default.mcap",
             "--deny-for",
-            "-1",
+            "0",
             "--out",
             "target/test-output/x",
         ]),
