@@ -294,10 +294,7 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: f64, seconds: f64) 
                 if due > wall {
                     break 'outer;
                 }
-                let now = start.elapsed();
-                if due > now {
-                    std::thread::sleep(due - now);
-                }
+                crate::pacing::wait_until(start, due);
                 if in_tx.send(Item::Input(input.clone(), start + due)).is_err() {
                     break 'outer;
                 }

@@ -12,6 +12,7 @@ pub mod drift;
 pub mod error;
 pub mod match_cmd;
 pub mod metrics;
+pub mod pacing;
 pub mod plot;
 pub mod progress;
 pub mod reference;

@@ -338,10 +338,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
                 && let (Some(t), Some(t0)) = (input.stamp(), first_t)
             {
                 let due = Duration::from_secs_f64(((t - t0).as_secs_f64() / opts.speed).max(0.0));
-                let now = pace_start.elapsed();
-                if due > now {
-                    std::thread::sleep(due - now);
-                }
+                crate::pacing::wait_until(pace_start, due);
             }
             if in_tx.send(input).is_err() {
                 break;
