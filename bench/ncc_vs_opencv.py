@@ -3,7 +3,7 @@
 
 Run outside CI:
     pip install opencv-python-headless numpy
-    cargo build --release -p orthonav-vision --example ncc_time
+    cargo build --release --example ncc_time
     python3 bench/ncc_vs_opencv.py [--naip ../shared/data/naip/m_4709963_se_14_1_20180716.tif]
 
 Both sides get identical float32 inputs: a map window and a template cut from another place of

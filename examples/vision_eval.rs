@@ -3,7 +3,7 @@
 //! recall and time per matcher.
 //!
 //! ```text
-//! cargo run --release -p orthonav-vision --example eval -- \
+//! cargo run --release --example vision_eval -- \
 //!     --map ../shared/data/naip/m_4709963_se_14_1_20180716.tif \
 //!     --frames ../shared/data/naip/m_4709963_se_14_1_20160816.tif \
 //!     --agl 600 --n 100 --seed 1 [--matchers go,ncc,...] [--json out.json] [--csv per_frame.csv]
