@@ -44,6 +44,15 @@ fn write(dir: &Path, name: &str, bytes: &[u8]) -> String {
     p.display().to_string()
 }
 
+/// A valid camera file (the thesis camera at 360×288) in `dir`.
+fn thesis_camera(dir: &Path) -> String {
+    write(
+        dir,
+        "cam.toml",
+        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
+    )
+}
+
 #[test]
 fn missing_log_names_the_file() {
     assert_refused(
@@ -186,11 +195,7 @@ fn a_map_without_georeference_is_refused() {
     let img = image::GrayImage::from_pixel(64, 64, image::Luma([128]));
     let map = d.join("plain.png");
     img.save(&map).unwrap();
-    let cam = write(
-        &d,
-        "cam.toml",
-        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
-    );
+    let cam = thesis_camera(&d);
     let out = orthonav(&[
         "match",
         "--map",
@@ -238,11 +243,7 @@ fn a_frame_of_the_wrong_size_is_refused() {
     image::GrayImage::from_pixel(100, 80, image::Luma([90]))
         .save(&frame)
         .unwrap();
-    let cam = write(
-        &d,
-        "cam.toml",
-        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
-    );
+    let cam = thesis_camera(&d);
     let out = orthonav(&[
         "match",
         "--map",
@@ -265,11 +266,7 @@ fn a_frame_of_the_wrong_size_is_refused() {
 fn a_queries_csv_with_a_bad_number_names_the_line_and_column() {
     let d = scratch("queries");
     let q = write(&d, "q.csv", b"id,file,agl,roll_deg,pitch_deg,yaw_deg,prior_east,prior_north\n1,f.png,600,0,0,abc,488000,5207500\n");
-    let cam = write(
-        &d,
-        "cam.toml",
-        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
-    );
+    let cam = thesis_camera(&d);
     let out = orthonav(&[
         "match",
         "--map",
@@ -324,11 +321,7 @@ fn a_queries_csv_without_a_required_column_is_refused() {
         "q.csv",
         b"id,file,agl,roll_deg,pitch_deg,prior_east,prior_north\n1,f.png,600,0,0,488000,5207500\n",
     );
-    let cam = write(
-        &d,
-        "cam.toml",
-        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
-    );
+    let cam = thesis_camera(&d);
     let out = orthonav(&[
         "match",
         "--map",
@@ -346,11 +339,7 @@ fn a_truncated_map_is_refused() {
     let d = scratch("map_cut");
     let full = std::fs::read(root().join("data/naip_2018.tif")).unwrap();
     let map = write(&d, "cut.tif", &full[..full.len() / 3]);
-    let cam = write(
-        &d,
-        "cam.toml",
-        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
-    );
+    let cam = thesis_camera(&d);
     let out = orthonav(&[
         "match",
         "--map",

@@ -183,3 +183,20 @@ pub struct FixEvent {
     /// Matcher score of the peak.
     pub score: Option<f64>,
 }
+
+impl FixEvent {
+    /// A frame with no fix (yet): not matched, not fused, nothing measured.
+    pub fn unmatched(exposure: TimeNs, reason: Option<String>) -> Self {
+        FixEvent {
+            exposure,
+            matched: false,
+            fused: false,
+            reason,
+            north_east_m: None,
+            sigma_north_east_m: None,
+            innovation_m: None,
+            test_ratio: None,
+            score: None,
+        }
+    }
+}

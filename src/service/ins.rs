@@ -837,17 +837,10 @@ impl NavLoop {
             let wait = self.pacing == Pacing::Replay;
             let Some(result) = vision.collect(p.id, wait) else {
                 self.summary.counters.fixes_dropped_late += 1;
-                let event = FixEvent {
-                    exposure: p.exposure,
-                    matched: false,
-                    fused: false,
-                    reason: Some("late: not ready at its fusion time".into()),
-                    north_east_m: None,
-                    sigma_north_east_m: None,
-                    innovation_m: None,
-                    test_ratio: None,
-                    score: None,
-                };
+                let event = FixEvent::unmatched(
+                    p.exposure,
+                    Some("late: not ready at its fusion time".into()),
+                );
                 self.summary
                     .fix_marks
                     .push((p.exposure.as_secs_f64(), false, [f64::NAN; 2]));
@@ -869,17 +862,7 @@ impl NavLoop {
     }
 
     fn fuse_fix(&mut self, p: &PendingFix, outcome: VisionOutcome) -> FixEvent {
-        let mut event = FixEvent {
-            exposure: p.exposure,
-            matched: false,
-            fused: false,
-            reason: None,
-            north_east_m: None,
-            sigma_north_east_m: None,
-            innovation_m: None,
-            test_ratio: None,
-            score: None,
-        };
+        let mut event = FixEvent::unmatched(p.exposure, None);
         let (mut fix, score) = match outcome {
             VisionOutcome::Fix {
                 east_m,
