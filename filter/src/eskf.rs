@@ -229,6 +229,16 @@ pub struct GatedUpdate<const M: usize> {
     pub accepted: bool,
 }
 
+/// `H` of a horizontal position fix `z = p_NE + M·δθ` (vision): identity on the north and east
+/// position errors, `M = att_m_per_rad` (m/rad) on the attitude error.
+pub fn horizontal_fix_jacobian(att_m_per_rad: &SMatrix<f64, 2, 3>) -> SMatrix<f64, 2, N_STATES> {
+    let mut h = SMatrix::<f64, 2, N_STATES>::zeros();
+    h[(0, I_POS)] = 1.0;
+    h[(1, I_POS + 1)] = 1.0;
+    h.fixed_view_mut::<2, 3>(0, I_ATT).copy_from(att_m_per_rad);
+    h
+}
+
 /// Why an update could not be computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum UpdateFailure {

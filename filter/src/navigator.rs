@@ -15,9 +15,9 @@
 
 use crate::config::{FilterConfig, InitialState};
 use crate::earth::LocalFrame;
-use crate::eskf::{self, ProcessNoise};
+use crate::eskf::{self, ProcessNoise, horizontal_fix_jacobian};
 use crate::mechanization::{GravityModel, propagate_nominal};
-use crate::state::{Covariance, I_ATT, I_POS, I_VEL, N_STATES, NominalState};
+use crate::state::{Covariance, I_POS, I_VEL, N_STATES, NominalState};
 use crate::time::TimeNs;
 use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};
 use thiserror::Error;
@@ -426,10 +426,7 @@ impl Navigator {
                 cov_m2,
                 att_m_per_rad,
             } => {
-                let mut h = SMatrix::<f64, 2, N_STATES>::zeros();
-                h[(0, I_POS)] = 1.0;
-                h[(1, I_POS + 1)] = 1.0;
-                h.fixed_view_mut::<2, 3>(0, I_ATT).copy_from(att_m_per_rad);
+                let h = horizontal_fix_jacobian(att_m_per_rad);
                 let nu = ne_m - x.pos_ned_m.xy();
                 run(gate, x, p, &h, &nu, cov_m2)
             }

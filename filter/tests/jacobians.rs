@@ -32,9 +32,11 @@ fn jr_inv(phi: &Vector3<f64>) -> Matrix3<f64> {
 }
 
 /// The exact (nonlinear) error-state derivative for error `dx` and noise `n = [n_a, n_g, n_ba]`,
-/// with gravity from the exact Earth model.
+/// with gravity from the model the mechanization integrates (normal gravity linearized per
+/// 200 m cell; its distance to the exact Earth model is bounded in the mechanization's tests).
 fn error_derivative(dx: &ErrorState, n: &SVector<f64, 9>) -> ErrorState {
     let f = common::frame();
+    let mut gravity = GravityModel::new(f);
     let om = f.earth_rate_ned();
     let x = nominal();
     let t = x.inject(dx);
@@ -51,8 +53,8 @@ fn error_derivative(dx: &ErrorState, n: &SVector<f64, 9>) -> ErrorState {
     d.fixed_rows_mut::<3>(POS.start)
         .copy_from(&(t.vel_ned_m_s - x.vel_ned_m_s));
     let dv = rt * (ACCEL - t.accel_bias_m_s2 - na) - rh * (ACCEL - x.accel_bias_m_s2)
-        + f.gravity_ned(&t.pos_ned_m)
-        - f.gravity_ned(&x.pos_ned_m)
+        + gravity.eval(&t.pos_ned_m).0
+        - gravity.eval(&x.pos_ned_m).0
         - 2.0 * om.cross(&(t.vel_ned_m_s - x.vel_ned_m_s));
     d.fixed_rows_mut::<3>(VEL.start).copy_from(&dv);
     let dth_dot = jr_inv(&dth) * (om - e.transpose() * (om + rt * ng));
@@ -106,7 +108,13 @@ fn block_rel_err<const R: usize, const C: usize>(
 
 #[test]
 fn transition_matrix_matches_finite_differences_to_1e_6() {
-    let f_fd = fd::<12>(|dx| error_derivative(dx, &SVector::zeros()), 1e-4);
+    let mut f_fd = fd::<12>(|dx| error_derivative(dx, &SVector::zeros()), 1e-4);
+    // Position enters only through gravity, linear within a cell: a 1 m step keeps the rounding
+    // of γ ≈ 9.8 m/s² far below the gradient's 3e-6 1/s² without any truncation error.
+    let f_fd_pos = fd::<12>(|dx| error_derivative(dx, &SVector::zeros()), 1.0);
+    for c in POS {
+        f_fd.set_column(c, &f_fd_pos.column(c));
+    }
     let f = transition_matrix(&terms(), &common::frame().earth_rate_ned());
     let blocks = [POS, VEL, ATT, BA];
     let mut report = String::new();
@@ -114,10 +122,7 @@ fn transition_matrix_matches_finite_differences_to_1e_6() {
         for c in &blocks {
             let e = block_rel_err(&f, &f_fd, r.clone(), c.clone());
             report.push_str(&format!("[{r:?},{c:?}]={e:.1e} "));
-            // The gravity-gradient block is evaluated at the centre of its 200 m cell (see
-            // mechanization): it differs from the exact gradient here by up to ~3e-5 relative.
-            let tol = if *r == VEL && *c == POS { 1e-4 } else { 1e-6 };
-            assert!(e < tol, "F block {r:?}×{c:?} relative error {e:e}");
+            assert!(e < 1e-6, "F block {r:?}×{c:?} relative error {e:e}");
         }
     }
     println!("F vs finite differences: {report}");
