@@ -2,14 +2,19 @@
 //!
 //! # The IMU sample contract
 //! A sample stamped `t_k` covers `(t_{k-1}, t_k]`, `dt = t_k − t_{k-1}` from the stamps, and carries
-//! *mean rates* in body FRD axes: `gyro = Δθ/dt` and `accel = Δv/dt`, where
+//! *mean rates* in body FRD axes: `gyro = Δθ/dt` and `accel = (I + ½[Δθ×])⁻¹ Δv/dt`, where
 //! - `Δθ` is the coning-compensated attitude increment relative to inertial space,
 //!   `Exp(Δθ) = C_{b(k)}^{b(k-1)}` (body at `t_k` expressed in body at `t_{k-1}`),
 //! - `Δv = ∫ C_{b(τ)}^{b(k-1)} f(τ) dτ` is the sculling-compensated specific-force increment in the
 //!   body axes at the start of the interval.
 //!
-//! A rate-integrating IMU (delta angles and delta velocities) delivers exactly this;
-//! [`ideal_imu_sample`] computes it from a truth trajectory (for the simulator and the tests).
+//! To second order in `dt`, `accel` is the specific force averaged over the interval in the
+//! instantaneous body axes, which is what autopilots log (ArduPilot's `IMU`, PX4's
+//! `sensor_combined`) and what the simulator writes. The mechanization rotates it back to the
+//! start-of-interval axes (`Δv ≈ (I + ½[Δθ×])·accel·dt`, the velocity rotation compensation).
+//! Ignoring that term biases the velocity by `½ ω × f` in every turn: over the simulator's
+//! 600 s figure-eight, noise free, it left 1.42 m of position error instead of millimetres.
+//! [`ideal_imu_sample`] computes the contract's sample from a truth trajectory (for the tests).
 //!
 //! # Equations (continuous time)
 //! With `Ω` the Earth rate in local NED axes (constant: the frame is Earth-fixed, so there is no
@@ -23,7 +28,8 @@
 //! # Discretization (one sample)
 //! ```text
 //! R_k   = Exp(−Ω dt) · R_{k-1} · Exp(gyro·dt)                       exact for the contract
-//! Δv_n  = (I − ½ dt [Ω×]) · R_{k-1} · (accel − b_a)·dt              NED frame at mid-interval
+//! Δv_b  = (I + ½ dt [gyro×]) · (accel − b_a)·dt                    body axes at t_{k-1}
+//! Δv_n  = (I − ½ dt [Ω×]) · R_{k-1} · Δv_b                          NED frame at mid-interval
 //! v_k   = v_{k-1} + Δv_n + (γ(p_{k-1} + ½ v_{k-1} dt) − 2 Ω × v_mid) dt,
 //!         v_mid = v_{k-1} + ½ (Δv_n + γ dt)
 //! p_k   = p_{k-1} + ½ (v_{k-1} + v_k) dt                               trapezoid
@@ -149,7 +155,8 @@ pub fn propagate_nominal(
 ) -> (NominalState, StepTerms) {
     let omega = gravity.frame.earth_rate_ned();
     let r0 = s.q_ned_body.to_rotation_matrix().into_inner();
-    let dv_body = (accel_m_s2 - s.accel_bias_m_s2) * dt_s;
+    let dv_mid_body = (accel_m_s2 - s.accel_bias_m_s2) * dt_s;
+    let dv_body = dv_mid_body + (gyro_rad_s * (0.5 * dt_s)).cross(&dv_mid_body);
     let dv_ned0 = r0 * dv_body;
     let dv_ned = dv_ned0 - omega.cross(&dv_ned0) * (0.5 * dt_s);
     let p_mid = s.pos_ned_m + s.vel_ned_m_s * (0.5 * dt_s);
@@ -209,7 +216,10 @@ pub fn ideal_imu_sample(
         integral += turn * specific_force_ned(s) * (0.5 * dt_s * w);
     }
     let dv = r_start.transpose() * integral;
-    (dtheta / dt_s, dv / dt_s)
+    // accel = (I + ½[Δθ×])⁻¹ Δv/dt, the inverse of the mechanization's rotation compensation.
+    let compensation = Matrix3::identity() + (dtheta * 0.5).cross_matrix();
+    let accel = compensation.lu().solve(&(dv / dt_s)).unwrap_or(dv / dt_s);
+    (dtheta / dt_s, accel)
 }
 
 /// Coarse leveling: (roll, pitch) in radians from the mean specific force at rest (body FRD,

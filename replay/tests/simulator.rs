@@ -111,7 +111,7 @@ fn noise_free_imu_integrates_back_to_the_truth_over_the_default_flight() {
     let t_end = t_prev.as_secs_f64();
     assert!(t_end >= 180.0, "flight only {t_end} s");
     assert!(
-        max_err < 0.5,
+        max_err < 0.05,
         "position error max {max_err:.4} m over {t_end:.0} s (final: {:.4} m, {:.5} m/s, {:.2e} rad)",
         final_err.0,
         final_err.1,
@@ -235,4 +235,84 @@ fn a_short_default_flight_with_camera_is_deterministic_and_foxglove_valid() {
         );
     }
     assert!(rate("/camera/calibration").is_some() && rate("/origin").is_some());
+}
+
+#[test]
+fn filter_ins_follows_the_noise_free_default_flight_for_600_s_within_0_1_m() {
+    use orthonav_filter::{FilterConfig, InitialState, Navigator, NominalState};
+    let mut s = default_flight_without_camera().noise_free();
+    s.duration_s = 600.0;
+    let out = tmp("ins_600.mcap");
+    simulate(&s, &data_dir(), &out, &mut |_| {}).unwrap();
+    let (msgs, stop) = read_all(&out).unwrap();
+    assert!(stop.is_none());
+    let origin = msgs
+        .iter()
+        .find_map(|m| match m {
+            LogMessage::Origin(o) => Some(o.msg),
+            _ => None,
+        })
+        .unwrap();
+    let frame = LocalFrame::new(Geodetic::from_degrees(
+        origin.lat_deg,
+        origin.lon_deg,
+        origin.alt_m,
+    ));
+    let truth: Vec<_> = msgs
+        .iter()
+        .filter_map(|m| match m {
+            LogMessage::Truth(t) => Some(t.clone()),
+            _ => None,
+        })
+        .collect();
+    let t0 = &truth[0];
+    let nominal = NominalState {
+        pos_ned_m: Vector3::from(t0.msg.pos_ned_m),
+        vel_ned_m_s: Vector3::from(t0.msg.vel_ned_m_s),
+        q_ned_body: UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            t0.msg.q_ned_body[0],
+            t0.msg.q_ned_body[1],
+            t0.msg.q_ned_body[2],
+            t0.msg.q_ned_body[3],
+        )),
+        accel_bias_m_s2: Vector3::zeros(),
+    };
+    let mut nav = Navigator::new(
+        frame,
+        t0.t,
+        InitialState::with_default_sigmas(nominal),
+        FilterConfig::default(),
+    );
+    let mut ti = 1;
+    let (mut max_err, mut final_err, mut t_end): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    for m in &msgs {
+        let LogMessage::Imu(imu) = m else { continue };
+        if imu.t <= t0.t {
+            continue;
+        }
+        nav.predict(
+            imu.t,
+            Vector3::from(imu.msg.gyro_rad_s),
+            Vector3::from(imu.msg.accel_m_s2),
+        )
+        .unwrap();
+        while ti < truth.len() && truth[ti].t <= imu.t {
+            if truth[ti].t == imu.t {
+                final_err =
+                    (nav.nominal().pos_ned_m - Vector3::from(truth[ti].msg.pos_ned_m)).norm();
+                max_err = max_err.max(final_err);
+                t_end = (imu.t - t0.t).as_secs_f64();
+            }
+            ti += 1;
+        }
+    }
+    assert!(t_end >= 599.0, "compared only up to {t_end} s");
+    assert!(
+        final_err < 0.1,
+        "filter INS-only position error after {t_end:.0} s: {final_err:.4} m (max {max_err:.4} m)"
+    );
+    println!(
+        "filter INS over the noise-free default flight: position error after {t_end:.0} s \
+         {final_err:.4} m, max {max_err:.4} m"
+    );
 }

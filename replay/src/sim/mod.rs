@@ -2,17 +2,18 @@
 //! written as an orthonav log.
 //!
 //! # IMU model
-//! Each IMU sample is the *mean* over the interval `(t − Δt, t]` ending at its stamp of
-//! - the body angular rate relative to inertial space, `ω_ib^b = ω_nb^b + C_bn Ω_n`, and
-//! - the specific force `f^b = C_bn (a + 2 Ω_n × v − γ(r))`,
+//! Each IMU sample covers the interval `(t − Δt, t]` ending at its stamp, as a rate-integrating
+//! IMU reports it (the sample contract of [`mechanization`]):
+//! - the coning-compensated attitude increment relative to inertial space, over `Δt`, and
+//! - the specific force `f^b = C_bn (a + 2 Ω_n × v − γ(r))` averaged over the interval
+//!   (sculling-compensated, in the mid-interval body axes to second order),
 //!
 //! with `a`, `v`, `r` the truth acceleration, velocity and position in the Earth-fixed
 //! [`LocalFrame`], `Ω_n` its Earth rate and `γ(r) = frame.gravity_ned(r)` the normal gravity at the
 //! true position. Normal gravity already contains the centrifugal acceleration of the Earth's
 //! rotation (about the Earth's axis, at the true position), so no separate `Ω × (Ω × r)` term
-//! appears. The means are computed by 4-point Gauss–Legendre quadrature of the analytic truth,
-//! so integrating noise-free samples with a second-order strapdown algorithm reproduces the
-//! truth (see the kinematic-consistency test).
+//! appears. The increments come from the analytic truth by Gauss–Legendre quadrature, so
+//! integrating noise-free samples reproduces the truth (see the kinematic-consistency tests).
 //!
 //! # Determinism
 //! All randomness comes from ChaCha20 streams seeded by the scenario's seed (one stream per
@@ -28,6 +29,7 @@ use crate::scenario::{Pattern, Scenario, ScenarioError};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use orthonav_filter::TimeNs;
 use orthonav_filter::earth::{Geodetic, LocalFrame, normal_gravity_m_s2};
+use orthonav_filter::mechanization;
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -132,27 +134,16 @@ pub fn plan_world(
     })
 }
 
-const GL4: [(f64, f64); 4] = [
-    (-0.861_136_311_594_052_6, 0.347_854_845_137_453_9),
-    (-0.339_981_043_584_856_3, 0.652_145_154_862_546_1),
-    (0.339_981_043_584_856_3, 0.652_145_154_862_546_1),
-    (0.861_136_311_594_052_6, 0.347_854_845_137_453_9),
-];
-
-/// The noise-free IMU sample over `(t1 − dt, t1]` (mean inertial angular rate and mean specific
-/// force, body FRD), see the module docs.
+/// The noise-free IMU sample over `(t1 − dt, t1]`, body FRD: the coning-compensated attitude
+/// increment relative to inertial space and the sculling-compensated specific force, as rates
+/// (the filter's IMU sample contract, [`mechanization::ideal_imu_sample`]).
 pub fn ideal_imu(world: &World, t0: f64, t1: f64) -> (Vector3<f64>, Vector3<f64>) {
     let omega = world.frame.earth_rate_ned();
-    let (mid, half) = ((t0 + t1) / 2.0, (t1 - t0) / 2.0);
-    let (mut w, mut f) = (Vector3::zeros(), Vector3::zeros());
-    for (x, wt) in GL4 {
-        let k = world.trajectory.at(mid + half * x);
-        let c_bn = k.c_nb.transpose();
-        let g = world.frame.gravity_ned(&k.pos);
-        w += wt * (k.w_nb_b + c_bn * omega);
-        f += wt * (c_bn * (k.acc + 2.0 * omega.cross(&k.vel) - g));
-    }
-    (w / 2.0, f / 2.0)
+    let (start, end) = (world.trajectory.at(t0), world.trajectory.at(t1));
+    mechanization::ideal_imu_sample(&world.frame, t1 - t0, &start.c_nb, &end.c_nb, |s| {
+        let k = world.trajectory.at(t0 + s);
+        k.acc + 2.0 * omega.cross(&k.vel) - world.frame.gravity_ned(&k.pos)
+    })
 }
 
 fn quat_wxyz(c: &Matrix3<f64>) -> [f64; 4] {
