@@ -103,6 +103,11 @@ pub struct VisionConfig {
     pub frame_decimation: u32,
     /// Floor on the fix 1σ used in the filter (m).
     pub min_sigma_m: f64,
+    /// Time over which consecutive fixes share their error (s): successive frames see mostly the
+    /// same ground, matched against the same map, so their errors do not average out. The fixes
+    /// within `2 ×` this count as one independent fix in the update (not in the gate); 0 treats
+    /// every fix as independent.
+    pub fix_error_correlation_s: f64,
 }
 
 impl Default for VisionConfig {
@@ -117,6 +122,7 @@ impl Default for VisionConfig {
             fusion_delay_s: 0.25,
             frame_decimation: 1,
             min_sigma_m: 1.0,
+            fix_error_correlation_s: 0.5,
         }
     }
 }
@@ -179,7 +185,7 @@ impl ServiceConfig {
     pub fn validate(&self) -> std::result::Result<(), String> {
         let a = &self.aiding;
         let v = &self.vision;
-        let checks: [(bool, &str); 9] = [
+        let checks: [(bool, &str); 10] = [
             (
                 a.alignment_s >= 0.0 && a.alignment_s.is_finite(),
                 "aiding.alignment_s must be ≥ 0",
@@ -189,6 +195,10 @@ impl ServiceConfig {
                 "aiding.leveling_s must be > 0",
             ),
             (a.baro_sigma_m > 0.0, "aiding.baro_sigma_m must be > 0"),
+            (
+                v.fix_error_correlation_s >= 0.0 && v.fix_error_correlation_s.is_finite(),
+                "vision.fix_error_correlation_s must be ≥ 0",
+            ),
             (
                 a.gps_denied_after_s
                     .is_none_or(|s| s >= 0.0 && s.is_finite()),

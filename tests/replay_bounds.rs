@@ -65,9 +65,12 @@ fn gps_denied_default_flight_stays_bounded_and_beats_ins_only() {
 }
 
 #[test]
-#[ignore = "not met yet: max horizontal error 17.6 m (bound 15 m) and 57 % of epochs inside the 95 % NEES bound (bound 90 %)"]
 fn gps_denied_default_flight_meets_max_error_and_consistency_bounds() {
     let r = replay(None, 0, Pacing::Replay, 1.0, None);
+    println!(
+        "max horizontal error {:.2} m; {:.3} of epochs inside the 95 % NEES bound (mean NEES {:.2})",
+        r.horizontal_error_m.max, r.nees.frac_within_95, r.nees.mean
+    );
     assert!(
         r.horizontal_error_m.max <= 15.0,
         "horizontal max {:.2} m > 15 m",

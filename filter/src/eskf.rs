@@ -249,16 +249,23 @@ pub enum UpdateFailure {
 /// Generic gated update: innovation `nu = z − h(x̂)`, Jacobian `h`, measurement covariance `r`.
 /// On acceptance, the covariance is updated in Joseph form and the error estimate is injected into
 /// `x` with the covariance reset; on rejection nothing changes.
+///
+/// `r_inflation ≥ 1` is the number of measurements that share this one's error (errors correlated
+/// in time, as in consecutive camera fixes): the update uses `r_inflation · r`, so together they
+/// count as one independent measurement, while the gate, the NIS and the reported innovation
+/// variance use `r` itself, so a wrong measurement is judged against its own error.
 pub fn gated_update<const M: usize>(
     x: &mut NominalState,
     p: &mut Covariance,
     h: &SMatrix<f64, M, N_STATES>,
     nu: &SVector<f64, M>,
     r: &SMatrix<f64, M, M>,
+    r_inflation: f64,
     gate_sigma: f64,
 ) -> Result<GatedUpdate<M>, UpdateFailure> {
     let hp: SMatrix<f64, M, N_STATES> = h * *p;
-    let mut s: SMatrix<f64, M, M> = hp * h.transpose() + r;
+    let hph: SMatrix<f64, M, M> = hp * h.transpose();
+    let mut s: SMatrix<f64, M, M> = hph + r;
     s = (s + s.transpose()) * 0.5;
     let chol = s
         .cholesky()
@@ -276,6 +283,20 @@ pub fn gated_update<const M: usize>(
     }
     let accepted = test_ratio <= 1.0;
     if accepted {
+        let r = if r_inflation > 1.0 {
+            r * r_inflation
+        } else {
+            *r
+        };
+        let chol = if r_inflation > 1.0 {
+            let s = hph + r;
+            (s + s.transpose())
+                .scale(0.5)
+                .cholesky()
+                .ok_or(UpdateFailure::InnovationNotPositiveDefinite)?
+        } else {
+            chol
+        };
         // K = P Hᵀ S⁻¹ = (S⁻¹ H P)ᵀ since P and S are symmetric.
         let k: SMatrix<f64, N_STATES, M> = chol.solve(&hp).transpose();
         let dx: ErrorState = k * nu;

@@ -167,6 +167,8 @@ enum Fix {
         cov_m2: Matrix2<f64>,
         /// ∂z/∂δθ: how an attitude error moves the fix (zero for a pure position fix).
         att_m_per_rad: SMatrix<f64, 2, 3>,
+        /// Fixes sharing this one's error (≥ 1; see [`eskf::gated_update`]).
+        r_inflation: f64,
     },
     Position {
         ned_m: Vector3<f64>,
@@ -425,28 +427,37 @@ impl Navigator {
                 ne_m,
                 cov_m2,
                 att_m_per_rad,
+                r_inflation,
             } => {
                 let h = horizontal_fix_jacobian(att_m_per_rad);
                 let nu = ne_m - x.pos_ned_m.xy();
-                run(gate, x, p, &h, &nu, cov_m2)
+                run(gate, x, p, &h, &nu, cov_m2, *r_inflation)
             }
             Fix::Position { ned_m, cov_m2 } => {
                 let mut h = SMatrix::<f64, 3, N_STATES>::zeros();
                 h.fixed_view_mut::<3, 3>(0, I_POS).fill_with_identity();
                 let nu = ned_m - x.pos_ned_m;
-                run(gate, x, p, &h, &nu, cov_m2)
+                run(gate, x, p, &h, &nu, cov_m2, 1.0)
             }
             Fix::Height { down_m, var_m2 } => {
                 let mut h = SMatrix::<f64, 1, N_STATES>::zeros();
                 h[(0, I_POS + 2)] = 1.0;
                 let nu = SVector::<f64, 1>::new(down_m - x.pos_ned_m.z);
-                run(gate, x, p, &h, &nu, &SMatrix::<f64, 1, 1>::new(*var_m2))
+                run(
+                    gate,
+                    x,
+                    p,
+                    &h,
+                    &nu,
+                    &SMatrix::<f64, 1, 1>::new(*var_m2),
+                    1.0,
+                )
             }
             Fix::Velocity { ned_m_s, cov_m2_s2 } => {
                 let mut h = SMatrix::<f64, 3, N_STATES>::zeros();
                 h.fixed_view_mut::<3, 3>(0, I_VEL).fill_with_identity();
                 let nu = ned_m_s - x.vel_ned_m_s;
-                run(gate, x, p, &h, &nu, cov_m2_s2)
+                run(gate, x, p, &h, &nu, cov_m2_s2, 1.0)
             }
         }
     }
@@ -516,7 +527,7 @@ impl Navigator {
         north_east_m: Vector2<f64>,
         cov_m2: Matrix2<f64>,
     ) -> Result<UpdateReport, FuseError> {
-        self.fuse_horizontal_position_coupled(t_meas, north_east_m, cov_m2, SMatrix::zeros())
+        self.fuse_horizontal_position_coupled(t_meas, north_east_m, cov_m2, SMatrix::zeros(), 1.0)
     }
 
     /// Fuse a horizontal position fix whose value depends on the attitude it was computed with:
@@ -526,14 +537,24 @@ impl Navigator {
     /// error δθ shifts the fix by about height × δθ (more when the camera looks obliquely, and a
     /// heading error then shifts it too). Modelling it makes the attitude observable from the
     /// fixes instead of letting a tilt error masquerade as a position error.
+    ///
+    /// `r_inflation ≥ 1`: how many fixes share this one's error (consecutive frames see the same
+    /// ground against the same map); the update counts them as one, the gate does not (see
+    /// [`eskf::gated_update`]).
     pub fn fuse_horizontal_position_coupled(
         &mut self,
         t_meas: TimeNs,
         north_east_m: Vector2<f64>,
         cov_m2: Matrix2<f64>,
         att_m_per_rad: SMatrix<f64, 2, 3>,
+        r_inflation: f64,
     ) -> Result<UpdateReport, FuseError> {
-        if !(finite(north_east_m.iter()) && finite(att_m_per_rad.iter()) && spd(&cov_m2)) {
+        if !(finite(north_east_m.iter())
+            && finite(att_m_per_rad.iter())
+            && spd(&cov_m2)
+            && r_inflation.is_finite()
+            && r_inflation >= 1.0)
+        {
             return Err(FuseError::InvalidMeasurement);
         }
         self.fuse(
@@ -542,6 +563,7 @@ impl Navigator {
                 ne_m: north_east_m,
                 cov_m2,
                 att_m_per_rad,
+                r_inflation,
             },
         )
     }
@@ -656,8 +678,10 @@ fn run<const M: usize>(
     h: &SMatrix<f64, M, N_STATES>,
     nu: &SVector<f64, M>,
     r: &SMatrix<f64, M, M>,
+    r_inflation: f64,
 ) -> Result<UpdateReport, FuseError> {
-    let u = eskf::gated_update(x, p, h, nu, r, gate).map_err(|_| FuseError::Degenerate)?;
+    let u =
+        eskf::gated_update(x, p, h, nu, r, r_inflation, gate).map_err(|_| FuseError::Degenerate)?;
     let mut innovation = [0.0; 3];
     let mut innovation_var = [0.0; 3];
     for i in 0..M.min(3) {

@@ -255,3 +255,66 @@ fn bad_inputs_are_reported_not_integrated() {
     assert!(nav.state_at(TimeNs(0)).is_none());
     assert!(nav.state_at(nav.time()).is_some());
 }
+
+/// A fix shared by `n` (its error correlated with its neighbours') is gated on its own
+/// covariance but updates as if its covariance were `n` times larger.
+#[test]
+fn shared_error_inflates_the_update_but_not_the_gate() {
+    use nalgebra::SMatrix;
+    let traj = Rest;
+    let t1 = TimeNs(5_000_000);
+    let (g, acc) = ideal_sample(&frame(), &traj, 0.0, t1.as_secs_f64());
+    let run = |cov: Matrix2<f64>, inflation: f64, offset_m: f64| {
+        let mut nav = start(&traj);
+        nav.predict(t1, g, acc).unwrap();
+        let p0 = nav.covariance()[(0, 0)];
+        let z = traj.at(t1.as_secs_f64()).p.xy() + Vector2::new(offset_m, 0.0);
+        let r = nav
+            .fuse_horizontal_position_coupled(t1, z, cov, SMatrix::zeros(), inflation)
+            .unwrap();
+        (r, p0, nav.covariance()[(0, 0)])
+    };
+    let cov = Matrix2::identity() * 4.0;
+    let (plain, p0, p_plain) = run(cov * 5.0, 1.0, 1.0);
+    let (shared, _, p_shared) = run(cov, 5.0, 1.0);
+    assert!(
+        (p_plain - p_shared).abs() < 1e-12,
+        "posterior north variance {p_shared} m² with inflation 5, {p_plain} m² with 5·R"
+    );
+    assert!(
+        p_shared < p0,
+        "the update did nothing ({p0} → {p_shared} m²)"
+    );
+    let (own, _, _) = run(cov, 1.0, 1.0);
+    assert_eq!(
+        shared.test_ratio, own.test_ratio,
+        "the gate saw the inflated covariance"
+    );
+    assert!(shared.test_ratio > plain.test_ratio);
+    // 10σ of the fix's own error is rejected even though 5·R would let it through.
+    let sigma_s = (p0 + 4.0_f64).sqrt();
+    let (far, _, p_far) = run(cov, 5.0, 10.0 * sigma_s);
+    assert!(!far.accepted && p_far == p0, "a 10σ fix was fused");
+    assert!(
+        nav_rejects_bad_inflation(),
+        "an inflation below 1 or NaN was accepted"
+    );
+}
+
+fn nav_rejects_bad_inflation() -> bool {
+    let traj = Rest;
+    let mut nav = start(&traj);
+    let t1 = TimeNs(5_000_000);
+    let (g, acc) = ideal_sample(&frame(), &traj, 0.0, t1.as_secs_f64());
+    nav.predict(t1, g, acc).unwrap();
+    let z = traj.at(t1.as_secs_f64()).p.xy();
+    [0.5, f64::NAN].iter().all(|&k| {
+        nav.fuse_horizontal_position_coupled(
+            t1,
+            z,
+            Matrix2::identity(),
+            nalgebra::SMatrix::zeros(),
+            k,
+        ) == Err(FuseError::InvalidMeasurement)
+    })
+}

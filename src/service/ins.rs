@@ -188,6 +188,62 @@ pub fn camera_fix_attitude_jacobian(
     -(jf * d.cross_matrix()) * height_agl_m
 }
 
+/// How many camera fixes share the error of one exposed at `t`, the last fused one at `last`:
+/// consecutive frames see mostly the same ground against the same map, so their errors are
+/// correlated over `correlation_s`. For an exponentially correlated error sampled every `Δt ≪ τ`,
+/// the samples over a long span carry the information of one independent sample per `2τ`, so
+/// each counts as `Δt / 2τ` of one (at least one whole after a gap).
+fn shared_error_count(last: Option<TimeNs>, t: TimeNs, correlation_s: f64) -> f64 {
+    match last {
+        Some(l) if correlation_s > 0.0 => {
+            let dt_s = (t - l).as_secs_f64().max(1e-3);
+            (2.0 * correlation_s / dt_s).max(1.0)
+        }
+        _ => 1.0,
+    }
+}
+
+/// The baro datum: the offset from baro altitude to GPS height, averaged while GPS aids the
+/// filter, and the uncertainty of that average. Once GPS is denied every baro height carries the
+/// same offset error, which no number of baro samples averages down, so it is added to the
+/// reported vertical variance instead of being hidden in the filter's.
+#[derive(Debug, Clone, Copy, Default)]
+struct BaroDatum {
+    sum_m: f64,
+    sum_sq_m2: f64,
+    n: u32,
+    /// Distinct GPS fixes behind the pairs (several baro samples pair with one fix).
+    gps_fixes: u32,
+    last_gps: Option<TimeNs>,
+}
+
+impl BaroDatum {
+    fn add(&mut self, gps_t: TimeNs, gps_minus_baro_m: f64) {
+        self.sum_m += gps_minus_baro_m;
+        self.sum_sq_m2 += gps_minus_baro_m * gps_minus_baro_m;
+        self.n += 1;
+        if self.last_gps != Some(gps_t) {
+            self.last_gps = Some(gps_t);
+            self.gps_fixes += 1;
+        }
+    }
+
+    fn offset_m(&self) -> Option<f64> {
+        (self.n > 0).then(|| self.sum_m / f64::from(self.n))
+    }
+
+    /// Variance of the offset (m²): the pairs' scatter over the number of independent GPS fixes.
+    fn variance_m2(&self) -> f64 {
+        if self.n < 2 {
+            return 0.0;
+        }
+        let n = f64::from(self.n);
+        let mean = self.sum_m / n;
+        let scatter = (self.sum_sq_m2 / n - mean * mean).max(0.0) * n / (n - 1.0);
+        scatter / f64::from(self.gps_fixes.max(1))
+    }
+}
+
 struct Aligned {
     nav: Navigator,
     ins_only: Navigator,
@@ -215,8 +271,9 @@ pub struct NavLoop {
     first_gps: Option<Stamped<GpsFix>>,
     last_gps_t: Option<TimeNs>,
     last_baro_t: Option<TimeNs>,
-    baro_offset_sum: f64,
-    baro_offset_n: u32,
+    baro_datum: BaroDatum,
+    /// Exposure of the last fused camera fix: fixes closer together share their error.
+    last_fused_fix: Option<TimeNs>,
     last_gps_alt: Option<(TimeNs, f64)>,
     waiting_frames: VecDeque<(u64, Stamped<CameraFrame>)>,
     pending: VecDeque<PendingFix>,
@@ -305,8 +362,8 @@ impl NavLoop {
             first_gps: None,
             last_gps_t: None,
             last_baro_t: None,
-            baro_offset_sum: 0.0,
-            baro_offset_n: 0,
+            baro_datum: BaroDatum::default(),
+            last_fused_fix: None,
             last_gps_alt: None,
             waiting_frames: VecDeque::new(),
             pending: VecDeque::new(),
@@ -443,11 +500,22 @@ impl NavLoop {
         }
     }
 
+    /// The covariance the service reports: the filter's, plus the baro datum's variance on the
+    /// vertical once GPS is denied and the baro is the only height reference.
+    fn reported_covariance(&self, st: &Aligned, t: TimeNs) -> orthonav_filter::state::Covariance {
+        let mut p = *st.nav.covariance();
+        if self.cfg.aiding.use_baro && t >= st.denied_at {
+            p[(POS.start + 2, POS.start + 2)] += self.baro_datum.variance_m2();
+        }
+        p
+    }
+
     fn publish(&mut self, t: TimeNs) -> bool {
         let Some(st) = self.state.as_ref() else {
             return true;
         };
-        let state = Self::nav_state(&st.frame, st.nav.nominal(), st.nav.covariance());
+        let cov = self.reported_covariance(st, t);
+        let state = Self::nav_state(&st.frame, st.nav.nominal(), &cov);
         let ins = st.ins_only.nominal().pos_ned_m;
         let reference = self.reference.back().map(|(_, g)| {
             let p = st.frame.to_ned(g);
@@ -702,13 +770,14 @@ impl NavLoop {
             && let Some((tg, h)) = self.last_gps_alt
             && (t - tg).as_secs_f64().abs() < 0.5
         {
-            self.baro_offset_sum += h - alt_m;
-            self.baro_offset_n += 1;
+            self.baro_datum.add(tg, h - alt_m);
         }
-        if !self.cfg.aiding.use_baro || self.baro_offset_n == 0 {
+        let Some(offset) = self.baro_datum.offset_m() else {
+            return;
+        };
+        if !self.cfg.aiding.use_baro {
             return;
         }
-        let offset = self.baro_offset_sum / f64::from(self.baro_offset_n);
         let here = st.frame.to_geodetic(&st.nav.nominal().pos_ned_m);
         let measured = Geodetic {
             height_m: alt_m + offset,
@@ -912,15 +981,24 @@ impl NavLoop {
         let cov = j * cov_en * j.transpose() + Matrix2::identity() * floor;
         event.north_east_m = Some([z.x, z.y]);
         event.sigma_north_east_m = Some([cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt()]);
-        match st
-            .nav
-            .fuse_horizontal_position_coupled(p.exposure, z, cov, p.att_m_per_rad)
-        {
+        let r_inflation = shared_error_count(
+            self.last_fused_fix,
+            p.exposure,
+            self.cfg.vision.fix_error_correlation_s,
+        );
+        match st.nav.fuse_horizontal_position_coupled(
+            p.exposure,
+            z,
+            cov,
+            p.att_m_per_rad,
+            r_inflation,
+        ) {
             Ok(r) => {
                 event.innovation_m = Some([r.innovation[0], r.innovation[1]]);
                 event.test_ratio = Some(r.test_ratio);
                 event.fused = r.accepted;
                 if r.accepted {
+                    self.last_fused_fix = Some(p.exposure);
                     self.summary.counters.fixes_accepted += 1;
                     if injected {
                         self.summary.counters.wrong_fixes_fused += 1;
@@ -970,7 +1048,7 @@ impl NavLoop {
             let est_ins = io.pos_ned_m + io.vel_ned_m_s * dt;
             let e = est - truth;
             let e_ins = est_ins - truth;
-            let p = st.nav.covariance();
+            let p = &self.reported_covariance(st, now);
             let bound = 3.0
                 * (p[(POS.start, POS.start)] + p[(POS.start + 1, POS.start + 1)])
                     .max(0.0)
@@ -1012,7 +1090,40 @@ impl NavLoop {
 
 #[cfg(test)]
 mod tests {
-    use super::camera_fix_attitude_jacobian;
+    use super::{BaroDatum, camera_fix_attitude_jacobian, shared_error_count};
+    use orthonav_filter::TimeNs;
+
+    #[test]
+    fn fixes_within_twice_the_correlation_time_count_as_one() {
+        let t = |s: f64| TimeNs::from_secs_f64(s);
+        // 5 Hz fixes, τ = 0.5 s: each is a fifth of an independent one.
+        assert!((shared_error_count(Some(t(10.0)), t(10.2), 0.5) - 5.0).abs() < 1e-9);
+        // After a gap longer than 2τ, and for the first fix, a whole one.
+        assert_eq!(shared_error_count(Some(t(10.0)), t(12.0), 0.5), 1.0);
+        assert_eq!(shared_error_count(None, t(12.0), 0.5), 1.0);
+        assert_eq!(shared_error_count(Some(t(10.0)), t(10.2), 0.0), 1.0);
+    }
+
+    #[test]
+    fn baro_datum_variance_counts_distinct_gps_fixes() {
+        // 5 GPS fixes of ±1 m scatter, each paired with 5 baro samples: the offset's variance
+        // is the scatter over 5, not over 25.
+        let mut d = BaroDatum::default();
+        for k in 0..5 {
+            let e = if k % 2 == 0 { 1.0 } else { -1.0 };
+            for _ in 0..5 {
+                d.add(TimeNs(k), 10.0 + e);
+            }
+        }
+        let n = 25.0;
+        let scatter = (1.0 - 0.04) * n / (n - 1.0);
+        assert!((d.offset_m().unwrap() - 10.2).abs() < 1e-12);
+        assert!(
+            (d.variance_m2() - scatter / 5.0).abs() < 1e-12,
+            "datum variance {} m²",
+            d.variance_m2()
+        );
+    }
     use nalgebra::{SMatrix, UnitQuaternion, Vector2, Vector3};
     use orthonav_filter::eskf::horizontal_fix_jacobian;
     use orthonav_filter::state::ErrorState;
