@@ -32,6 +32,8 @@ pub enum Command {
     Import(ImportArgs),
     /// GPS-denied drift windows on a log with GPS: deny GPS for S seconds from every window start.
     Drift(DriftArgs),
+    /// Free-INS drift of a log recorded at rest (no GPS needed): after 10, 30 and 60 s.
+    StaticDrift(StaticDriftArgs),
     /// IMU noise report (Allan deviation) from a static log: noise densities and bias instability.
     Noise(NoiseArgs),
     /// Soft-real-time loop bench: deadline misses, latency percentiles and headroom on 2 cores.
@@ -171,6 +173,28 @@ pub struct DriftArgs {
     pub config: Option<PathBuf>,
     /// Output folder for the plot and report.
     #[arg(long, default_value = "out/drift")]
+    pub out: PathBuf,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `orthonav static-drift`.
+#[derive(Debug, Args)]
+pub struct StaticDriftArgs {
+    /// A log recorded at rest: MCAP, DataFlash (.bin) or ULog (.ulg).
+    pub log: PathBuf,
+    /// Levelling window at the start of the still stretch (s).
+    #[arg(long, default_value_t = 2.0)]
+    pub level_s: f64,
+    /// Latitude (degrees) for gravity and the Earth rate when the log has no GPS origin.
+    #[arg(long, default_value_t = 45.0)]
+    pub lat_deg: f64,
+    /// Service configuration (TOML); only its filter section is used.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output folder for the plot and report.
+    #[arg(long, default_value = "out/static-drift")]
     pub out: PathBuf,
     /// Print the report as JSON.
     #[arg(long)]

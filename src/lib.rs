@@ -18,3 +18,4 @@ pub mod progress;
 pub mod reference;
 pub mod replay_cmd;
 pub mod service;
+pub mod static_drift;

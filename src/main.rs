@@ -39,6 +39,7 @@ fn run(command: Command) -> Result<(), ServiceError> {
         Command::Match(a) => orthonav::match_cmd::run(&a),
         Command::Import(a) => orthonav::commands::import(&a),
         Command::Drift(a) => orthonav::drift::run(&a),
+        Command::StaticDrift(a) => orthonav::static_drift::run(&a),
         Command::Noise(a) => orthonav::commands::noise(&a),
         Command::BenchLoop(a) => orthonav::bench_loop::run(&a),
         Command::Bench(a) => orthonav::commands::bench(&a),

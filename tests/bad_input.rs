@@ -408,3 +408,13 @@ fn a_frame_without_its_prior_is_a_usage_error() {
         &["prior"],
     );
 }
+
+#[test]
+fn a_static_drift_needs_a_still_imu_log_and_a_sane_levelling_window() {
+    let out = orthonav(&["static-drift", "data/default.mcap", "--level-s", "0"]);
+    assert_refused(&out, &["level-s"]);
+    let d = scratch("static");
+    let p = write(&d, "garbage.ulg", &[0x17u8; 4096]);
+    let out = orthonav(&["static-drift", &p, "--out", d.to_str().unwrap()]);
+    assert_refused(&out, &["garbage.ulg"]);
+}

@@ -36,3 +36,34 @@ fn log171_gps_aided_error_within_2_m_and_drift_windows_reported() {
     );
     let _ = std::fs::remove_file(&mcap);
 }
+
+#[test]
+fn px4_static_log_drift_is_reported_from_its_still_stretch() {
+    use orthonav::static_drift::static_drift;
+    let ulg = root().join("../shared/data/logs/px4-sample-static.ulg");
+    let imu = orthonav::reference::load_imu(&ulg).expect("import");
+    let (r, curves) =
+        static_drift(&imu, 1.5, 45.0, Default::default()).expect("static drift of the log");
+    let [a, b] = r.still_span_s;
+    let calibrated = &r.runs[1];
+    let at = |run: &orthonav::static_drift::StaticRun, k: usize| {
+        run.drift[k].horizontal_m.expect("horizon inside the log")
+    };
+    println!(
+        "px4 static: still {a:.1}–{b:.1} s; levelled only {:.1} / {:.1} / {:.1} m, at-rest \
+         calibration {:.1} / {:.1} / {:.1} m after 10 / 30 / 60 s",
+        at(&r.runs[0], 0),
+        at(&r.runs[0], 1),
+        at(&r.runs[0], 2),
+        at(calibrated, 0),
+        at(calibrated, 1),
+        at(calibrated, 2)
+    );
+    // The log is handled for a few seconds near its start: the still stretch begins after it.
+    assert!(a > 118.0 && b - a > 60.0, "still stretch {a:.1}–{b:.1} s");
+    assert!(r.gyro_sigma_at_rest_rad_s < 0.005, "not at rest");
+    assert_eq!(curves.len(), 2);
+    // Drift grows with time, and removing the rest gyro bias reduces it.
+    assert!(at(calibrated, 0) < at(calibrated, 1) && at(calibrated, 1) < at(calibrated, 2));
+    assert!(at(calibrated, 2) < at(&r.runs[0], 2));
+}
