@@ -12,7 +12,7 @@ use crossbeam_channel::bounded;
 use orthonav_filter::TimeNs;
 use orthonav_filter::earth::Geodetic;
 use orthonav_replay::ReplayClock;
-use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter};
+use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter, schema_text};
 use orthonav_replay::{FixEvent, GpsFix, NavState, Stamped};
 use orthonav_vision::locate::{LocateConfig, Locator};
 use orthonav_vision::map::GeoMap;
@@ -126,12 +126,68 @@ pub struct ReplayReport {
 }
 
 /// Writes nav.mcap through the log writer.
+/// Writes `nav.mcap`: the estimate, its Foxglove location and the fix events as they come; at the
+/// end, the inputs a reviewer wants beside them in Foxglove (camera frames and calibration, GPS,
+/// and the truth as a location track), copied from the replayed log up to the last estimate.
 struct McapSink {
     writer: Option<LogWriter>,
+    inputs: PathBuf,
+    last_t: Option<TimeNs>,
+}
+
+/// Input topics copied into `nav.mcap` as they are.
+const COPIED_TOPICS: [&str; 3] = ["/camera/image", "/camera/calibration", "/gps"];
+
+impl McapSink {
+    fn copy_inputs(&self, w: &mut LogWriter, until: TimeNs) -> std::result::Result<(), String> {
+        let reader = LogReader::open(&self.inputs).map_err(|e| e.to_string())?;
+        for raw in reader.raw_messages() {
+            if raw.log_time > until {
+                continue;
+            }
+            let topic: &str = &raw.topic;
+            if COPIED_TOPICS.contains(&topic) {
+                let schema = schema_text(&raw.schema_name).unwrap_or("");
+                w.write_raw(
+                    topic,
+                    &raw.schema_name,
+                    schema.as_bytes(),
+                    raw.log_time,
+                    &raw.data,
+                )
+                .map_err(|e| e.to_string())?;
+            } else if let Ok(LogMessage::Truth(t)) = LogMessage::decode(&raw) {
+                let track = LogMessage::NavLocation(Stamped::new(
+                    t.t,
+                    GpsFix {
+                        lat_deg: t.msg.lat_deg,
+                        lon_deg: t.msg.lon_deg,
+                        alt_m: t.msg.alt_m,
+                        sigma_horizontal_m: 0.0,
+                        sigma_vertical_m: 0.0,
+                        vel_ned_m_s: Some(t.msg.vel_ned_m_s),
+                    },
+                ));
+                let json = track.to_json()?;
+                let schema_name = track.schema_name();
+                let schema = schema_text(schema_name).unwrap_or("");
+                w.write_raw(
+                    "/truth/location",
+                    schema_name,
+                    schema.as_bytes(),
+                    t.t,
+                    &json,
+                )
+                .map_err(|e| e.to_string())?;
+            }
+        }
+        Ok(())
+    }
 }
 
 impl NavSink for McapSink {
     fn state(&mut self, m: &Stamped<NavState>) -> std::result::Result<(), String> {
+        self.last_t = Some(m.t);
         let Some(w) = self.writer.as_mut() else {
             return Ok(());
         };
@@ -159,10 +215,16 @@ impl NavSink for McapSink {
     }
 
     fn finish(&mut self) -> std::result::Result<(), String> {
-        match self.writer.take() {
-            Some(w) => w.finish().map(|_| ()).map_err(|e| e.to_string()),
+        let Some(mut w) = self.writer.take() else {
+            return Ok(());
+        };
+        // The file is finished whatever the copy does: a failed copy loses no estimate.
+        let copied = match self.last_t {
+            Some(until) => self.copy_inputs(&mut w, until),
             None => Ok(()),
-        }
+        };
+        w.finish().map(|_| ()).map_err(|e| e.to_string())?;
+        copied.map_err(|e| format!("copying the inputs into nav.mcap: {e}"))
     }
 }
 
@@ -287,7 +349,11 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
             let p = dir.join("nav.mcap");
             let w = LogWriter::create(&p)
                 .map_err(|e| ServiceError::output(&p, std::io::Error::other(e)))?;
-            Some(Box::new(McapSink { writer: Some(w) }))
+            Some(Box::new(McapSink {
+                writer: Some(w),
+                inputs: opts.log.clone(),
+                last_t: None,
+            }))
         }
         None => None,
     };

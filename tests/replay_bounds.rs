@@ -152,3 +152,38 @@ fn thesis_equivalent_300_m_flight_stays_within_10_m_rms() {
         h.rms
     );
 }
+
+#[test]
+fn nav_mcap_holds_foxglove_valid_tracks_and_frames() {
+    use orthonav_replay::mcap_io::schema_text;
+    use orthonav_replay::schema_check::check_json;
+    let out = tempdir("foxglove");
+    replay(Some(&out), 0, Pacing::Replay, 1.0, Some(20.0));
+    let reader = orthonav_replay::LogReader::open(&out.join("nav.mcap")).expect("nav.mcap");
+    let mut counts = std::collections::BTreeMap::<String, usize>::new();
+    for raw in reader.raw_messages() {
+        let schema = schema_text(&raw.schema_name)
+            .unwrap_or_else(|| panic!("{}: no schema {}", raw.topic, raw.schema_name));
+        let errors = check_json(schema, &raw.data);
+        assert!(
+            errors.is_empty(),
+            "{} at {}: {errors:?}",
+            raw.topic,
+            raw.log_time
+        );
+        *counts.entry(raw.topic.to_string()).or_default() += 1;
+    }
+    println!("nav.mcap topics over 20 s: {counts:?}");
+    // The map panel's tracks (estimate, GPS, truth) and the image panel's frames.
+    for (topic, at_least) in [
+        ("/nav/location", 900),
+        ("/gps", 90),
+        ("/truth/location", 900),
+        ("/camera/image", 90),
+        ("/camera/calibration", 1),
+        ("/nav/fix", 90),
+    ] {
+        let n = counts.get(topic).copied().unwrap_or(0);
+        assert!(n >= at_least, "{topic}: {n} messages");
+    }
+}

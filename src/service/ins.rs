@@ -897,8 +897,10 @@ impl NavLoop {
         }
     }
 
-    /// Fuses, at their exposure times, the fixes whose fusion time has come before `now`.
+    /// Fuses, at their exposure times, the fixes whose fusion time has come before `now`. Their
+    /// events are stamped when decided: `now`, or the last IMU step at the end of a run.
     fn fuse_due_fixes(&mut self, now: TimeNs, vision: &mut dyn VisionLink) {
+        let decided = self.last_imu.map_or(now, |l| l.min(now));
         while self.pending.front().is_some_and(|p| p.due <= now) {
             let Some(p) = self.pending.pop_front() else {
                 break;
@@ -913,7 +915,7 @@ impl NavLoop {
                 self.summary
                     .fix_marks
                     .push((p.exposure.as_secs_f64(), false, [f64::NAN; 2]));
-                self.send(Output::Fix(Stamped::new(now, event)));
+                self.send(Output::Fix(Stamped::new(decided, event)));
                 continue;
             };
             let event = self.fuse_fix(&p, result.outcome);
@@ -926,7 +928,7 @@ impl NavLoop {
             self.summary
                 .fix_marks
                 .push((p.exposure.as_secs_f64(), event.fused, at));
-            self.send(Output::Fix(Stamped::new(now, event)));
+            self.send(Output::Fix(Stamped::new(decided, event)));
         }
     }
 
