@@ -6,16 +6,36 @@
 //! Per IMU step: latency from release to the published state, and a deadline miss when a step
 //! is not finished before the next sample is due. Per frame: latency from release (exposure) to the
 //! answer of the vision thread, and fixes dropped late at their fusion time.
+//!
+//! # Why the reader is a real-time thread on the INS core
+//!
+//! The rare millisecond IMU steps (p99.9 2.2 ms, max 6 ms, a deadline miss in 30 s at 1×) were
+//! not the step: timed in phases, the step itself (INS thread receiving the sample → published
+//! state) stayed under 20 µs on every slow step, with no page fault. The whole delay was the
+//! release: the reader was an ordinary (CFS) thread, and on a machine whose two cores also run
+//! builds and a fuzzer, its wake-up at a release could wait one or more scheduler ticks (1–5 ms)
+//! behind them. The reader now runs pinned to the INS core at SCHED_FIFO just below the INS thread
+//! ([`realtime::READER_PRIORITY`]): it preempts every normal task when its timer fires, and it
+//! can never delay a step, since the INS thread preempts it. Its spin before a release is short
+//! ([`crate::pacing::SPIN_BEFORE_REALTIME`]) because a spinning real-time thread would otherwise
+//! eat the core at high speed factors until the kernel's real-time throttling stops it.
+//!
+//! The INS thread does not allocate while it runs the log: the summary series of each lap are
+//! reserved with the filter for that lap, which is built on the calling thread and handed over by
+//! the reader at the lap boundary; finished laps are dropped on the calling thread; the vision link
+//! never blocks on a full request queue ([`ThreadLink::real_time`]).
 
 use crate::cli::BenchLoopArgs;
 use crate::commands::{load_config, stop_flag};
+use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
 use crate::plot;
+use crate::realtime;
 use crate::replay_cmd::{DEFAULT_LOG, DEFAULT_MAP, load_log};
-use crate::service::ins::{MapGeometry, NavLoop};
+use crate::service::ins::{InsSummary, MapGeometry, NavLoop};
 use crate::service::vision::{self, ThreadLink, VisionLink, VisionRequest, VisionResult};
 use crate::service::{Input, Output, Pacing};
-use crossbeam_channel::bounded;
+use crossbeam_channel::{Sender, bounded};
 use hdrhistogram::Histogram;
 use orthonav_filter::TimeNs;
 use orthonav_replay::Stamped;
@@ -24,7 +44,7 @@ use orthonav_vision::map::GeoMap;
 use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// Latency percentiles (µs).
@@ -73,6 +93,11 @@ pub struct LoopReport {
     pub deadline_misses: u64,
     /// Release → published state latency of IMU steps (µs).
     pub imu_latency_us: MicroPercentiles,
+    /// Of the latency: the step itself, from the INS thread receiving the sample to the published
+    /// state (µs).
+    pub imu_step_us: MicroPercentiles,
+    /// Of the latency: how late the reader released messages against their due time (µs).
+    pub release_late_us: MicroPercentiles,
     /// Release (exposure) → vision answer latency of frames (ms).
     pub vision_latency_ms: MilliPercentiles,
     /// Frames offered to the matcher.
@@ -85,42 +110,21 @@ pub struct LoopReport {
     pub pinned: bool,
     /// Whether real-time (SCHED_FIFO) priority was granted.
     pub realtime_priority: bool,
+    /// Minor page faults taken by the INS thread while it ran the log.
+    pub ins_minor_faults: i64,
+    /// With `--hog-vision-core`: whether the hog got the vision core at its real-time priority.
+    pub hog_vision_core: Option<bool>,
     /// Largest speed sustained with no deadline miss and no late fix (with `--find-max-speed`).
     pub max_speed: Option<f64>,
     /// Laps of the log.
     pub laps: u64,
 }
 
-/// CPU time of the calling thread (s).
-fn thread_cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_THREAD_CPUTIME_ID is always valid on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    if rc != 0 {
-        return f64::NAN;
-    }
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
-
-/// Asks for SCHED_FIFO priority for the calling thread; `true` if granted.
-fn try_realtime_priority(priority: i32) -> bool {
-    let param = libc::sched_param {
-        sched_priority: priority,
-    };
-    // SAFETY: pthread_self is the calling thread; the parameter struct lives for the call.
-    unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) == 0 }
-}
-
-fn pin(core: Option<core_affinity::CoreId>) -> bool {
-    core.is_some_and(core_affinity::set_for_current)
-}
-
 enum Item {
+    /// A message and its release time.
     Input(Input, Instant),
-    Lap,
+    /// The end of a lap, with the filter for the next one (built off the INS thread).
+    Lap(Box<NavLoop>),
 }
 
 /// Copies frames to reach `rate_hz`: each added frame is the nearest earlier frame re-stamped
@@ -154,12 +158,60 @@ fn resample_frames(inputs: Vec<Input>, rate_hz: f64) -> Vec<Input> {
     out
 }
 
+/// A fresh INS loop for one lap of `inputs`, with its summary series reserved for the lap, so that
+/// the INS thread does not allocate for them while it runs (see `tests/ins_no_alloc.rs`).
+pub fn lap_nav_loop(
+    cfg: &ServiceConfig,
+    geometry: Option<&MapGeometry>,
+    out: Option<Sender<Output>>,
+    inputs: &[Input],
+) -> NavLoop {
+    let count = |f: fn(&Input) -> bool| inputs.iter().filter(|i| f(i)).count();
+    let imu = count(|i| matches!(i, Input::Imu(_)));
+    let reference = count(|i| matches!(i, Input::Truth(_) | Input::Gps(_)));
+    let frames = count(|i| matches!(i, Input::Frame(_)));
+    let mut nav = NavLoop::new(cfg.clone(), Pacing::RealTime, geometry.cloned(), out);
+    nav.reserve_series(imu, reference, frames);
+    nav
+}
+
+/// Options of one trial.
+#[derive(Debug, Clone, Copy)]
+struct TrialOptions {
+    speed: f64,
+    seconds: f64,
+    hog_vision_core: bool,
+    spin: Option<Duration>,
+}
+
 struct Trial {
     report: LoopReport,
     imu_latencies_us: Vec<f64>,
 }
 
-fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: f64, seconds: f64) -> Result<Trial> {
+/// What the INS thread hands back.
+struct InsRun {
+    cpu_s: f64,
+    pinned: bool,
+    realtime: bool,
+    latency: Option<Histogram<u64>>,
+    handle: Option<Histogram<u64>>,
+    latencies_us: Vec<f64>,
+    misses: u64,
+    steps: u64,
+    frames: u64,
+    late: u64,
+    vision_latencies_ms: Vec<f64>,
+    minor_faults: i64,
+}
+
+fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result<Trial> {
+    let TrialOptions {
+        speed,
+        seconds,
+        hog_vision_core,
+        spin,
+    } = o;
     let cfg = load_config(None)?;
     let stop = stop_flag();
     let cores = core_affinity::get_core_ids().unwrap_or_default();
@@ -193,128 +245,208 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: f64, seconds: f64) 
         let last = inputs.iter().rev().find_map(Input::stamp).unwrap_or(first);
         (last - first) + imu_period
     };
+    // Everything the INS thread records over the run is reserved before it starts.
+    let max_steps = (seconds * speed / imu_period.as_secs_f64()).ceil() as usize + 16;
+    let lap_frames = inputs
+        .iter()
+        .filter(|i| matches!(i, Input::Frame(_)))
+        .count();
+    let max_laps = (seconds * speed / log_span.as_secs_f64()).ceil() as usize + 1;
     let (in_tx, in_rx) = bounded::<Item>(256);
     let (out_tx, out_rx) = bounded::<Output>(8192);
     let (req_tx, req_rx) = bounded::<(Instant, VisionRequest)>(64);
     let (res_tx, res_rx) = bounded::<VisionResult>(64);
+    // Filters for the coming laps, built on this thread; finished ones come back to be dropped here.
+    let (spare_tx, spare_rx) = bounded::<Box<NavLoop>>(1);
+    let (retire_tx, retire_rx) = bounded::<InsSummary>(4);
     let deadline_slack = Duration::from_secs_f64(imu_period.as_secs_f64() / speed);
     let wall = Duration::from_secs_f64(seconds);
-    let (ins_res, vis_res, laps) = std::thread::scope(|s| {
+    let hog_stop = AtomicBool::new(false);
+    let first_nav = lap_nav_loop(&cfg, geometry.as_ref(), Some(out_tx.clone()), inputs);
+    let (ins_res, vis_res, reader_res, hog_res) = std::thread::scope(|s| {
         let vision_thread = locator.map(|loc| {
             s.spawn(move || {
-                let pinned = pin(vision_core);
-                let rt = try_realtime_priority(10);
-                let c0 = thread_cpu_s();
+                let pinned = realtime::pin(vision_core);
+                let rt = realtime::try_fifo(realtime::VISION_PRIORITY);
+                let c0 = realtime::thread_cpu_s();
                 vision::worker(loc, req_rx, res_tx, 0);
-                (thread_cpu_s() - c0, pinned, rt)
+                (realtime::thread_cpu_s() - c0, pinned, rt)
+            })
+        });
+        let hog_thread = hog_vision_core.then(|| {
+            let hog_stop = &hog_stop;
+            s.spawn(move || {
+                let ok = realtime::pin(vision_core) && realtime::try_fifo(realtime::HOG_PRIORITY);
+                realtime::hog_until(hog_stop);
+                ok
             })
         });
         let drain = s.spawn(move || for _ in out_rx {});
-        let cfg2 = cfg.clone();
-        let geom2 = geometry.clone();
         let ins_thread = s.spawn(move || {
-            let pinned = pin(ins_core);
-            let rt = try_realtime_priority(20);
-            let c0 = thread_cpu_s();
-            let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).ok();
-            let mut lat_us = Vec::new();
+            let pinned = realtime::pin(ins_core);
+            let rt = realtime::try_fifo(realtime::INS_PRIORITY);
+            realtime::prefault_thread_heap(16 << 20);
+            let c0 = realtime::thread_cpu_s();
+            let mut latency = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).ok();
+            let mut handle = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).ok();
+            let mut latencies_us = Vec::with_capacity(max_steps);
             let mut misses = 0u64;
             let mut steps = 0u64;
-            let mut link = ThreadLink::new(req_tx, res_rx);
-            let mut nav = NavLoop::new(
-                cfg2.clone(),
-                Pacing::RealTime,
-                geom2.clone(),
-                Some(out_tx.clone()),
-            );
+            let mut link = ThreadLink::real_time(req_tx, res_rx, lap_frames * max_laps + 64);
+            let mut nav = first_nav;
             let mut frames = 0u64;
             let mut late = 0u64;
+            let faults0 = realtime::thread_minor_faults();
             for item in in_rx {
                 match item {
-                    Item::Lap => {
-                        let old = std::mem::replace(
-                            &mut nav,
-                            NavLoop::new(
-                                cfg2.clone(),
-                                Pacing::RealTime,
-                                geom2.clone(),
-                                Some(out_tx.clone()),
-                            ),
-                        );
+                    Item::Lap(next) => {
+                        let old = std::mem::replace(&mut nav, *next);
                         let sum = old.finish(&mut link as &mut dyn VisionLink);
                         frames += sum.counters.frames;
                         late += sum.counters.fixes_dropped_late;
+                        // Its series are freed on the main thread, not here.
+                        let _ = retire_tx.send(sum);
                     }
                     Item::Input(input, release) => {
                         let is_imu = matches!(input, Input::Imu(_));
+                        let got = Instant::now();
                         nav.handle(input, &mut link);
                         if is_imu {
-                            let done = release.elapsed();
+                            let end = Instant::now();
+                            let done = end - release;
                             steps += 1;
                             let us = done.as_secs_f64() * 1e6;
-                            lat_us.push(us);
-                            if let Some(h) = hist.as_mut() {
+                            if latencies_us.len() < latencies_us.capacity() {
+                                latencies_us.push(us);
+                            }
+                            if let Some(h) = latency.as_mut() {
                                 let _ = h.record((us as u64).max(1));
+                            }
+                            if let Some(h) = handle.as_mut() {
+                                let _ = h.record(((end - got).as_micros() as u64).max(1));
                             }
                             if done > deadline_slack {
                                 misses += 1;
+                                tracing::debug!(
+                                    "deadline miss: {:.0} µs after release, received {:.0} µs after release, step {:.0} µs",
+                                    us,
+                                    (got - release).as_secs_f64() * 1e6,
+                                    (end - got).as_secs_f64() * 1e6
+                                );
                             }
                         }
                     }
                 }
             }
+            let minor_faults = realtime::thread_minor_faults() - faults0;
             let sum = nav.finish(&mut link as &mut dyn VisionLink);
             frames += sum.counters.frames;
             late += sum.counters.fixes_dropped_late;
-            let vis_lat = link.latencies_ms.clone();
-            (
-                thread_cpu_s() - c0,
+            InsRun {
+                cpu_s: realtime::thread_cpu_s() - c0,
                 pinned,
-                rt,
-                hist,
-                lat_us,
+                realtime: rt,
+                latency,
+                handle,
+                latencies_us,
                 misses,
                 steps,
                 frames,
                 late,
-                vis_lat,
-            )
+                vision_latencies_ms: link.latencies_ms.clone(),
+                minor_faults,
+            }
         });
-        let start = Instant::now();
-        let mut laps = 0u64;
-        'outer: loop {
+        // The reader shares the INS core, below the INS thread (see `realtime::READER_PRIORITY`).
+        let stop = &stop;
+        let reader = s.spawn(move || {
+            let pinned = realtime::pin(ins_core);
+            let rt = realtime::try_fifo(realtime::READER_PRIORITY);
+            let spin = spin.unwrap_or(if rt {
+                crate::pacing::SPIN_BEFORE_REALTIME
+            } else {
+                crate::pacing::SPIN_BEFORE
+            });
+            let start = Instant::now();
+            let mut laps = 0u64;
+            let mut release_late = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).ok();
             let first = inputs.iter().find_map(Input::stamp).unwrap_or(TimeNs::ZERO);
-            let lap_offset = log_span.as_secs_f64() * laps as f64;
-            for input in inputs {
-                if stop.load(Ordering::Relaxed) {
-                    break 'outer;
+            'outer: loop {
+                let lap_offset = log_span.as_secs_f64() * laps as f64;
+                for input in inputs {
+                    if stop.load(Ordering::Relaxed) {
+                        break 'outer;
+                    }
+                    let t = input.stamp().map_or(0.0, |t| (t - first).as_secs_f64()) + lap_offset;
+                    let due = Duration::from_secs_f64(t / speed);
+                    if due > wall {
+                        break 'outer;
+                    }
+                    // Copied before the wait: a frame's bytes are allocated off the release path.
+                    let msg = input.clone();
+                    crate::pacing::wait_until_spinning(start, due, spin);
+                    if let Some(h) = release_late.as_mut() {
+                        let late_us = (Instant::now() - (start + due)).as_micros() as u64;
+                        let _ = h.record(late_us.max(1));
+                    }
+                    if in_tx.send(Item::Input(msg, start + due)).is_err() {
+                        break 'outer;
+                    }
                 }
-                let t = input.stamp().map_or(0.0, |t| (t - first).as_secs_f64()) + lap_offset;
-                let due = Duration::from_secs_f64(t / speed);
-                if due > wall {
-                    break 'outer;
-                }
-                crate::pacing::wait_until(start, due);
-                if in_tx.send(Item::Input(input.clone(), start + due)).is_err() {
-                    break 'outer;
+                laps += 1;
+                let Ok(next) = spare_rx.recv() else { break };
+                if in_tx.send(Item::Lap(next)).is_err() {
+                    break;
                 }
             }
-            laps += 1;
-            if in_tx.send(Item::Lap).is_err() {
+            (laps, pinned, rt, release_late)
+        });
+        // This thread builds the next lap's filter ahead of time and drops the finished ones.
+        loop {
+            let next = Box::new(lap_nav_loop(
+                &cfg,
+                geometry.as_ref(),
+                Some(out_tx.clone()),
+                inputs,
+            ));
+            crossbeam_channel::select! {
+                send(spare_tx, next) -> r => if r.is_err() { break },
+                recv(retire_rx) -> r => if r.is_err() { break },
+            }
+            if reader.is_finished() {
                 break;
             }
         }
-        drop(in_tx);
+        drop(spare_tx);
+        drop(out_tx);
+        let reader_res = reader.join();
+        for _ in retire_rx.try_iter() {}
         let ins = ins_thread.join();
+        hog_stop.store(true, Ordering::Relaxed);
+        let hog = hog_thread.map(|h| h.join());
         let vis = vision_thread.map(|h| h.join());
         let _ = drain.join();
-        (ins, vis, laps)
+        (ins, vis, reader_res, hog)
     });
-    let (ins_cpu, ins_pinned, ins_rt, hist, lat_us, misses, steps, frames, late, vis_lat) = ins_res
-        .map_err(|_| ServiceError::Worker {
-            thread: "ins",
+    let ins = ins_res.map_err(|_| ServiceError::Worker {
+        thread: "ins",
+        what: "panicked".into(),
+    })?;
+    let (laps, reader_pinned, reader_rt, release_late) =
+        reader_res.map_err(|_| ServiceError::Worker {
+            thread: "reader",
             what: "panicked".into(),
         })?;
+    let hog_granted = match hog_res {
+        Some(Ok(ok)) => Some(ok),
+        Some(Err(_)) => {
+            return Err(ServiceError::Worker {
+                thread: "hog",
+                what: "panicked".into(),
+            });
+        }
+        None => None,
+    };
     let (vis_cpu, vis_pinned, vis_rt) = match vis_res {
         Some(Ok(v)) => v,
         Some(Err(_)) => {
@@ -325,39 +457,45 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, speed: f64, seconds: f64) 
         }
         None => (0.0, true, true),
     };
-    let mut vl = vis_lat;
+    let mut vl = ins.vision_latencies_ms;
     vl.sort_by(f64::total_cmp);
     let pct = |v: &[f64], q: f64| crate::metrics::percentile_sorted(v, q);
-    let imu = hist.map_or(MicroPercentiles::default(), |h| MicroPercentiles {
-        p50: h.value_at_quantile(0.5) as f64,
-        p99: h.value_at_quantile(0.99) as f64,
-        p999: h.value_at_quantile(0.999) as f64,
-        max: h.max() as f64,
-    });
+    let micro = |h: Option<&Histogram<u64>>| {
+        h.map_or(MicroPercentiles::default(), |h| MicroPercentiles {
+            p50: h.value_at_quantile(0.5) as f64,
+            p99: h.value_at_quantile(0.99) as f64,
+            p999: h.value_at_quantile(0.999) as f64,
+            max: h.max() as f64,
+        })
+    };
     Ok(Trial {
         report: LoopReport {
             speed,
             seconds,
-            imu_steps: steps,
-            deadline_misses: misses,
-            imu_latency_us: imu,
+            imu_steps: ins.steps,
+            deadline_misses: ins.misses,
+            imu_latency_us: micro(ins.latency.as_ref()),
+            imu_step_us: micro(ins.handle.as_ref()),
+            release_late_us: micro(release_late.as_ref()),
             vision_latency_ms: MilliPercentiles {
                 p50: pct(&vl, 0.5),
                 p99: pct(&vl, 0.99),
                 max: vl.last().copied().unwrap_or(f64::NAN),
             },
-            frames,
-            dropped_late: late,
+            frames: ins.frames,
+            dropped_late: ins.late,
             cpu: CpuUse {
-                ins_thread_pct: 100.0 * ins_cpu / seconds,
+                ins_thread_pct: 100.0 * ins.cpu_s / seconds,
                 vision_thread_pct: 100.0 * vis_cpu / seconds,
             },
-            pinned: ins_pinned && vis_pinned,
-            realtime_priority: ins_rt && vis_rt,
+            pinned: ins.pinned && vis_pinned && reader_pinned,
+            realtime_priority: ins.realtime && vis_rt && reader_rt,
+            ins_minor_faults: ins.minor_faults,
+            hog_vision_core: hog_granted,
             max_speed: None,
             laps: laps.max(1),
         },
-        imu_latencies_us: lat_us,
+        imu_latencies_us: ins.latencies_us,
     })
 }
 
@@ -388,7 +526,19 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
     } else {
         None
     };
-    let mut t = trial(&inputs, map.as_ref(), a.speed, a.seconds)?;
+    let heap_resident = realtime::keep_heap_resident();
+    if !heap_resident {
+        tracing::warn!(
+            "cannot keep the heap resident (mallopt/mlockall): page faults may stall steps"
+        );
+    }
+    let opts = |speed: f64| TrialOptions {
+        speed,
+        seconds: a.seconds,
+        hog_vision_core: a.hog_vision_core,
+        spin: a.spin_us.map(Duration::from_micros),
+    };
+    let mut t = trial(&inputs, map.as_ref(), opts(a.speed))?;
     if a.find_max_speed {
         // Bisection on a log scale between a speed that held and one that failed.
         let ok = |r: &LoopReport| r.deadline_misses == 0 && r.dropped_late == 0;
@@ -396,7 +546,7 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         let mut hi = f64::INFINITY;
         let mut s = a.speed.max(1.0) * 2.0;
         for _ in 0..8 {
-            let r = trial(&inputs, map.as_ref(), s, a.seconds)?.report;
+            let r = trial(&inputs, map.as_ref(), opts(s))?.report;
             tracing::info!(
                 "speed {s:.1}×: {} misses, {} late",
                 r.deadline_misses,

@@ -207,6 +207,14 @@ pub struct BenchLoopArgs {
     /// Bisect the largest speed sustained for `--seconds` with no deadline miss and no late fix.
     #[arg(long)]
     pub find_max_speed: bool,
+    /// Load test: a busy loop pinned to the vision core at a real-time priority above the vision
+    /// thread (vision degrades to late fixes; the INS loop must not miss a deadline).
+    #[arg(long)]
+    pub hog_vision_core: bool,
+    /// How long before each release the reader stops sleeping and spins (µs); default 50 with
+    /// real-time priority, 300 without.
+    #[arg(long)]
+    pub spin_us: Option<u64>,
     /// Output folder for the latency histogram.
     #[arg(long, default_value = "out/bench-loop")]
     pub out: PathBuf,

@@ -15,6 +15,7 @@ pub mod metrics;
 pub mod pacing;
 pub mod plot;
 pub mod progress;
+pub mod realtime;
 pub mod reference;
 pub mod replay_cmd;
 pub mod service;

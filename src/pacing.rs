@@ -6,8 +6,20 @@ use std::time::{Duration, Instant};
 /// tens to hundreds of microseconds late, which would show as release jitter on every IMU step.
 pub const SPIN_BEFORE: Duration = Duration::from_micros(300);
 
-/// Waits until `start + due`: sleeps while far from it, then spins.
+/// How long before a release a SCHED_FIFO reader spins (`orthonav bench-loop`). A real-time thread
+/// has no timer slack and preempts every normal task when its timer fires, so it wakes within a few
+/// tens of microseconds: a short spin covers that, and a short spin matters at high speed factors,
+/// where the release period itself is a few hundred microseconds and a 300 µs spin would keep a
+/// real-time thread busy all the time (until the kernel's real-time throttling stops the core).
+pub const SPIN_BEFORE_REALTIME: Duration = Duration::from_micros(50);
+
+/// Waits until `start + due`: sleeps while far from it, then spins for the last [`SPIN_BEFORE`].
 pub fn wait_until(start: Instant, due: Duration) {
+    wait_until_spinning(start, due, SPIN_BEFORE);
+}
+
+/// Waits until `start + due`: sleeps while further than `spin` from it, then spins.
+pub fn wait_until_spinning(start: Instant, due: Duration, spin: Duration) {
     let deadline = start + due;
     loop {
         let now = Instant::now();
@@ -15,8 +27,8 @@ pub fn wait_until(start: Instant, due: Duration) {
             return;
         }
         let left = deadline - now;
-        if left > SPIN_BEFORE {
-            std::thread::sleep(left - SPIN_BEFORE);
+        if left > spin {
+            std::thread::sleep(left - spin);
         } else {
             std::hint::spin_loop();
         }

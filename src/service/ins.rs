@@ -325,6 +325,16 @@ impl NavLoop {
         }
     }
 
+    /// Reserves room in the summary's series for a run of `imu_steps` IMU steps, `reference`
+    /// reference samples (truth or GPS) and `frames` camera frames, so that a real-time loop does
+    /// not grow them on the INS thread (`orthonav bench-loop` calls it before a lap starts).
+    pub fn reserve_series(&mut self, imu_steps: usize, reference: usize, frames: usize) {
+        self.summary.tracks.reserve(imu_steps);
+        self.summary.errors.reserve(reference);
+        self.summary.fix_marks.reserve(frames);
+        self.reference.reserve(reference.min(1024));
+    }
+
     /// Consumes one log message. Returns `false` when the output side has gone away.
     pub fn handle(&mut self, input: Input, vision: &mut dyn VisionLink) -> bool {
         match input {

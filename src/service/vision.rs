@@ -1,7 +1,7 @@
 //! The vision thread: decodes each frame, matches it around the predicted pose and answers in
 //! order. The INS side talks to it through a [`VisionLink`].
 
-use crossbeam_channel::{Receiver, Sender, TryRecvError};
+use crossbeam_channel::{Receiver, Sender, TryRecvError, TrySendError};
 use orthonav_filter::TimeNs;
 use orthonav_replay::{CameraFrame, ImageFormat};
 use orthonav_vision::camera::{CameraPose, Intrinsics};
@@ -162,6 +162,8 @@ pub struct ThreadLink {
     requests: Sender<(Instant, VisionRequest)>,
     results: Receiver<VisionResult>,
     early: BTreeMap<u64, VisionResult>,
+    /// Real time: a request the vision thread has no room for is dropped instead of waited for.
+    never_block: bool,
     /// Latencies (ms) of fused-or-late results as they were collected.
     pub latencies_ms: Vec<f64>,
     /// Matcher times (ms).
@@ -178,9 +180,26 @@ impl ThreadLink {
             requests,
             results,
             early: BTreeMap::new(),
+            never_block: false,
             latencies_ms: Vec::new(),
             match_ms: Vec::new(),
         }
+    }
+
+    /// A link for a fixed-rate loop: [`VisionLink::submit`] never waits. When the vision thread
+    /// is so far behind that its request queue is full, the request is dropped (and its fix is
+    /// counted late at its fusion time) instead of stalling the INS thread on the send. Room for
+    /// `results` latencies is reserved up front, so collecting does not grow them either.
+    pub fn real_time(
+        requests: Sender<(Instant, VisionRequest)>,
+        results: Receiver<VisionResult>,
+        capacity: usize,
+    ) -> Self {
+        let mut link = Self::new(requests, results);
+        link.never_block = true;
+        link.latencies_ms.reserve(capacity);
+        link.match_ms.reserve(capacity);
+        link
     }
 
     fn take(&mut self, id: u64, r: VisionResult) -> Option<VisionResult> {
@@ -196,6 +215,13 @@ impl ThreadLink {
 
 impl VisionLink for ThreadLink {
     fn submit(&mut self, request: VisionRequest) -> bool {
+        if self.never_block {
+            return match self.requests.try_send((Instant::now(), request)) {
+                // Dropped: its fix is not ready at its fusion time and is counted late there.
+                Ok(()) | Err(TrySendError::Full(_)) => true,
+                Err(TrySendError::Disconnected(_)) => false,
+            };
+        }
         self.requests.send((Instant::now(), request)).is_ok()
     }
 
