@@ -162,6 +162,7 @@ fn resample_frames(inputs: Vec<Input>, rate_hz: f64) -> Vec<Input> {
 /// the INS thread does not allocate for them while it runs (see `tests/ins_no_alloc.rs`).
 pub fn lap_nav_loop(
     cfg: &ServiceConfig,
+    pacing: Pacing,
     geometry: Option<&MapGeometry>,
     out: Option<Sender<Output>>,
     inputs: &[Input],
@@ -170,7 +171,7 @@ pub fn lap_nav_loop(
     let imu = count(|i| matches!(i, Input::Imu(_)));
     let reference = count(|i| matches!(i, Input::Truth(_) | Input::Gps(_)));
     let frames = count(|i| matches!(i, Input::Frame(_)));
-    let mut nav = NavLoop::new(cfg.clone(), Pacing::RealTime, geometry.cloned(), out);
+    let mut nav = NavLoop::new(cfg.clone(), pacing, geometry.cloned(), out);
     nav.reserve_series(imu, reference, frames);
     nav
 }
@@ -262,7 +263,13 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
     let deadline_slack = Duration::from_secs_f64(imu_period.as_secs_f64() / speed);
     let wall = Duration::from_secs_f64(seconds);
     let hog_stop = AtomicBool::new(false);
-    let first_nav = lap_nav_loop(&cfg, geometry.as_ref(), Some(out_tx.clone()), inputs);
+    let first_nav = lap_nav_loop(
+        &cfg,
+        Pacing::RealTime,
+        geometry.as_ref(),
+        Some(out_tx.clone()),
+        inputs,
+    );
     let (ins_res, vis_res, reader_res, hog_res) = std::thread::scope(|s| {
         let vision_thread = locator.map(|loc| {
             s.spawn(move || {
@@ -405,6 +412,7 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
         loop {
             let next = Box::new(lap_nav_loop(
                 &cfg,
+                Pacing::RealTime,
                 geometry.as_ref(),
                 Some(out_tx.clone()),
                 inputs,
