@@ -5,6 +5,7 @@
 //! it, so a run without the privilege still runs (and shows what it costs).
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 /// SCHED_FIFO priority of the INS thread: above everything else the bench runs.
 pub const INS_PRIORITY: i32 = 20;
@@ -84,14 +85,28 @@ pub fn prefault_thread_heap(bytes: usize) {
     std::hint::black_box(&v);
 }
 
-/// A CPU hog: spins on the calling thread until `stop` is set. Pinned to the vision core at
-/// [`HOG_PRIORITY`], it takes that core from the vision thread: the load test of `--hog-vision-core`.
+/// How long the hog of `--hog-vision-core` spins in each cycle.
+pub const HOG_BUSY: Duration = Duration::from_millis(800);
+/// How long it then sleeps: the hog takes 93 % of its core, under the kernel's real-time limit
+/// (`sched_rt_runtime_us`, 95 % by default). A hog over that limit is throttled and borrows the
+/// real-time runtime of the other core, where it then throttles the INS thread: measured, a
+/// 100 % hog gave steps 11 ms late on the INS core.
+pub const HOG_IDLE: Duration = Duration::from_millis(60);
+
+/// A CPU hog: spins for [`HOG_BUSY`], sleeps for [`HOG_IDLE`], until `stop` is set. Pinned to the
+/// vision core at [`HOG_PRIORITY`], it takes that core from the vision thread for 800 ms at a time,
+/// longer than a fix may take (`vision.fusion_delay_s`, 250 ms): the load test of
+/// `--hog-vision-core`, where most fixes are late.
 pub fn hog_until(stop: &AtomicBool) {
     let mut x = 0u64;
     while !stop.load(Ordering::Relaxed) {
-        for _ in 0..1000 {
-            x = std::hint::black_box(x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1));
+        let t0 = Instant::now();
+        while t0.elapsed() < HOG_BUSY && !stop.load(Ordering::Relaxed) {
+            for _ in 0..1000 {
+                x = std::hint::black_box(x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1));
+            }
         }
+        std::thread::sleep(HOG_IDLE);
     }
     std::hint::black_box(x);
 }
