@@ -378,6 +378,10 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
             let mut laps = 0u64;
             let mut release_late = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).ok();
             let first = inputs.iter().find_map(Input::stamp).unwrap_or(TimeNs::ZERO);
+            // With RUST_LOG=debug: where a late release's time went (scheduler statistics).
+            let trace = tracing::enabled!(tracing::Level::DEBUG)
+                .then(realtime::SchedStat::open)
+                .flatten();
             'outer: loop {
                 let lap_offset = log_span.as_secs_f64() * laps as f64;
                 for input in inputs {
@@ -391,10 +395,22 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
                     }
                     // Copied before the wait: a frame's bytes are allocated off the release path.
                     let msg = input.clone();
+                    let before = trace.as_ref().and_then(realtime::SchedStat::read);
                     crate::pacing::wait_until_spinning(start, due, spin);
+                    let late = Instant::now() - (start + due);
                     if let Some(h) = release_late.as_mut() {
-                        let late_us = (Instant::now() - (start + due)).as_micros() as u64;
-                        let _ = h.record(late_us.max(1));
+                        let _ = h.record((late.as_micros() as u64).max(1));
+                    }
+                    if late > Duration::from_millis(1)
+                        && let (Some(b), Some(a)) =
+                            (before, trace.as_ref().and_then(realtime::SchedStat::read))
+                    {
+                        tracing::debug!(
+                            "release {:.0} µs late: meanwhile the reader ran {:.0} µs and waited runnable {:.0} µs",
+                            late.as_secs_f64() * 1e6,
+                            (a.run_ns - b.run_ns) as f64 * 1e-3,
+                            (a.wait_ns - b.wait_ns) as f64 * 1e-3
+                        );
                     }
                     if in_tx.send(Item::Input(msg, start + due)).is_err() {
                         break 'outer;

@@ -110,3 +110,39 @@ pub fn hog_until(stop: &AtomicBool) {
     }
     std::hint::black_box(x);
 }
+
+/// The scheduler's statistics of one thread (`/proc/thread-self/schedstat`), for diagnosis.
+pub struct SchedStat {
+    file: std::fs::File,
+}
+
+/// One reading of [`SchedStat`].
+#[derive(Debug, Clone, Copy)]
+pub struct SchedStatReading {
+    /// Time run on a CPU (ns).
+    pub run_ns: u64,
+    /// Time spent runnable, waiting for a CPU (ns).
+    pub wait_ns: u64,
+}
+
+impl SchedStat {
+    /// Opens the calling thread's statistics (`None` where the kernel has none).
+    pub fn open() -> Option<Self> {
+        std::fs::File::open("/proc/thread-self/schedstat")
+            .ok()
+            .map(|file| SchedStat { file })
+    }
+
+    /// Reads them now (no allocation).
+    pub fn read(&self) -> Option<SchedStatReading> {
+        use std::os::unix::fs::FileExt;
+        let mut buf = [0u8; 96];
+        let n = self.file.read_at(&mut buf, 0).ok()?;
+        let text = std::str::from_utf8(buf.get(..n)?).ok()?;
+        let mut it = text.split_ascii_whitespace().map(|f| f.parse::<u64>().ok());
+        Some(SchedStatReading {
+            run_ns: it.next()??,
+            wait_ns: it.next()??,
+        })
+    }
+}
