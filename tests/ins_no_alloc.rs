@@ -133,7 +133,13 @@ fn run_ins(count_from_s: f64, skip_s: Option<f64>) -> Run {
     // run does not depend on the machine's speed; the INS thread runs the same code as in real time.
     let mut nav = lap_nav_loop(&cfg, Pacing::Replay, Some(&geometry), Some(out_tx), &inputs);
     std::thread::scope(|s| {
-        s.spawn(move || vision::worker(locator, req_rx, res_tx, 0));
+        s.spawn(move || {
+            // A late start makes the INS thread wait for its first fix during the start-up, not
+            // later: the first wait of a thread on a channel allocates (crossbeam registers the
+            // waiting thread), once. Real-time pacing never waits for a fix.
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            vision::worker(locator, req_rx, res_tx, 0)
+        });
         s.spawn(move || for _ in out_rx {});
         let ins = s.spawn(move || {
             let mut link = ThreadLink::real_time(req_tx, res_rx, frames + 64);
