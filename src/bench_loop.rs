@@ -621,6 +621,17 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
             r.imu_latency_us.max
         );
         println!(
+            "  of which the step: p99 {:.0} µs max {:.0} µs; the release's lateness: p99 {:.0} µs max {:.0} µs; INS page faults {}",
+            r.imu_step_us.p99,
+            r.imu_step_us.max,
+            r.release_late_us.p99,
+            r.release_late_us.max,
+            r.ins_minor_faults
+        );
+        if let Some(granted) = r.hog_vision_core {
+            println!("CPU hog on the vision core (real-time priority granted: {granted})");
+        }
+        println!(
             "frames {}: {} late; vision latency p50 {:.1} ms p99 {:.1} ms max {:.1} ms",
             r.frames,
             r.dropped_late,
