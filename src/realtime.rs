@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 /// SCHED_FIFO priority of the INS thread: above everything else the bench runs.
 pub const INS_PRIORITY: i32 = 20;
 /// SCHED_FIFO priority of the reader (release) thread: above every normal (CFS) task, below the INS
-/// thread it shares a core with, so a release preempts the other engineers' builds at once but its
+/// thread it shares a core with, so a release preempts any normal process at once but its
 /// spin can never delay an IMU step.
 pub const READER_PRIORITY: i32 = 19;
 /// SCHED_FIFO priority of the CPU hog of `--hog-vision-core`: above the vision thread (which it
