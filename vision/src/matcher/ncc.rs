@@ -7,7 +7,7 @@
 
 use rustfft::num_complex::Complex32;
 
-use super::fft::{Fft2, next_fast_len};
+use super::fft::{next_fast_even_len, next_fast_len, with_fft2, with_real_corr};
 use super::{MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
 
 /// Which raster the NCC correlates.
@@ -93,63 +93,62 @@ impl Matcher for NccMatcher {
             .map(|v| *v as f64)
             .sum();
         let wmean = (wsum / (win.width * win.height) as f64) as f32;
-        let (p, q) = (next_fast_len(win.width), next_fast_len(win.height));
-        let mut fft = Fft2::new(p, q);
         if tmask.iter().all(|m| *m) {
-            return Ok(full_mask_ncc(
-                &mut fft, &tz, tnorm2, t, mvals, map.width, win, wmean,
-            ));
+            return Ok(full_mask_ncc(&tz, tnorm2, t, mvals, map.width, win, wmean));
         }
-        let mut z1 = vec![C0; p * q];
-        for (y, row) in crop(mvals, map.width, win).enumerate() {
-            for (x, v) in row.iter().enumerate() {
-                let d = v - wmean;
-                z1[y * p + x] = Complex32::new(d, d * d);
-            }
-        }
-        let mut z2 = vec![C0; p * q];
-        for y in 0..t.height {
-            for x in 0..t.width {
-                let i = y * t.width + x;
-                z2[y * p + x] = Complex32::new(tz[i], if tmask[i] { 1.0 } else { 0.0 });
-            }
-        }
-        fft.forward(&mut z1);
-        fft.forward(&mut z2);
-        let (mut fw, mut fw2) = (vec![C0; p * q], vec![C0; p * q]);
-        fft.split_real_pair(&z1, &mut fw, &mut fw2);
-        let (mut ft, mut fm) = (vec![C0; p * q], vec![C0; p * q]);
-        fft.split_real_pair(&z2, &mut ft, &mut fm);
-        // a: Σ w·t' (real) + i Σ m·w ; b: Σ m·w².
-        let mut a = z1;
-        let mut b = z2;
-        for i in 0..p * q {
-            let cm = fm[i].conj();
-            let num = fw[i] * ft[i].conj();
-            let s1 = fw[i] * cm;
-            a[i] = num + Complex32::new(-s1.im, s1.re);
-            b[i] = fw2[i] * cm;
-        }
-        fft.inverse(&mut a);
-        fft.inverse(&mut b);
-        let scale = 1.0 / (p * q) as f64;
-        let mut data = vec![f32::NEG_INFINITY; sw * sh];
-        for y in 0..sh {
-            for x in 0..sw {
-                let i = y * p + x;
-                let num = a[i].re as f64 * scale;
-                let s1 = a[i].im as f64 * scale;
-                let s2 = b[i].re as f64 * scale;
-                let var = s2 - s1 * s1 / n;
-                if var > 1e-9 * n {
-                    data[y * sw + x] = (num / (tnorm2 * var).sqrt()).clamp(-1.0, 1.0) as f32;
+        let (p, q) = (next_fast_len(win.width), next_fast_len(win.height));
+        with_fft2(p, q, |fft| {
+            let mut z1 = vec![C0; p * q];
+            for (y, row) in crop(mvals, map.width, win).enumerate() {
+                for (x, v) in row.iter().enumerate() {
+                    let d = v - wmean;
+                    z1[y * p + x] = Complex32::new(d, d * d);
                 }
             }
-        }
-        Ok(ScoreSurface {
-            width: sw,
-            height: sh,
-            data,
+            let mut z2 = vec![C0; p * q];
+            for y in 0..t.height {
+                for x in 0..t.width {
+                    let i = y * t.width + x;
+                    z2[y * p + x] = Complex32::new(tz[i], if tmask[i] { 1.0 } else { 0.0 });
+                }
+            }
+            fft.forward(&mut z1);
+            fft.forward(&mut z2);
+            let (mut fw, mut fw2) = (vec![C0; p * q], vec![C0; p * q]);
+            fft.split_real_pair(&z1, &mut fw, &mut fw2);
+            let (mut ft, mut fm) = (vec![C0; p * q], vec![C0; p * q]);
+            fft.split_real_pair(&z2, &mut ft, &mut fm);
+            // a: Σ w·t' (real) + i Σ m·w ; b: Σ m·w².
+            let mut a = z1;
+            let mut b = z2;
+            for i in 0..p * q {
+                let cm = fm[i].conj();
+                let num = fw[i] * ft[i].conj();
+                let s1 = fw[i] * cm;
+                a[i] = num + Complex32::new(-s1.im, s1.re);
+                b[i] = fw2[i] * cm;
+            }
+            fft.inverse(&mut a);
+            fft.inverse(&mut b);
+            let scale = 1.0 / (p * q) as f64;
+            let mut data = vec![f32::NEG_INFINITY; sw * sh];
+            for y in 0..sh {
+                for x in 0..sw {
+                    let i = y * p + x;
+                    let num = a[i].re as f64 * scale;
+                    let s1 = a[i].im as f64 * scale;
+                    let s2 = b[i].re as f64 * scale;
+                    let var = s2 - s1 * s1 / n;
+                    if var > 1e-9 * n {
+                        data[y * sw + x] = (num / (tnorm2 * var).sqrt()).clamp(-1.0, 1.0) as f32;
+                    }
+                }
+            }
+            Ok(ScoreSurface {
+                width: sw,
+                height: sh,
+                data,
+            })
         })
     }
 }
@@ -179,71 +178,71 @@ impl Matcher for GoMatcher {
             });
         }
         let (p, q) = (next_fast_len(win.width), next_fast_len(win.height));
-        let mut fft = Fft2::new(p, q);
-        let mut dw = vec![C0; p * q];
-        let mut ze = vec![C0; p * q];
-        for (y, (row, erow)) in crop(&map.orient, map.width, win)
-            .zip(crop(&map.orient_energy, map.width, win))
-            .enumerate()
-        {
-            dw[y * p..y * p + win.width].copy_from_slice(row);
-            for (x, e) in erow.iter().enumerate() {
-                ze[y * p + x].re = *e;
-            }
-        }
-        let mut dt = vec![C0; p * q];
-        for y in 0..t.height {
-            for x in 0..t.width {
-                let i = y * t.width + x;
-                dt[y * p + x] = t.orient[i];
-                if t.inner_mask[i] {
-                    ze[y * p + x].im = 1.0;
+        with_fft2(p, q, |fft| {
+            let mut dw = vec![C0; p * q];
+            let mut ze = vec![C0; p * q];
+            for (y, (row, erow)) in crop(&map.orient, map.width, win)
+                .zip(crop(&map.orient_energy, map.width, win))
+                .enumerate()
+            {
+                dw[y * p..y * p + win.width].copy_from_slice(row);
+                for (x, e) in erow.iter().enumerate() {
+                    ze[y * p + x].re = *e;
                 }
             }
-        }
-        fft.forward(&mut dw);
-        fft.forward(&mut dt);
-        fft.forward(&mut ze);
-        let (mut fe, mut fm) = (vec![C0; p * q], vec![C0; p * q]);
-        fft.split_real_pair(&ze, &mut fe, &mut fm);
-        // c = Dw·conj(Dt); keep its Hermitian part (the real part of the correlation) and pack
-        // the energy correlation E·conj(M) as the imaginary part.
-        let mut c = ze;
-        for i in 0..p * q {
-            c[i] = dw[i] * dt[i].conj();
-        }
-        let mut out = dt;
-        for i in 0..p * q {
-            let herm = (c[i] + c[fft.neg_index(i)].conj()) * 0.5;
-            let e = fe[i] * fm[i].conj();
-            out[i] = herm + Complex32::new(-e.im, e.re);
-        }
-        fft.inverse(&mut out);
-        let scale = 1.0 / (p * q) as f64;
-        let mut data = vec![f32::NEG_INFINITY; sw * sh];
-        for y in 0..sh {
-            for x in 0..sw {
-                let v = out[y * p + x];
-                let num = v.re as f64 * scale;
-                let en = v.im as f64 * scale;
-                if en > 1e-12 {
-                    data[y * sw + x] = (num / (tnorm2 * en).sqrt()).clamp(-1.0, 1.0) as f32;
+            let mut dt = vec![C0; p * q];
+            for y in 0..t.height {
+                for x in 0..t.width {
+                    let i = y * t.width + x;
+                    dt[y * p + x] = t.orient[i];
+                    if t.inner_mask[i] {
+                        ze[y * p + x].im = 1.0;
+                    }
                 }
             }
-        }
-        Ok(ScoreSurface {
-            width: sw,
-            height: sh,
-            data,
+            fft.forward(&mut dw);
+            fft.forward(&mut dt);
+            fft.forward(&mut ze);
+            let (mut fe, mut fm) = (vec![C0; p * q], vec![C0; p * q]);
+            fft.split_real_pair(&ze, &mut fe, &mut fm);
+            // c = Dw·conj(Dt); keep its Hermitian part (the real part of the correlation) and pack
+            // the energy correlation E·conj(M) as the imaginary part.
+            let mut c = ze;
+            for i in 0..p * q {
+                c[i] = dw[i] * dt[i].conj();
+            }
+            let mut out = dt;
+            for i in 0..p * q {
+                let herm = (c[i] + c[fft.neg_index(i)].conj()) * 0.5;
+                let e = fe[i] * fm[i].conj();
+                out[i] = herm + Complex32::new(-e.im, e.re);
+            }
+            fft.inverse(&mut out);
+            let scale = 1.0 / (p * q) as f64;
+            let mut data = vec![f32::NEG_INFINITY; sw * sh];
+            for y in 0..sh {
+                for x in 0..sw {
+                    let v = out[y * p + x];
+                    let num = v.re as f64 * scale;
+                    let en = v.im as f64 * scale;
+                    if en > 1e-12 {
+                        data[y * sw + x] = (num / (tnorm2 * en).sqrt()).clamp(-1.0, 1.0) as f32;
+                    }
+                }
+            }
+            Ok(ScoreSurface {
+                width: sw,
+                height: sh,
+                data,
+            })
         })
     }
 }
 
-/// Unmasked template: window sums from summed-area tables, the numerator from one packed
-/// complex FFT pair (window + i·template), one forward and one inverse transform in all.
-#[allow(clippy::too_many_arguments)]
+/// Unmasked template: window sums from summed-area tables (as OpenCV does), the numerator from
+/// one packed real-pair correlation ([`RealCorr`]: window + i·template, half-spectrum inverse,
+/// only the rows of the surface transformed back). Plans and buffers are cached per thread.
 fn full_mask_ncc(
-    fft: &mut Fft2,
     tz: &[f32],
     tnorm2: f64,
     t: &Template,
@@ -252,39 +251,33 @@ fn full_mask_ncc(
     win: WindowRect,
     wmean: f32,
 ) -> ScoreSurface {
-    let (p, q) = (fft.width, fft.height);
     let (sw, sh) = surface_dims(t, win);
-    let mut z = vec![C0; p * q];
+    let (p, q) = (next_fast_even_len(win.width), next_fast_len(win.height));
+    let mut corr = Vec::new();
     let sat_w = win.width + 1;
     let mut sat1 = vec![0.0f64; sat_w * (win.height + 1)];
     let mut sat2 = vec![0.0f64; sat_w * (win.height + 1)];
-    for (y, row) in crop(mvals, map_w, win).enumerate() {
-        let (mut r1, mut r2) = (0.0f64, 0.0f64);
-        for (x, v) in row.iter().enumerate() {
-            let d = v - wmean;
-            z[y * p + x].re = d;
-            r1 += d as f64;
-            r2 += d as f64 * d as f64;
-            sat1[(y + 1) * sat_w + x + 1] = sat1[y * sat_w + x + 1] + r1;
-            sat2[(y + 1) * sat_w + x + 1] = sat2[y * sat_w + x + 1] + r2;
+    with_real_corr(p, q, |rc| {
+        let z = rc.input();
+        for (y, row) in crop(mvals, map_w, win).enumerate() {
+            let (mut r1, mut r2) = (0.0f64, 0.0f64);
+            let zrow = &mut z[y * p..y * p + win.width];
+            for (x, (v, zv)) in row.iter().zip(zrow.iter_mut()).enumerate() {
+                let d = v - wmean;
+                zv.re = d;
+                r1 += d as f64;
+                r2 += d as f64 * d as f64;
+                sat1[(y + 1) * sat_w + x + 1] = sat1[y * sat_w + x + 1] + r1;
+                sat2[(y + 1) * sat_w + x + 1] = sat2[y * sat_w + x + 1] + r2;
+            }
         }
-    }
-    for y in 0..t.height {
-        for x in 0..t.width {
-            z[y * p + x].im = tz[y * t.width + x];
+        for (y, trow) in tz.chunks_exact(t.width).enumerate() {
+            for (zv, tv) in z[y * p..y * p + t.width].iter_mut().zip(trow) {
+                zv.im = *tv;
+            }
         }
-    }
-    fft.forward(&mut z);
-    let mut c = vec![C0; p * q];
-    for (i, ci) in c.iter_mut().enumerate() {
-        let zi = z[i];
-        let zn = z[fft.neg_index(i)].conj();
-        let fw = (zi + zn) * 0.5;
-        let d = zi - zn;
-        let ft = Complex32::new(d.im * 0.5, -d.re * 0.5);
-        *ci = fw * ft.conj();
-    }
-    fft.inverse(&mut c);
+        rc.correlate(win.height, sw, sh, &mut corr);
+    });
     let scale = 1.0 / (p * q) as f64;
     let n = (t.width * t.height) as f64;
     let mut data = vec![f32::NEG_INFINITY; sw * sh];
@@ -300,7 +293,7 @@ fn full_mask_ncc(
             let s2 = box_sum(&sat2, x, y);
             let var = s2 - s1 * s1 / n;
             if var > 1e-9 * n {
-                let num = c[y * p + x].re as f64 * scale;
+                let num = corr[y * sw + x] as f64 * scale;
                 data[y * sw + x] = (num / (tnorm2 * var).sqrt()).clamp(-1.0, 1.0) as f32;
             }
         }
