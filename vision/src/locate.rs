@@ -32,8 +32,8 @@ pub struct SearchWindow {
     pub radius_m: f64,
 }
 
-/// Configuration of the pipeline. The default matcher (gradient orientation) and
-/// `max_peak_ratio` were chosen on 2016 frames against the 2018 map
+/// Configuration of the pipeline. The default matcher (gradient orientation),
+/// `max_peak_ratio` and `min_peak_z` were chosen on 2016 frames against the 2018 map
 /// (see the evaluation example) and checked on 2020 frames.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LocateConfig {
@@ -56,6 +56,14 @@ pub struct LocateConfig {
     pub exclusion_m: f64,
     /// Largest accepted `peak_ratio` (0 unique … 1 ambiguous).
     pub max_peak_ratio: f64,
+    /// Smallest accepted distinctiveness of the peak, [`trust::PeakAnalysis::z_score`]: the
+    /// peak's height above the mean of the surface outside its neighbourhood, in standard
+    /// deviations of that surface. `peak_ratio` compares the peak with its single best rival;
+    /// this asks whether it stands out of the whole population of non-matching offsets, which
+    /// catches low, broad peaks over a busy surface. Chosen with `max_peak_ratio` on 2016 frames
+    /// against the 2018 map. Not applied when the surface is too small to have a spread
+    /// (fewer than [`trust::MIN_Z_SAMPLES`] scores outside the peak's neighbourhood).
+    pub min_peak_z: f64,
     /// Smallest accepted best score (in the matcher's own units).
     pub min_score: f64,
     /// Smallest mean Sobel magnitude of the template, gray levels (0–255 frame) per map pixel.
@@ -78,6 +86,7 @@ impl Default for LocateConfig {
             tilt_sigma_rad: 0.3f64.to_radians(),
             exclusion_m: 15.0,
             max_peak_ratio: 0.8,
+            min_peak_z: 4.5,
             min_score: 0.0,
             min_texture: 0.5,
             min_on_map: 0.9,
@@ -99,6 +108,9 @@ pub struct Fix {
     pub score: f64,
     /// Uniqueness of the peak: 0 unique … 1 ambiguous.
     pub peak_ratio: f64,
+    /// Distinctiveness of the peak over the rest of the surface, standard deviations (0 when
+    /// the surface is too small to say).
+    pub peak_z: f64,
     /// Height multiplier that scored best.
     pub scale: f64,
     /// Yaw offset that scored best (radians).
@@ -116,6 +128,8 @@ pub enum RejectReason {
     Ambiguous,
     /// The peak score is too low.
     WeakPeak,
+    /// The peak does not stand out of the surface's own spread (`peak_z < min_peak_z`).
+    Indistinct,
     /// The peak is on the edge of the search window (the optimum may lie outside).
     PeakOnWindowEdge,
 }
@@ -578,6 +592,7 @@ impl Locator {
             cov_en_m2: cov,
             score: pk.best,
             peak_ratio: pk.peak_ratio,
+            peak_z: pk.z_score,
             scale,
             yaw_offset_rad: 0.0,
             window_clipped: p.clipped,
@@ -589,6 +604,8 @@ impl Locator {
             Some(RejectReason::WeakPeak)
         } else if pk.peak_ratio > self.cfg.max_peak_ratio {
             Some(RejectReason::Ambiguous)
+        } else if pk.z_score > 0.0 && pk.z_score < self.cfg.min_peak_z {
+            Some(RejectReason::Indistinct)
         } else {
             None
         };

@@ -201,3 +201,37 @@ fn a_scale_search_recovers_a_seventeen_percent_height_error() {
     assert!(err < 5.0, "error {err:.2} m at scale {}", fix.scale);
     assert!((fix.scale - 1.17).abs() < 0.1, "scale {}", fix.scale);
 }
+
+#[test]
+fn a_peak_below_the_distinctiveness_floor_is_refused_as_indistinct() {
+    let map = synthetic_map();
+    let t = truth();
+    let frame = render(&map, &t);
+    let prior = CameraPose {
+        east_m: t.east_m - 12.0,
+        ..t
+    };
+    let fix = Locator::new(map.clone(), LocateConfig::default())
+        .unwrap()
+        .locate(&frame, &cam(), &prior, WINDOW)
+        .expect("a clean rendered view is accepted");
+    assert!(
+        fix.peak_z > LocateConfig::default().min_peak_z,
+        "z {}",
+        fix.peak_z
+    );
+    let strict = LocateConfig {
+        min_peak_z: fix.peak_z + 1.0,
+        ..LocateConfig::default()
+    };
+    match Locator::new(map, strict)
+        .unwrap()
+        .locate(&frame, &cam(), &prior, WINDOW)
+    {
+        Err(Refusal::Rejected { reason, fix: f }) => {
+            assert_eq!(reason, orthonav_vision::locate::RejectReason::Indistinct);
+            assert_eq!(f.peak_z, fix.peak_z);
+        }
+        other => panic!("expected an Indistinct refusal, got {other:?}"),
+    }
+}

@@ -23,12 +23,24 @@ pub struct PeakAnalysis {
     /// `(second − median) / (best − median)`: 0 for a unique peak, 1 for an ambiguous one.
     /// Invariant to the affine scale of any matcher's score.
     pub peak_ratio: f64,
+    /// Distinctiveness of the peak against the surface's own spread:
+    /// `(best − mean) / std` of the finite scores at least `exclusion_px` from the peak
+    /// (0 when fewer than [`MIN_Z_SAMPLES`] such scores exist). Unlike `peak_ratio`, which
+    /// compares the peak with the single best rival, it asks how far the peak stands out of the
+    /// whole "no match" population, so one lucky rival in a large window does not dominate and
+    /// a flat-topped surface with a marginal peak is caught. Invariant to the affine scale of
+    /// any matcher's score.
+    pub z_score: f64,
     /// Covariance of the peak position, pixels², from the spread of the surface mass above
     /// `second` around the peak (before any floor).
     pub cov_px2: [[f64; 2]; 2],
     /// The peak lies within one pixel of the surface border (the true optimum may be outside).
     pub on_border: bool,
 }
+
+/// Fewest scores outside the peak's neighbourhood for [`PeakAnalysis::z_score`] to be
+/// computed (a spread from a handful of samples says nothing).
+pub const MIN_Z_SAMPLES: usize = 16;
 
 /// Analyses a surface; `None` when it has no finite score.
 pub fn analyse(s: &ScoreSurface, exclusion_px: f64) -> Option<PeakAnalysis> {
@@ -49,17 +61,33 @@ pub fn analyse(s: &ScoreSurface, exclusion_px: f64) -> Option<PeakAnalysis> {
     let median = *med as f64;
     let ex2 = exclusion_px * exclusion_px;
     let mut second = f64::NEG_INFINITY;
+    let (mut n_out, mut s1, mut s2) = (0usize, 0.0f64, 0.0f64);
     for (i, v) in s.data.iter().enumerate() {
         let (xi, yi) = ((i % w) as f64, (i / w) as f64);
         let d2 = (xi - x as f64).powi(2) + (yi - y as f64).powi(2);
-        if d2 > ex2 && v.is_finite() && (*v as f64) > second {
-            second = *v as f64;
+        if d2 > ex2 && v.is_finite() {
+            let v = *v as f64;
+            second = second.max(v);
+            n_out += 1;
+            s1 += v;
+            s2 += v * v;
         }
     }
     if !second.is_finite() {
         second = median;
     }
     let best = best as f64;
+    let z_score = if n_out >= MIN_Z_SAMPLES {
+        let mean = s1 / n_out as f64;
+        let var = (s2 / n_out as f64 - mean * mean).max(0.0);
+        if var > 1e-18 {
+            (best - mean) / var.sqrt()
+        } else {
+            0.0
+        }
+    } else {
+        0.0
+    };
     let sub = |a: Option<f32>, c: f64, b: Option<f32>| -> f64 {
         match (a, b) {
             (Some(a), Some(b)) if a.is_finite() && b.is_finite() => {
@@ -122,6 +150,7 @@ pub fn analyse(s: &ScoreSurface, exclusion_px: f64) -> Option<PeakAnalysis> {
         second,
         median,
         peak_ratio,
+        z_score,
         cov_px2,
         on_border,
     })
@@ -172,6 +201,44 @@ mod tests {
         )
         .unwrap();
         assert!(p.peak_ratio > 0.95, "ratio {}", p.peak_ratio);
+    }
+
+    #[test]
+    fn z_score_is_the_peak_over_the_outside_spread() {
+        // A single spike over alternating ±1: outside the disc mean 0 (nearly), std 1.
+        let (w, h) = (40, 40);
+        let mut data: Vec<f32> = (0..w * h)
+            .map(|i| if (i % w + i / w) % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
+        data[20 * w + 20] = 10.0;
+        let p = analyse(
+            &ScoreSurface {
+                width: w,
+                height: h,
+                data: data.clone(),
+            },
+            3.0,
+        )
+        .unwrap();
+        assert!((p.z_score - 10.0).abs() < 0.1, "z {}", p.z_score);
+        // Affine invariance: 3·s + 7 has the same z.
+        let q = analyse(
+            &ScoreSurface {
+                width: w,
+                height: h,
+                data: data.iter().map(|v| 3.0 * v + 7.0).collect(),
+            },
+            3.0,
+        )
+        .unwrap();
+        assert!((q.z_score - p.z_score).abs() < 1e-3);
+    }
+
+    #[test]
+    fn z_score_is_zero_when_the_surface_is_too_small() {
+        let s = gaussian_surface(5, 5, 2.0, 2.0, 1.0);
+        let p = analyse(&s, 2.0).unwrap();
+        assert_eq!(p.z_score, 0.0);
     }
 
     #[test]
