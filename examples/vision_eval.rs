@@ -8,6 +8,14 @@
 //!     --frames ../shared/data/naip/m_4709963_se_14_1_20160816.tif \
 //!     --agl 600 --n 100 --seed 1 [--matchers go,ncc,...] [--json out.json] [--csv per_frame.csv]
 //!     [--height-offset 0.17] [--scales 0.8,0.9,1,1.1,1.2] [--step 10]
+//!     [--max-peak-ratio 0.8] [--min-peak-z 4.5]
+//! ```
+//!
+//! The per-frame CSV also carries the peak's z-score and, as diagnostics of a second cue, the
+//! distance between the go peak and the peaks of `ncc` and `ncc-grad` on the same template and
+//! window with their own ratio and z-score (at height multiplier 1).
+//!
+//! ```text
 //! ```
 
 use std::path::Path;
@@ -116,6 +124,7 @@ fn main() -> Result<(), String> {
         1.0
     };
     let max_ratio: Option<f64> = arg(&args, "--max-peak-ratio").map(|s| s.parse().unwrap_or(1.0));
+    let min_z: Option<f64> = arg(&args, "--min-peak-z").map(|s| s.parse().unwrap_or(0.0));
     let map = Arc::new(GeoMap::open(Path::new(&map_path), None).map_err(|e| e.to_string())?);
     let other = GeoMap::open(Path::new(&frames_path), None).map_err(|e| e.to_string())?;
     let cam = Intrinsics::thesis_360x288();
@@ -167,7 +176,7 @@ fn main() -> Result<(), String> {
     };
     let mut rows = Vec::new();
     let mut csv = String::from(
-        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m\n",
+        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z\n",
     );
     for name in &names {
         let mut cfg = LocateConfig {
@@ -178,6 +187,9 @@ fn main() -> Result<(), String> {
         };
         if let Some(r) = max_ratio {
             cfg.max_peak_ratio = r;
+        }
+        if let Some(z) = min_z {
+            cfg.min_peak_z = z;
         }
         let stepped = step > 1;
         let loc = Locator::new(map.clone(), cfg.clone()).map_err(|e| e.to_string())?;
@@ -192,11 +204,33 @@ fn main() -> Result<(), String> {
                 loc.locate(&f.img, &cam, &f.told, window)
             };
             t_pipe.push(t0.elapsed().as_secs_f64() * 1e3);
+            let mut diag = String::from(",,,,,,");
             if let Ok(p) = loc.prepare(&f.img, &cam, &f.told, window, 1.0) {
                 let t1 = Instant::now();
                 let s = loc.score(&p);
-                let _ = s.map(|s| trust::analyse(&s, 3.0));
+                let ex = cfg.exclusion_m / loc.pixel_m();
+                let pa = s.ok().and_then(|s| trust::analyse(&s, ex));
                 t_match.push(t1.elapsed().as_secs_f64() * 1e3);
+                if let Some(pa) = pa {
+                    diag = format!("{:.3}", pa.z_score);
+                    for other in ["ncc", "ncc-grad"] {
+                        let m =
+                            orthonav_vision::matcher::matcher_by_name(other).ok_or("matcher")?;
+                        let q = m
+                            .score_surface(&p.template, loc.index(), p.window)
+                            .ok()
+                            .and_then(|s| trust::analyse(&s, ex));
+                        match q {
+                            Some(q) => diag.push_str(&format!(
+                                ",{:.2},{:.4},{:.3}",
+                                (q.x_sub - pa.x_sub).hypot(q.y_sub - pa.y_sub) * loc.pixel_m(),
+                                q.peak_ratio,
+                                q.z_score
+                            )),
+                            None => diag.push_str(",,,"),
+                        }
+                    }
+                }
             }
             let (fix, accepted) = match &res {
                 Ok(fx) => (Some(fx.clone()), true),
@@ -226,11 +260,11 @@ fn main() -> Result<(), String> {
                     }
                 }
                 csv.push_str(&format!(
-                    "{name},{k},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2}\n",
+                    "{name},{k},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2},{diag}\n",
                     fx.score, fx.peak_ratio, fx.scale, fx.cov_en_m2[0][0].sqrt(), fx.cov_en_m2[1][1].sqrt()
                 ));
             } else {
-                csv.push_str(&format!("{name},{k},,,,false,,,,,\n"));
+                csv.push_str(&format!("{name},{k},,,,false,,,,,,{diag}\n"));
             }
         }
         let nf = frames.len() as f64;
@@ -346,6 +380,7 @@ fn strided_locate(
                 cov_en_m2: [[0.0; 2]; 2],
                 score: bv as f64,
                 peak_ratio: f64::NAN,
+                peak_z: f64::NAN,
                 scale,
                 yaw_offset_rad: 0.0,
                 window_clipped: p.clipped,
