@@ -11,7 +11,7 @@
 //! see the same kind of gray.
 
 use std::fs::File;
-use std::io::BufReader;
+use std::io::{BufReader, Cursor, Read, Seek};
 use std::path::{Path, PathBuf};
 
 use image::{ImageBuffer, Luma};
@@ -214,6 +214,16 @@ impl GeoMap {
         }
     }
 
+    /// Decodes a GeoTIFF held in memory (georeference and pixels), as [`GeoMap::open_with`] does a
+    /// `.tif` file; `name` stands for the source in errors. The entry point of the fuzz target.
+    pub fn geotiff_from_bytes(
+        name: &Path,
+        bytes: &[u8],
+        options: &MapOptions,
+    ) -> Result<GeoMap, MapError> {
+        read_geotiff(name, Cursor::new(bytes), options)
+    }
+
     /// A map from a raster and its georeference (tests, synthetic maps). Checks sizes, finiteness
     /// and the transform.
     pub fn from_parts(gray: GrayF32, transform: GeoTransform, crs: Crs) -> Result<Self, MapError> {
@@ -355,13 +365,26 @@ const MODEL_GEOGRAPHIC: u16 = 2;
 const USER_DEFINED: u16 = 32767;
 
 fn open_geotiff(path: &Path, options: &MapOptions) -> Result<GeoMap, MapError> {
+    let file = File::open(path).map_err(|source| MapError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    read_geotiff(path, BufReader::new(file), options)
+}
+
+/// Decodes a GeoTIFF from any seekable reader; `path` only names the source in errors. One
+/// function for files and in-memory bytes, so the fuzzed parser is the one maps are opened with.
+fn read_geotiff<R: Read + Seek>(
+    path: &Path,
+    reader: R,
+    options: &MapOptions,
+) -> Result<GeoMap, MapError> {
     let p = || path.to_path_buf();
     let dec_err = |e: tiff::TiffError| MapError::Decode {
         path: path.to_path_buf(),
         reason: e.to_string(),
     };
-    let file = File::open(path).map_err(|source| MapError::Io { path: p(), source })?;
-    let mut dec = Decoder::new(BufReader::new(file))
+    let mut dec = Decoder::new(reader)
         .map_err(dec_err)?
         .with_limits(Limits::default());
     let (w, h) = dec.dimensions().map_err(dec_err)?;
