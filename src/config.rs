@@ -162,7 +162,13 @@ impl ServiceConfig {
     pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| ServiceError::input(path, format!("cannot read: {e}")))?;
-        let mut cfg: ServiceConfig = toml::from_str(&text)
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses and validates configuration text; `path` names it in errors, and its folder is
+    /// the base of a relative map path. No file access: the entry point of the fuzz target.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self> {
+        let mut cfg: ServiceConfig = toml::from_str(text)
             .map_err(|e| ServiceError::input(path, format!("invalid config: {e}")))?;
         if let Some(map) = &cfg.vision.map
             && map.is_relative()
