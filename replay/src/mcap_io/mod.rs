@@ -9,9 +9,10 @@
 //!
 //! - [`LogWriter`]: buffered; writes the summary and footer on [`LogWriter::finish`] and also when
 //!   dropped, so a run that stops on an error leaves a readable, indexed file.
-//! - [`LogReader`]: all channels merged in log-time order, ties in file order; uses the summary's
-//!   chunk indexes when present, otherwise scans the file record by record up to the damage and
-//!   reports where it stopped ([`ReadStop`]).
+//! - [`LogReader`]: all channels merged in log-time order, ties in file order. A finished file is
+//!   streamed: the summary's chunk indexes say which chunks to decode next, so a replay holds a
+//!   few chunks, not the flight. A file without a usable summary is read into memory and scanned
+//!   record by record up to the damage, and reports where it stopped ([`ReadStop`]).
 
 mod reader;
 mod wire;

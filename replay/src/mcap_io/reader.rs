@@ -1,15 +1,16 @@
 //! Reading a log: indexed (summary present) or a record-by-record scan up to the damage.
 
 use super::{LogError, LogMessage};
-use mcap::records::{Record, op};
-use mcap::sans_io::indexed_reader::{
-    IndexedReadEvent, IndexedReader, IndexedReaderOptions, ReadOrder,
-};
+use mcap::records::{ChunkIndex, Record, op};
+use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
 use orthonav_filter::TimeNs;
-use std::collections::BTreeMap;
-use std::io::Read;
+use std::borrow::Cow;
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap, VecDeque};
+use std::fs::File;
+use std::io::{Cursor, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 /// Refuse to inflate a chunk beyond this (bytes): a damaged size field must not exhaust memory.
@@ -47,22 +48,58 @@ pub struct RawMessage {
     pub data: Vec<u8>,
 }
 
-/// A log file opened for reading (held in memory: logs are tens of MB).
+/// Where the bytes of a log are.
+enum Source {
+    /// All of it in memory: bytes given by the caller, or a file without a usable summary (the
+    /// record-by-record scan needs all of it; such files are the damaged, usually short, ones).
+    Bytes(Vec<u8>),
+    /// An indexed file, left on disk: chunks are read when the merge needs them, so memory
+    /// stays at a few chunks whatever the length of the flight. The lock makes seek + read one
+    /// step for iterators sharing the reader.
+    File(Mutex<File>),
+}
+
+/// A log opened for reading. A finished (indexed) file is streamed chunk by chunk; a file without
+/// a usable summary is held in memory and scanned.
 pub struct LogReader {
     path: PathBuf,
-    data: Vec<u8>,
+    source: Source,
+    size: u64,
     summary: Option<mcap::Summary>,
 }
 
 impl LogReader {
-    /// Open and load `path`. Fails only if the file cannot be read or is not MCAP at all; damage
+    /// Open `path`. Fails only if the file cannot be read or is not MCAP at all; damage
     /// further in is reported by the message iterators.
     pub fn open(path: &Path) -> Result<LogReader, LogError> {
-        let data = std::fs::read(path).map_err(|source| LogError::Io {
+        let io = |source| LogError::Io {
             path: path.to_path_buf(),
             source,
-        })?;
-        Self::from_bytes(path, data)
+        };
+        let mut file = File::open(path).map_err(io)?;
+        let mut magic = [0u8; MAGIC.len()];
+        if file.read_exact(&mut magic).is_err() || &magic != MAGIC {
+            return Err(LogError::NotMcap {
+                path: path.to_path_buf(),
+            });
+        }
+        let size = file.metadata().map_err(io)?.len();
+        let summary = read_summary(&mut file, size);
+        let source = if summary.is_some() {
+            Source::File(Mutex::new(file))
+        } else {
+            let mut data = Vec::new();
+            file.seek(SeekFrom::Start(0))
+                .and_then(|_| file.read_to_end(&mut data))
+                .map_err(io)?;
+            Source::Bytes(data)
+        };
+        Ok(LogReader {
+            path: path.to_path_buf(),
+            source,
+            size,
+            summary,
+        })
     }
 
     /// A reader over bytes already in memory; `path` names them in errors.
@@ -72,14 +109,12 @@ impl LogReader {
                 path: path.to_path_buf(),
             });
         }
-        // A missing or unreadable summary is not an error: the scan path reads such files.
-        let summary = match mcap::Summary::read(&data) {
-            Ok(Some(s)) if !s.chunk_indexes.is_empty() => Some(s),
-            _ => None,
-        };
+        let size = data.len() as u64;
+        let summary = read_summary(&mut Cursor::new(&data), size);
         Ok(LogReader {
             path: path.to_path_buf(),
-            data,
+            source: Source::Bytes(data),
+            size,
             summary,
         })
     }
@@ -91,7 +126,7 @@ impl LogReader {
 
     /// Size of the file (bytes).
     pub fn file_size(&self) -> u64 {
-        self.data.len() as u64
+        self.size
     }
 
     /// Whether the file has a usable summary (chunk indexes), i.e. was finished properly.
@@ -99,46 +134,40 @@ impl LogReader {
         self.summary.is_some()
     }
 
-    /// All messages, raw, in log-time order (ties in file order).
-    ///
-    /// With a summary, the mcap crate's indexed reader visits the chunks in file order (its
-    /// log-time order does not keep file order for equal stamps across overlapping chunks) and
-    /// a stable sort by log time merges the channels; without one, the file is scanned.
-    pub fn raw_messages(&self) -> RawMessages<'_> {
-        let Some(summary) = &self.summary else {
-            return self.scanned();
-        };
-        let opts = IndexedReaderOptions::new().with_order(ReadOrder::File);
-        let Ok(reader) = IndexedReader::new_with_options(summary, opts) else {
-            // The summary is inconsistent: fall back to scanning.
-            return self.scanned();
-        };
-        let mut it = RawMessages {
-            inner: Inner::Indexed {
-                reader: Box::new(reader),
-                summary,
-                data: &self.data,
-                names: BTreeMap::new(),
-                chunk_offset: 0,
-            },
-            stop: None,
-        };
-        let mut msgs: Vec<RawMessage> = it.by_ref().collect();
-        msgs.sort_by_key(|m| m.log_time);
-        RawMessages {
-            inner: Inner::Scanned(msgs.into_iter()),
-            stop: it.stop,
+    /// Number of messages, from the summary's statistics (`None` without them).
+    pub fn message_count(&self) -> Option<u64> {
+        self.summary
+            .as_ref()
+            .and_then(|s| s.stats.as_ref())
+            .map(|st| st.message_count)
+    }
+
+    /// Whether any message of the log is on `topic`. An indexed file answers from its summary
+    /// (a channel is written with its first message); a scanned one by scanning.
+    pub fn has_topic(&self, topic: &str) -> bool {
+        match &self.summary {
+            Some(s) => s.channels.values().any(|ch| ch.topic == topic),
+            None => self.raw_messages().any(|m| &*m.topic == topic),
         }
     }
 
-    fn scanned(&self) -> RawMessages<'_> {
-        let (mut msgs, stop) = scan(&self.data);
-        // Stable: equal log times keep their file order.
-        msgs.sort_by_key(|m| m.log_time);
-        RawMessages {
-            inner: Inner::Scanned(msgs.into_iter()),
-            stop,
-        }
+    /// All messages, raw, in log-time order (ties in file order).
+    ///
+    /// With a summary, the chunks are merged as they are needed (see [`ChunkMerge`]); without
+    /// one, the file is scanned and its messages sorted.
+    pub fn raw_messages(&self) -> RawMessages<'_> {
+        let (inner, stop) = match (&self.summary, &self.source) {
+            (Some(summary), _) => (Inner::Indexed(ChunkMerge::new(self, summary)), None),
+            (None, Source::Bytes(data)) => {
+                let (mut msgs, stop) = scan(data);
+                // Stable: equal log times keep their file order.
+                msgs.sort_by_key(|m| m.log_time);
+                (Inner::Scanned(msgs.into_iter()), stop)
+            }
+            // `open` keeps a file on disk only when it has a summary.
+            (None, Source::File(_)) => (Inner::Scanned(Vec::new().into_iter()), None),
+        };
+        RawMessages { inner, stop }
     }
 
     /// All messages, decoded, in log-time order (ties in file order).
@@ -148,18 +177,174 @@ impl LogReader {
             path: &self.path,
         }
     }
+
+    /// The body of the chunk record `index` points at (checked to be a chunk record).
+    fn chunk_body(&self, index: &ChunkIndex) -> Result<Cow<'_, [u8]>, String> {
+        let past_end = || {
+            format!(
+                "chunk of {} bytes runs past the end of the file",
+                index.chunk_length
+            )
+        };
+        let end = index
+            .chunk_start_offset
+            .checked_add(index.chunk_length)
+            .filter(|&e| e <= self.size)
+            .ok_or_else(past_end)?;
+        let len = usize::try_from(index.chunk_length).map_err(|_| past_end())?;
+        let record: Cow<'_, [u8]> = match &self.source {
+            Source::Bytes(data) => Cow::Borrowed(
+                data.get(index.chunk_start_offset as usize..end as usize)
+                    .ok_or_else(past_end)?,
+            ),
+            Source::File(file) => {
+                let mut file = file.lock().map_err(|_| "file lock poisoned".to_string())?;
+                let mut buf = vec![0u8; len];
+                file.seek(SeekFrom::Start(index.chunk_start_offset))
+                    .and_then(|_| file.read_exact(&mut buf))
+                    .map_err(|e| format!("reading chunk: {e}"))?;
+                Cow::Owned(buf)
+            }
+        };
+        match record_header(&record, 0) {
+            Some((op::CHUNK, n)) if n.checked_add(9) == Some(len) => {}
+            _ => return Err("the chunk index does not point at a chunk record".into()),
+        }
+        Ok(match record {
+            Cow::Borrowed(b) => Cow::Borrowed(&b[9..]),
+            Cow::Owned(mut v) => {
+                v.drain(..9);
+                Cow::Owned(v)
+            }
+        })
+    }
+}
+
+/// The summary of an MCAP file, if it has a usable one (with chunk indexes). A missing or
+/// unreadable summary is not an error: the scan path reads such files.
+fn read_summary<R: Read + Seek>(r: &mut R, size: u64) -> Option<mcap::Summary> {
+    let mut reader =
+        SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(size));
+    while let Some(event) = reader.next_event() {
+        match event.ok()? {
+            SummaryReadEvent::ReadRequest(n) => {
+                let read = r.read(reader.insert(n)).ok()?;
+                reader.notify_read(read);
+            }
+            SummaryReadEvent::SeekRequest(to) => reader.notify_seeked(r.seek(to).ok()?),
+        }
+    }
+    reader.finish().filter(|s| !s.chunk_indexes.is_empty())
+}
+
+/// A message waiting in the merge, ordered by (log time, file position).
+struct Queued {
+    key: (TimeNs, u64, usize),
+    msg: RawMessage,
+}
+
+impl PartialEq for Queued {
+    fn eq(&self, other: &Self) -> bool {
+        self.key == other.key
+    }
+}
+impl Eq for Queued {}
+impl PartialOrd for Queued {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Queued {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.key.cmp(&other.key)
+    }
+}
+
+/// The messages of an indexed file in log-time order, ties in file order, holding only the
+/// chunks whose time ranges overlap the current time.
+///
+/// Chunks are taken in order of their first message time (from the chunk index); a chunk is
+/// decoded as soon as its first time is not later than the earliest message waiting, so no
+/// message still on disk can come before the one handed out. Waiting messages are keyed by
+/// (log time, chunk offset, position in the chunk), i.e. the order a stable sort by log time of
+/// the whole file would give. A chunk holding a message earlier than its index claims would
+/// break that argument and stops the reading, as does any chunk that cannot be read; messages
+/// already decoded still come out.
+struct ChunkMerge<'a> {
+    log: &'a LogReader,
+    /// Chunks not yet decoded, by (first message time, file offset).
+    pending: VecDeque<&'a ChunkIndex>,
+    waiting: BinaryHeap<Reverse<Queued>>,
+    /// Channels and schemas from the summary; decodes the chunks.
+    state: ScanState,
+}
+
+impl<'a> ChunkMerge<'a> {
+    fn new(log: &'a LogReader, summary: &'a mcap::Summary) -> ChunkMerge<'a> {
+        let mut pending: Vec<&ChunkIndex> = summary.chunk_indexes.iter().collect();
+        pending.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
+        let mut state = ScanState::default();
+        for (id, ch) in &summary.channels {
+            let schema_id = ch.schema.as_ref().map_or(0, |s| s.id);
+            if let Some(schema) = &ch.schema {
+                state
+                    .schemas
+                    .insert(schema.id, Arc::from(schema.name.as_str()));
+            }
+            state
+                .channels
+                .insert(*id, (Arc::from(ch.topic.as_str()), schema_id));
+        }
+        ChunkMerge {
+            log,
+            pending: pending.into(),
+            waiting: BinaryHeap::new(),
+            state,
+        }
+    }
+
+    /// The next message; `stop` is set when a chunk cannot be read (no more are read then).
+    fn next(&mut self, stop: &mut Option<ReadStop>) -> Option<RawMessage> {
+        while stop.is_none()
+            && let Some(&chunk) = self.pending.front()
+            && self
+                .waiting
+                .peek()
+                .is_none_or(|Reverse(q)| ns(chunk.message_start_time) <= q.key.0)
+        {
+            self.pending.pop_front();
+            if let Err(reason) = self.decode(chunk) {
+                *stop = Some(ReadStop {
+                    offset: chunk.chunk_start_offset,
+                    reason,
+                });
+            }
+        }
+        self.waiting.pop().map(|Reverse(q)| q.msg)
+    }
+
+    fn decode(&mut self, chunk: &ChunkIndex) -> Result<(), String> {
+        let body = self.log.chunk_body(chunk)?;
+        read_chunk(&mut self.state, &body).map_err(|e| format!("chunk: {e}"))?;
+        let first = ns(chunk.message_start_time);
+        for (i, msg) in std::mem::take(&mut self.state.out).into_iter().enumerate() {
+            if msg.log_time < first {
+                return Err(format!(
+                    "chunk holds a message at {} before the start time {} of its index",
+                    msg.log_time.0, first.0
+                ));
+            }
+            self.waiting.push(Reverse(Queued {
+                key: (msg.log_time, chunk.chunk_start_offset, i),
+                msg,
+            }));
+        }
+        Ok(())
+    }
 }
 
 enum Inner<'a> {
-    Indexed {
-        reader: Box<IndexedReader>,
-        summary: &'a mcap::Summary,
-        data: &'a [u8],
-        /// channel id → (topic, schema name).
-        names: BTreeMap<u16, (Arc<str>, Arc<str>)>,
-        /// Offset of the last chunk requested (for the stop report).
-        chunk_offset: u64,
-    },
+    Indexed(ChunkMerge<'a>),
     Scanned(std::vec::IntoIter<RawMessage>),
 }
 
@@ -184,74 +369,7 @@ impl Iterator for RawMessages<'_> {
     fn next(&mut self) -> Option<RawMessage> {
         match &mut self.inner {
             Inner::Scanned(it) => it.next(),
-            Inner::Indexed {
-                reader,
-                summary,
-                data,
-                names,
-                chunk_offset,
-            } => {
-                if self.stop.is_some() {
-                    return None;
-                }
-                loop {
-                    let event = match reader.next_event()? {
-                        Ok(e) => e,
-                        Err(e) => {
-                            self.stop = Some(ReadStop {
-                                offset: *chunk_offset,
-                                reason: format!("chunk: {e}"),
-                            });
-                            return None;
-                        }
-                    };
-                    match event {
-                        IndexedReadEvent::ReadChunkRequest { offset, length } => {
-                            *chunk_offset = offset;
-                            let end = (offset as usize).checked_add(length);
-                            let Some(slice) = end.and_then(|end| data.get(offset as usize..end))
-                            else {
-                                self.stop = Some(ReadStop {
-                                    offset,
-                                    reason: format!(
-                                        "chunk of {length} bytes runs past the end of the file"
-                                    ),
-                                });
-                                return None;
-                            };
-                            if let Err(e) = reader.insert_chunk_record_data(offset, slice) {
-                                self.stop = Some(ReadStop {
-                                    offset,
-                                    reason: format!("chunk: {e}"),
-                                });
-                                return None;
-                            }
-                        }
-                        IndexedReadEvent::Message { header, data: body } => {
-                            let (topic, schema_name) = names
-                                .entry(header.channel_id)
-                                .or_insert_with(|| match summary.channels.get(&header.channel_id) {
-                                    Some(ch) => (
-                                        Arc::from(ch.topic.as_str()),
-                                        Arc::from(
-                                            ch.schema.as_ref().map_or("", |s| s.name.as_str()),
-                                        ),
-                                    ),
-                                    None => (Arc::from("?"), Arc::from("")),
-                                })
-                                .clone();
-                            return Some(RawMessage {
-                                topic,
-                                schema_name,
-                                log_time: ns(header.log_time),
-                                publish_time: ns(header.publish_time),
-                                sequence: header.sequence,
-                                data: body.to_vec(),
-                            });
-                        }
-                    }
-                }
-            }
+            Inner::Indexed(merge) => merge.next(&mut self.stop),
         }
     }
 }
