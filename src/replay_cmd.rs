@@ -11,8 +11,7 @@ use crate::service::{Input, Output, Pacing};
 use crossbeam_channel::bounded;
 use orthonav_filter::TimeNs;
 use orthonav_filter::earth::Geodetic;
-use orthonav_replay::ReplayClock;
-use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter};
+use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter, Messages, topics};
 use orthonav_replay::{FixEvent, GpsFix, NavState, Stamped};
 use orthonav_vision::locate::{LocateConfig, Locator};
 use orthonav_vision::map::GeoMap;
@@ -185,8 +184,63 @@ pub fn to_input(m: LogMessage) -> Option<Input> {
     })
 }
 
-/// The log's messages that the service consumes, and where reading stopped if the file is
-/// damaged. Undecodable messages are skipped and counted.
+/// The service's inputs of a log, streamed in log-time order (ties in file order) as the reader
+/// decodes them: a replay holds a few chunks of the log, never all of it. Outputs of earlier runs
+/// are dropped; undecodable messages are skipped, counted and warned about (the first five).
+pub struct LogInputs<'a> {
+    path: &'a Path,
+    messages: Messages<'a>,
+    decode_errors: u64,
+}
+
+impl<'a> LogInputs<'a> {
+    /// The inputs of an opened log.
+    pub fn new(reader: &'a LogReader) -> LogInputs<'a> {
+        LogInputs {
+            path: reader.path(),
+            messages: reader.messages(),
+            decode_errors: 0,
+        }
+    }
+
+    /// Messages that failed to decode so far.
+    pub fn decode_errors(&self) -> u64 {
+        self.decode_errors
+    }
+
+    /// Where and why reading stopped early, known once the iteration has ended (a damaged
+    /// indexed log) or from the start (a scanned one).
+    pub fn stopped(&self) -> Option<String> {
+        self.messages
+            .stop()
+            .map(|s| format!("{}: {s}", self.path.display()))
+    }
+}
+
+impl Iterator for LogInputs<'_> {
+    type Item = Input;
+
+    fn next(&mut self) -> Option<Input> {
+        loop {
+            match self.messages.next()? {
+                Ok(m) => {
+                    if let Some(input) = to_input(m) {
+                        return Some(input);
+                    }
+                }
+                Err(e) => {
+                    self.decode_errors += 1;
+                    if self.decode_errors <= 5 {
+                        tracing::warn!("{e}: message skipped");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A whole log's inputs in memory, for the tools that go over them more than once (drift
+/// windows, the loop bench); `replay` streams them through [`LogInputs`] instead.
 pub struct LoadedLog {
     /// Messages in log-time order.
     pub inputs: Vec<Input>,
@@ -196,49 +250,28 @@ pub struct LoadedLog {
     pub decode_errors: u64,
 }
 
-/// Reads a whole log into memory (logs are tens of MB) and replays it through the replay clock
-/// (log-time order, ties in file order).
+/// Reads a whole log's inputs into memory.
 pub fn load_log(path: &Path) -> Result<LoadedLog> {
     let reader = LogReader::open(path).map_err(|e| ServiceError::input(path, e))?;
-    let mut it = reader.messages();
-    let mut messages = Vec::new();
-    let mut decode_errors = 0u64;
-    for m in it.by_ref() {
-        match m {
-            Ok(m) => messages.push(m),
-            Err(e) => {
-                decode_errors += 1;
-                if decode_errors <= 5 {
-                    tracing::warn!("{e}: message skipped");
-                }
-            }
-        }
-    }
-    let stopped = it.stop().map(|s| format!("{}: {s}", path.display()));
+    let mut it = LogInputs::new(&reader);
+    let inputs = it.by_ref().collect();
+    let stopped = it.stopped();
     if let Some(s) = &stopped {
         tracing::warn!("{s}; replaying every complete message before it");
     }
-    let inputs = ReplayClock::new(messages)
-        .filter_map(|tick| to_input(tick.msg))
-        .collect();
     Ok(LoadedLog {
         inputs,
         stopped,
-        decode_errors,
+        decode_errors: it.decode_errors(),
     })
 }
 
-/// Whether a log has camera frames (vision needs a map only then).
-fn has_frames(inputs: &[Input]) -> bool {
-    inputs.iter().any(|i| matches!(i, Input::Frame(_)))
-}
-
 /// Opens the navigation map and builds the matcher, or says why vision is off.
-fn open_vision(cfg: &ServiceConfig, inputs: &[Input]) -> Result<Option<(Arc<GeoMap>, Locator)>> {
+fn open_vision(cfg: &ServiceConfig, has_frames: bool) -> Result<Option<(Arc<GeoMap>, Locator)>> {
     if !cfg.vision.enabled {
         return Ok(None);
     }
-    if !has_frames(inputs) {
+    if !has_frames {
         tracing::info!("the log has no camera frames: INS + baro (+ GPS before denial) only");
         return Ok(None);
     }
@@ -262,18 +295,11 @@ pub fn service_locate_config() -> LocateConfig {
 /// Runs the service over a log and writes the outputs; the report says how it went.
 pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
     let wall0 = Instant::now();
-    let log = load_log(&opts.log)?;
-    let LoadedLog {
-        mut inputs,
-        stopped: read_stop,
-        decode_errors,
-    } = log;
-    if let Some(d) = opts.duration_s {
-        let first = inputs.iter().find_map(Input::stamp).unwrap_or(TimeNs::ZERO);
-        let end = first + TimeNs::from_secs_f64(d);
-        inputs.retain(|i| i.stamp().is_none_or(|t| t <= end));
-    }
-    let vision = open_vision(&opts.config, &inputs)?;
+    let reader = LogReader::open(&opts.log).map_err(|e| ServiceError::input(&opts.log, e))?;
+    let mut inputs = LogInputs::new(&reader);
+    // Known before the stream starts from the log's channels: with `--duration`, a span without
+    // frames of a log with frames still opens the map.
+    let vision = open_vision(&opts.config, reader.has_topic(topics::CAMERA_IMAGE))?;
     let geometry = vision.as_ref().map(|(map, _)| MapGeometry {
         crs: map.crs,
         ground_alt_m: opts.config.vision.ground_alt_m,
@@ -300,7 +326,8 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
     let jitter = opts.config.faults.vision_jitter_max_ms;
     let cfg = opts.config.clone();
     let pacing = opts.pacing;
-    let total = inputs.len();
+    // The summary's message count: the number of inputs is known only at the end of the stream.
+    let total = reader.message_count().unwrap_or(0);
 
     let (ins, outs, stop_reason) = std::thread::scope(|s| {
         let vision_thread = vision.map(|(_, locator)| {
@@ -325,20 +352,30 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
                     let summary = nav.finish(&mut link as &mut dyn VisionLink);
                     (summary, link.match_ms)
                 });
-        let bar = crate::progress::bar(opts.progress, total as u64, "replay");
-        let mut stop_reason = read_stop.clone();
-        let first_t = inputs.iter().find_map(Input::stamp);
+        let bar = crate::progress::bar(opts.progress, total, "replay");
+        let mut interrupted = false;
+        // The first stamp: the origin of pacing and of `--duration`.
+        let mut first_t: Option<TimeNs> = None;
         let pace_start = Instant::now();
-        for (i, input) in inputs.into_iter().enumerate() {
+        for (i, input) in inputs.by_ref().enumerate() {
             if opts.stop.load(Ordering::Relaxed) {
-                stop_reason = Some("interrupted by a signal".into());
+                interrupted = true;
                 break;
             }
-            if pacing == Pacing::RealTime
-                && let (Some(t), Some(t0)) = (input.stamp(), first_t)
-            {
-                let due = Duration::from_secs_f64(((t - t0).as_secs_f64() / opts.speed).max(0.0));
-                crate::pacing::wait_until(pace_start, due);
+            if let Some(t) = input.stamp() {
+                let t0 = *first_t.get_or_insert(t);
+                // Past the requested span: skipped, not the end (unstamped inputs still pass).
+                if opts
+                    .duration_s
+                    .is_some_and(|d| t > t0 + TimeNs::from_secs_f64(d))
+                {
+                    continue;
+                }
+                if pacing == Pacing::RealTime {
+                    let due =
+                        Duration::from_secs_f64(((t - t0).as_secs_f64() / opts.speed).max(0.0));
+                    crate::pacing::wait_until(pace_start, due);
+                }
             }
             if in_tx.send(input).is_err() {
                 break;
@@ -348,6 +385,14 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
             }
         }
         bar.finish_and_clear();
+        let stop_reason = if interrupted {
+            Some("interrupted by a signal".to_string())
+        } else {
+            inputs.stopped()
+        };
+        if let Some(s) = stop_reason.as_ref().filter(|_| !interrupted) {
+            tracing::warn!("{s}; replayed every complete message before it");
+        }
         drop(in_tx);
         let joined = ins_thread
             .map_err(|e| e.to_string())
@@ -378,7 +423,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         &match_ms,
         wall_s,
         stop_reason,
-        decode_errors,
+        inputs.decode_errors(),
     );
     if let Some(dir) = &opts.out {
         let p = dir.join("report.json");
