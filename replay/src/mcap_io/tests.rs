@@ -358,3 +358,69 @@ fn written_json_validates_against_the_embedded_schemas() {
         assert_eq!(v["title"], name);
     }
 }
+
+/// A small finished log of several chunks (every message type), built once for the proptest.
+fn small_indexed_log() -> &'static [u8] {
+    static BYTES: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+    BYTES.get_or_init(|| {
+        let path = tmp("small-indexed.mcap");
+        let mut w = LogWriter::create_with(
+            &path,
+            WriterOptions {
+                chunk_size_bytes: 700,
+                zstd_level: 3,
+            },
+        )
+        .unwrap();
+        for k in 0..4 {
+            for m in one_of_each(k * 50_000_000) {
+                w.write(&m).unwrap();
+            }
+        }
+        w.finish().unwrap();
+        std::fs::read(&path).unwrap()
+    })
+}
+
+/// Reads everything a reader offers, as the replay and `orthonav info` do.
+fn drain(bytes: Vec<u8>) {
+    if let Ok(r) = LogReader::from_bytes(Path::new("prop.mcap"), bytes) {
+        let _ = (r.has_topic(topics::CAMERA_IMAGE), r.message_count());
+        let mut it = r.messages();
+        let mut last = None;
+        for m in it.by_ref().flatten() {
+            assert!(last.is_none_or(|t| t <= m.t()), "out of log-time order");
+            last = Some(m.t());
+        }
+        let _ = it.stop().map(|s| s.to_string());
+    }
+}
+
+use proptest::prelude::*;
+use std::path::Path;
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, .. ProptestConfig::default() })]
+
+    /// The CI stand-in of the `mcap_log` fuzz target: arbitrary bytes after the magic, and the
+    /// small indexed log cut and with bytes changed anywhere (records, chunk indexes, summary,
+    /// footer) are read without a panic, in log-time order.
+    #[test]
+    fn arbitrary_and_damaged_logs_never_panic(
+        tail in proptest::collection::vec(any::<u8>(), 0..1024),
+        cut in 0usize..1 << 16,
+        flips in proptest::collection::vec((0usize..1 << 16, 1u8..=255), 0..6),
+    ) {
+        let mut garbage = b"\x89MCAP0\r\n".to_vec();
+        garbage.extend_from_slice(&tail);
+        drain(garbage);
+        let mut log = small_indexed_log().to_vec();
+        for (at, x) in flips {
+            let n = log.len();
+            log[at % n] ^= x;
+        }
+        drain(log.clone());
+        log.truncate(cut % (log.len() + 1));
+        drain(log);
+    }
+}
