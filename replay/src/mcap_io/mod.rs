@@ -14,6 +14,7 @@
 //!   few chunks, not the flight. A file without a usable summary is read into memory and scanned
 //!   record by record up to the damage, and reports where it stopped ([`ReadStop`]).
 
+mod lengths;
 mod reader;
 mod wire;
 mod writer;

@@ -223,6 +223,9 @@ impl LogReader {
 /// The summary of an MCAP file, if it has a usable one (with chunk indexes). A missing or
 /// unreadable summary is not an error: the scan path reads such files.
 fn read_summary<R: Read + Seek>(r: &mut R, size: u64) -> Option<mcap::Summary> {
+    if !super::lengths::summary_ok(r, size) {
+        return None;
+    }
     let mut reader =
         SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(size));
     while let Some(event) = reader.next_event() {
@@ -422,6 +425,7 @@ impl ScanState {
             op::SCHEMA | op::CHANNEL | op::MESSAGE => {}
             _ => return Ok(()),
         }
+        super::lengths::check(opcode, body)?;
         match mcap::read::parse_record(opcode, body).map_err(|e| e.to_string())? {
             Record::Schema { header, .. } => {
                 self.schemas

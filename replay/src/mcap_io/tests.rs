@@ -424,3 +424,32 @@ proptest! {
         drain(log);
     }
 }
+
+/// A record with a string length far beyond the record (here a schema name of 4026531840 bytes
+/// in a 20-byte record) is a stop with a reason, not an allocation of the declared size.
+#[test]
+fn a_string_length_beyond_its_record_stops_the_scan_without_allocating_it() {
+    let record = |opcode: u8, body: &[u8]| {
+        let mut r = vec![opcode];
+        r.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        r.extend_from_slice(body);
+        r
+    };
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    bytes.extend(record(mcap::records::op::HEADER, &[0; 8]));
+    let mut schema = 1u16.to_le_bytes().to_vec();
+    schema.extend_from_slice(&0xF000_0000u32.to_le_bytes());
+    schema.extend_from_slice(b"orthonav.ImuSample");
+    bytes.extend(record(mcap::records::op::SCHEMA, &schema));
+    bytes.extend(record(mcap::records::op::DATA_END, &[0; 4]));
+    let r = LogReader::from_bytes(Path::new("long-string.mcap"), bytes).unwrap();
+    let mut it = r.messages();
+    assert_eq!(it.by_ref().count(), 0);
+    let stop = it.stop().expect("the bad record stops the scan");
+    assert!(stop.reason.contains("length field"), "{stop}");
+
+    // The input the fuzz target found (the same fault inside a damaged simulated log).
+    let found =
+        include_bytes!("../../../fuzz/corpus/mcap_log/regression-oom-schema-name-length.mcap");
+    drain(found.to_vec());
+}
