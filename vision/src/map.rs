@@ -384,6 +384,8 @@ fn read_geotiff<R: Read + Seek>(
         path: path.to_path_buf(),
         reason: e.to_string(),
     };
+    let mut reader = reader;
+    refuse_decoder_panics(path, &mut reader)?;
     let mut dec = Decoder::new(reader)
         .map_err(dec_err)?
         .with_limits(Limits::default());
@@ -559,6 +561,79 @@ fn read_geotiff<R: Read + Seek>(
         crs,
         transform,
     )
+}
+
+/// Refuses the first-IFD layouts on which the `tiff` crate (0.10) panics instead of returning an
+/// error: it indexes the first value of SampleFormat (339) and BitsPerSample (258) even when the
+/// tag holds none (with SamplesPerPixel 0 for the latter). Found by the `geotiff` fuzz target.
+/// Leaves the reader at the start.
+fn refuse_decoder_panics<R: Read + Seek>(path: &Path, r: &mut R) -> Result<(), MapError> {
+    let refuse = |reason: &str| MapError::Decode {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    };
+    let mut head = Vec::new();
+    r.by_ref()
+        .take(16)
+        .read_to_end(&mut head)
+        .map_err(|e| refuse(&e.to_string()))?;
+    // Anything that is not a readable TIFF header is left to the decoder's own errors.
+    let entries = (|| -> Option<Vec<(u16, u64, u64)>> {
+        let le = match head.get(..2)? {
+            b"II" => true,
+            b"MM" => false,
+            _ => return None,
+        };
+        let u = |b: &[u8]| -> u64 {
+            let mut v = 0u64;
+            for (i, &x) in b.iter().enumerate() {
+                let shift = if le { i } else { b.len() - 1 - i };
+                v |= u64::from(x) << (8 * shift);
+            }
+            v
+        };
+        let big = match u(head.get(2..4)?) {
+            42 => false,
+            43 => true,
+            _ => return None,
+        };
+        let ifd = if big {
+            u(head.get(8..16)?)
+        } else {
+            u(head.get(4..8)?)
+        };
+        r.seek(std::io::SeekFrom::Start(ifd)).ok()?;
+        let (count_len, entry_len) = if big { (8, 20) } else { (2, 12) };
+        let mut count = [0u8; 8];
+        r.read_exact(&mut count[..count_len]).ok()?;
+        let count = u(&count[..count_len]).min(4096) as usize;
+        let mut out = Vec::new();
+        let mut e = [0u8; 20];
+        for _ in 0..count {
+            r.read_exact(&mut e[..entry_len]).ok()?;
+            let (tag, values, first) = if big {
+                (u(&e[..2]) as u16, u(&e[4..12]), u(&e[12..14]))
+            } else {
+                (u(&e[..2]) as u16, u(&e[4..8]), u(&e[8..10]))
+            };
+            out.push((tag, values, first));
+        }
+        Some(out)
+    })()
+    .unwrap_or_default();
+    r.seek(std::io::SeekFrom::Start(0))
+        .map_err(|e| refuse(&e.to_string()))?;
+    for (tag, values, first) in entries {
+        match tag {
+            339 if values == 0 => return Err(refuse("SampleFormat tag without values")),
+            258 if values == 0 => return Err(refuse("BitsPerSample tag without values")),
+            277 if values == 0 || first == 0 => {
+                return Err(refuse("SamplesPerPixel is 0"));
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// Parses the GeoKeyDirectory into (key id, short value) pairs (only keys stored in place).

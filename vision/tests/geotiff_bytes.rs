@@ -68,3 +68,28 @@ proptest! {
         decode(&garbage, gray);
     }
 }
+
+/// SampleFormat with no values, and SamplesPerPixel 0 with an empty BitsPerSample: the `tiff`
+/// crate panics on these, the map reader refuses them with an error. The first is the input the
+/// fuzz target found.
+#[test]
+fn tiff_layouts_that_panic_the_decoder_are_errors() {
+    let found = include_bytes!("../../fuzz/corpus/geotiff/regression-panic-empty-sampleformat.tif");
+    let options = MapOptions::default();
+    let e = GeoMap::geotiff_from_bytes(Path::new("found.tif"), &found[1..], &options).unwrap_err();
+    assert!(e.to_string().contains("SampleFormat"), "{e}");
+
+    // The gray seed with its SamplesPerPixel (277) set to 0 and BitsPerSample (258) emptied.
+    let mut tiff = SEEDS[0][1..].to_vec();
+    let n = u16::from_le_bytes([tiff[8], tiff[9]]) as usize;
+    for k in 0..n {
+        let at = 10 + 12 * k;
+        match u16::from_le_bytes([tiff[at], tiff[at + 1]]) {
+            258 => tiff[at + 4..at + 8].copy_from_slice(&0u32.to_le_bytes()),
+            277 => tiff[at + 8..at + 10].copy_from_slice(&0u16.to_le_bytes()),
+            _ => {}
+        }
+    }
+    let e = GeoMap::geotiff_from_bytes(Path::new("zero.tif"), &tiff, &options).unwrap_err();
+    assert!(e.to_string().contains("cannot decode"), "{e}");
+}
