@@ -24,6 +24,8 @@ use std::time::{Duration, Instant};
 
 /// The embedded default flight.
 pub const DEFAULT_LOG: &str = "data/default.mcap";
+/// Inputs decoded ahead of the paced loop (≈ 14 s of the default flight's 285 messages/s).
+const READ_AHEAD: usize = 4096;
 /// The embedded navigation map (NAIP 2018).
 pub const DEFAULT_MAP: &str = "data/naip_2018.tif";
 
@@ -329,7 +331,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
     // The summary's message count: the number of inputs is known only at the end of the stream.
     let total = reader.message_count().unwrap_or(0);
 
-    let (ins, outs, stop_reason) = std::thread::scope(|s| {
+    let (ins, outs, stop_reason, decode_errors) = std::thread::scope(|s| {
         let vision_thread = vision.map(|(_, locator)| {
             std::thread::Builder::new()
                 .name("vision".into())
@@ -352,12 +354,26 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
                     let summary = nav.finish(&mut link as &mut dyn VisionLink);
                     (summary, link.match_ms)
                 });
+        // Decoding runs ahead on its own thread, so that decoding a chunk never delays the paced
+        // releases (a stall of tens of ms at 4× makes fixes late); the bounded channel keeps the
+        // read-ahead to seconds of log. It hands the input stream back for its stop reason.
+        let (read_tx, read_rx) = bounded::<Input>(READ_AHEAD);
+        let reader_thread = std::thread::Builder::new()
+            .name("reader".into())
+            .spawn_scoped(s, move || {
+                for input in inputs.by_ref() {
+                    if read_tx.send(input).is_err() {
+                        break;
+                    }
+                }
+                inputs
+            });
         let bar = crate::progress::bar(opts.progress, total, "replay");
         let mut interrupted = false;
         // The first stamp: the origin of pacing and of `--duration`.
         let mut first_t: Option<TimeNs> = None;
         let pace_start = Instant::now();
-        for (i, input) in inputs.by_ref().enumerate() {
+        for (i, input) in read_rx.iter().enumerate() {
             if opts.stop.load(Ordering::Relaxed) {
                 interrupted = true;
                 break;
@@ -385,10 +401,19 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
             }
         }
         bar.finish_and_clear();
+        // Unblocks the reader if the loop ended early.
+        drop(read_rx);
+        let read = reader_thread
+            .map_err(|e| e.to_string())
+            .and_then(|h| h.join().map_err(panic_text));
+        let (read_stop, decode_errors) = match &read {
+            Ok(inputs) => (inputs.stopped(), inputs.decode_errors()),
+            Err(what) => (Some(format!("reader thread: {what}")), 0),
+        };
         let stop_reason = if interrupted {
             Some("interrupted by a signal".to_string())
         } else {
-            inputs.stopped()
+            read_stop
         };
         if let Some(s) = stop_reason.as_ref().filter(|_| !interrupted) {
             tracing::warn!("{s}; replayed every complete message before it");
@@ -405,7 +430,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         {
             tracing::error!("vision thread panicked: {}", panic_text(p));
         }
-        (joined, outs, stop_reason)
+        (joined, outs, stop_reason, decode_errors)
     });
     let (summary, match_ms) = ins.map_err(|what| ServiceError::Worker {
         thread: "ins",
@@ -423,7 +448,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         &match_ms,
         wall_s,
         stop_reason,
-        inputs.decode_errors(),
+        decode_errors,
     );
     if let Some(dir) = &opts.out {
         let p = dir.join("report.json");
