@@ -3,7 +3,7 @@
 # second. The acceptance figures (reliability issue): peak RSS ≤ 300 MB and no growth after the
 # first minute. A benchmark for the README, not a CI test.
 #
-#   scripts/soak.sh            (DURATION_S=7200 by default; reuses the log if it is already there)
+#   scripts/soak.sh            (DURATION_S=7200 by default; reuses the log while the scenario is unchanged)
 #
 # Writes under target/soak/: soak.toml (the derived scenario), soak.mcap (the log), out/ (the
 # replay's outputs), report.json, rss.tsv (t_s, VmRSS kB, VmHWM kB) and rss.svg (RSS over time).
@@ -24,8 +24,14 @@ sed -e "s|^description = .*|description = \"Soak: the default flight for ${DURAT
     -e "s|^duration_s = .*|duration_s = ${DURATION_S}.0|" \
     -e "s|^camera_map = \"|camera_map = \"$ROOT/data/|" \
     -e "s|^nav_map = \"|nav_map = \"$ROOT/data/|" \
-    data/default.toml > "$DIR/soak.toml"
-grep -q "^duration_s = ${DURATION_S}.0$" "$DIR/soak.toml"
+    data/default.toml > "$DIR/soak.toml.new"
+grep -q "^duration_s = ${DURATION_S}.0$" "$DIR/soak.toml.new"
+# Replaced only when it changed, so that an existing log (46 min to simulate here) is reused.
+if cmp -s "$DIR/soak.toml.new" "$DIR/soak.toml"; then
+    rm "$DIR/soak.toml.new"
+else
+    mv "$DIR/soak.toml.new" "$DIR/soak.toml"
+fi
 
 LOG=$DIR/soak.mcap
 if [ ! -s "$LOG" ] || [ "$DIR/soak.toml" -nt "$LOG" ]; then
