@@ -1,5 +1,5 @@
 //! Any bytes through the GeoTIFF map reader (georeference tags, GeoKeys, pixels): a typed error
-//! or a map whose georeference is valid, never a panic.
+//! or a map with a finite, positive georeference, never a panic.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 use orthonav_vision::map::{GeoMap, GrayConversion, MapOptions};
@@ -24,7 +24,11 @@ fuzz_target!(|data: &[u8]| {
         gray,
     };
     if let Ok(map) = GeoMap::geotiff_from_bytes(Path::new("fuzz.tif"), bytes, &options) {
-        assert!(map.transform.validate().is_ok());
+        let t = map.transform;
+        assert!(
+            t.pixel_size_east > 0.0 && t.pixel_size_north > 0.0 && t.pixel_size_east.is_finite()
+        );
+        assert!(t.origin_east.is_finite() && t.origin_north.is_finite());
         assert!(map.width() >= 2 && map.height() >= 2);
     }
 });
