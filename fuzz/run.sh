@@ -14,7 +14,7 @@ nice -n 19 cargo +nightly fuzz build
 for t in "${TARGETS[@]}"; do
     corpus=../target/fuzz-corpus/$t
     mkdir -p "$corpus" ../target/fuzz-logs
-    cp -n corpus/"$t"/* "$corpus"/
+    cp -n corpus/"$t"/* "$corpus"/ || true   # keeps what earlier runs found
     nice -n 19 cargo +nightly fuzz run "$t" "$corpus" -- \
         -max_total_time="$SECS" -print_final_stats=1 2>&1 | tee ../target/fuzz-logs/"$t".log |
         grep -E '^(Done|stat::)|panicked|ERROR|SUMMARY' || true
