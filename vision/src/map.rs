@@ -565,7 +565,8 @@ fn read_geotiff<R: Read + Seek>(
 
 /// Refuses the first-IFD layouts on which the `tiff` crate (0.10) panics instead of returning an
 /// error: it indexes the first value of SampleFormat (339) and BitsPerSample (258) even when the
-/// tag holds none (with SamplesPerPixel 0 for the latter). Found by the `geotiff` fuzz target.
+/// tag holds none (no values, or SampleFormat of a non-integer type such as ASCII; with
+/// SamplesPerPixel 0 for the latter). Found by the `geotiff` fuzz target.
 /// Leaves the reader at the start.
 fn refuse_decoder_panics<R: Read + Seek>(path: &Path, r: &mut R) -> Result<(), MapError> {
     let refuse = |reason: &str| MapError::Decode {
@@ -578,7 +579,7 @@ fn refuse_decoder_panics<R: Read + Seek>(path: &Path, r: &mut R) -> Result<(), M
         .read_to_end(&mut head)
         .map_err(|e| refuse(&e.to_string()))?;
     // Anything that is not a readable TIFF header is left to the decoder's own errors.
-    let entries = (|| -> Option<Vec<(u16, u64, u64)>> {
+    let entries = (|| -> Option<Vec<(u16, u64, u64, u64)>> {
         let le = match head.get(..2)? {
             b"II" => true,
             b"MM" => false,
@@ -611,21 +612,25 @@ fn refuse_decoder_panics<R: Read + Seek>(path: &Path, r: &mut R) -> Result<(), M
         let mut e = [0u8; 20];
         for _ in 0..count {
             r.read_exact(&mut e[..entry_len]).ok()?;
-            let (tag, values, first) = if big {
-                (u(&e[..2]) as u16, u(&e[4..12]), u(&e[12..14]))
+            let (tag, typ) = (u(&e[..2]) as u16, u(&e[2..4]));
+            let (values, first) = if big {
+                (u(&e[4..12]), u(&e[12..14]))
             } else {
-                (u(&e[..2]) as u16, u(&e[4..8]), u(&e[8..10]))
+                (u(&e[4..8]), u(&e[8..10]))
             };
-            out.push((tag, values, first));
+            out.push((tag, typ, values, first));
         }
         Some(out)
     })()
     .unwrap_or_default();
     r.seek(std::io::SeekFrom::Start(0))
         .map_err(|e| refuse(&e.to_string()))?;
-    for (tag, values, first) in entries {
+    // TIFF field type 3: SHORT. A SampleFormat of another type reads as no values, too.
+    for (tag, typ, values, first) in entries {
         match tag {
-            339 if values == 0 => return Err(refuse("SampleFormat tag without values")),
+            339 if values == 0 || typ != 3 => {
+                return Err(refuse("SampleFormat tag without SHORT values"));
+            }
             258 if values == 0 => return Err(refuse("BitsPerSample tag without values")),
             277 if values == 0 || first == 0 => {
                 return Err(refuse("SamplesPerPixel is 0"));

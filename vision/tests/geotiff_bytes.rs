@@ -78,6 +78,10 @@ fn tiff_layouts_that_panic_the_decoder_are_errors() {
     let options = MapOptions::default();
     let e = GeoMap::geotiff_from_bytes(Path::new("found.tif"), &found[1..], &options).unwrap_err();
     assert!(e.to_string().contains("SampleFormat"), "{e}");
+    // Found on the re-run: SampleFormat stored as ASCII text.
+    let found = include_bytes!("../../fuzz/corpus/geotiff/regression-panic-ascii-sampleformat.tif");
+    let e = GeoMap::geotiff_from_bytes(Path::new("found2.tif"), &found[1..], &options).unwrap_err();
+    assert!(e.to_string().contains("SampleFormat"), "{e}");
 
     // The gray seed with its SamplesPerPixel (277) set to 0 and BitsPerSample (258) emptied.
     let mut tiff = SEEDS[0][1..].to_vec();
