@@ -11,7 +11,7 @@
 //! see the same kind of gray.
 
 use std::fs::File;
-use std::io::BufReader;
+use std::io::{BufReader, Cursor, Read, Seek};
 use std::path::{Path, PathBuf};
 
 use image::{ImageBuffer, Luma};
@@ -214,6 +214,16 @@ impl GeoMap {
         }
     }
 
+    /// Decodes a GeoTIFF held in memory (georeference and pixels), as [`GeoMap::open_with`] does a
+    /// `.tif` file; `name` stands for the source in errors. The entry point of the fuzz target.
+    pub fn geotiff_from_bytes(
+        name: &Path,
+        bytes: &[u8],
+        options: &MapOptions,
+    ) -> Result<GeoMap, MapError> {
+        read_geotiff(name, Cursor::new(bytes), options)
+    }
+
     /// A map from a raster and its georeference (tests, synthetic maps). Checks sizes, finiteness
     /// and the transform.
     pub fn from_parts(gray: GrayF32, transform: GeoTransform, crs: Crs) -> Result<Self, MapError> {
@@ -355,13 +365,28 @@ const MODEL_GEOGRAPHIC: u16 = 2;
 const USER_DEFINED: u16 = 32767;
 
 fn open_geotiff(path: &Path, options: &MapOptions) -> Result<GeoMap, MapError> {
+    let file = File::open(path).map_err(|source| MapError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    read_geotiff(path, BufReader::new(file), options)
+}
+
+/// Decodes a GeoTIFF from any seekable reader; `path` only names the source in errors. One
+/// function for files and in-memory bytes, so the fuzzed parser is the one maps are opened with.
+fn read_geotiff<R: Read + Seek>(
+    path: &Path,
+    reader: R,
+    options: &MapOptions,
+) -> Result<GeoMap, MapError> {
     let p = || path.to_path_buf();
     let dec_err = |e: tiff::TiffError| MapError::Decode {
         path: path.to_path_buf(),
         reason: e.to_string(),
     };
-    let file = File::open(path).map_err(|source| MapError::Io { path: p(), source })?;
-    let mut dec = Decoder::new(BufReader::new(file))
+    let mut reader = reader;
+    refuse_decoder_panics(path, &mut reader)?;
+    let mut dec = Decoder::new(reader)
         .map_err(dec_err)?
         .with_limits(Limits::default());
     let (w, h) = dec.dimensions().map_err(dec_err)?;
@@ -536,6 +561,84 @@ fn open_geotiff(path: &Path, options: &MapOptions) -> Result<GeoMap, MapError> {
         crs,
         transform,
     )
+}
+
+/// Refuses the first-IFD layouts on which the `tiff` crate (0.10) panics instead of returning an
+/// error: it indexes the first value of SampleFormat (339) and BitsPerSample (258) even when the
+/// tag holds none (no values, or SampleFormat of a non-integer type such as ASCII; with
+/// SamplesPerPixel 0 for the latter). Found by the `geotiff` fuzz target.
+/// Leaves the reader at the start.
+fn refuse_decoder_panics<R: Read + Seek>(path: &Path, r: &mut R) -> Result<(), MapError> {
+    let refuse = |reason: &str| MapError::Decode {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    };
+    let mut head = Vec::new();
+    r.by_ref()
+        .take(16)
+        .read_to_end(&mut head)
+        .map_err(|e| refuse(&e.to_string()))?;
+    // Anything that is not a readable TIFF header is left to the decoder's own errors.
+    let entries = (|| -> Option<Vec<(u16, u64, u64, u64)>> {
+        let le = match head.get(..2)? {
+            b"II" => true,
+            b"MM" => false,
+            _ => return None,
+        };
+        let u = |b: &[u8]| -> u64 {
+            let mut v = 0u64;
+            for (i, &x) in b.iter().enumerate() {
+                let shift = if le { i } else { b.len() - 1 - i };
+                v |= u64::from(x) << (8 * shift);
+            }
+            v
+        };
+        let big = match u(head.get(2..4)?) {
+            42 => false,
+            43 => true,
+            _ => return None,
+        };
+        let ifd = if big {
+            u(head.get(8..16)?)
+        } else {
+            u(head.get(4..8)?)
+        };
+        r.seek(std::io::SeekFrom::Start(ifd)).ok()?;
+        let (count_len, entry_len) = if big { (8, 20) } else { (2, 12) };
+        let mut count = [0u8; 8];
+        r.read_exact(&mut count[..count_len]).ok()?;
+        let count = u(&count[..count_len]).min(4096) as usize;
+        let mut out = Vec::new();
+        let mut e = [0u8; 20];
+        for _ in 0..count {
+            r.read_exact(&mut e[..entry_len]).ok()?;
+            let (tag, typ) = (u(&e[..2]) as u16, u(&e[2..4]));
+            let (values, first) = if big {
+                (u(&e[4..12]), u(&e[12..14]))
+            } else {
+                (u(&e[4..8]), u(&e[8..10]))
+            };
+            out.push((tag, typ, values, first));
+        }
+        Some(out)
+    })()
+    .unwrap_or_default();
+    r.seek(std::io::SeekFrom::Start(0))
+        .map_err(|e| refuse(&e.to_string()))?;
+    // TIFF field type 3: SHORT. A SampleFormat of another type reads as no values, too.
+    for (tag, typ, values, first) in entries {
+        match tag {
+            339 if values == 0 || typ != 3 => {
+                return Err(refuse("SampleFormat tag without SHORT values"));
+            }
+            258 if values == 0 => return Err(refuse("BitsPerSample tag without values")),
+            277 if values == 0 || first == 0 => {
+                return Err(refuse("SamplesPerPixel is 0"));
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// Parses the GeoKeyDirectory into (key id, short value) pairs (only keys stored in place).
