@@ -148,3 +148,146 @@ mod tests {
         assert!((acc.mean() - 4.75).abs() < 1e-12);
     }
 }
+
+/// Running RMS, maximum and last value of an error series: exact and of constant size however
+/// long the run (the series itself may be decimated, see [`Decimated`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunningError {
+    n: usize,
+    sum_sq: f64,
+    max: f64,
+    last: f64,
+}
+
+impl RunningError {
+    /// Adds one epoch's error (m).
+    pub fn push(&mut self, e: f64) {
+        self.n += 1;
+        self.sum_sq += e * e;
+        self.max = if self.n == 1 { e } else { self.max.max(e) };
+        self.last = e;
+    }
+
+    /// The statistics, with the 95th percentile taken from a (possibly decimated) sample of the
+    /// series; all zeros when nothing was pushed.
+    pub fn stats(&self, sample: &[f64]) -> ErrorStats {
+        if self.n == 0 {
+            return ErrorStats::default();
+        }
+        let mut sorted = sample.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        ErrorStats {
+            rms: (self.sum_sq / self.n as f64).sqrt(),
+            p95: percentile_sorted(&sorted, 0.95),
+            max: self.max,
+            last: self.last,
+            count: self.n,
+        }
+    }
+}
+
+/// A time series kept at bounded memory: every sample until `cap` are held, then every second
+/// one is dropped and from there on only every second sample is kept, and so on (the stride
+/// doubles each time the series fills). Plots and percentiles of a long run see a uniform
+/// subsample; nothing grows after the cap.
+#[derive(Debug, Clone)]
+pub struct Decimated<T> {
+    items: Vec<T>,
+    cap: usize,
+    stride: u64,
+    seen: u64,
+}
+
+/// Samples a [`Decimated`] series holds at most by default: 2¹⁶, 22 minutes at 50 Hz.
+pub const DECIMATED_CAP: usize = 1 << 16;
+
+impl<T> Default for Decimated<T> {
+    fn default() -> Self {
+        Decimated::with_cap(DECIMATED_CAP)
+    }
+}
+
+impl<T> Decimated<T> {
+    /// An empty series that holds at most `cap` (≥ 2) samples.
+    pub fn with_cap(cap: usize) -> Self {
+        Decimated {
+            items: Vec::new(),
+            cap: cap.max(2),
+            stride: 1,
+            seen: 0,
+        }
+    }
+
+    /// Offers the next sample; it is kept when its index is a multiple of the current stride.
+    pub fn push(&mut self, x: T) {
+        let index = self.seen;
+        self.seen += 1;
+        if !index.is_multiple_of(self.stride) {
+            return;
+        }
+        if self.items.len() == self.cap {
+            // Keep the even positions (indices that are multiples of twice the stride), in place.
+            let mut k = 0usize;
+            self.items.retain(|_| {
+                k += 1;
+                !k.is_multiple_of(2)
+            });
+            self.stride *= 2;
+            if !index.is_multiple_of(self.stride) {
+                return;
+            }
+        }
+        self.items.push(x);
+    }
+
+    /// Reserves room for `n` more samples, up to the cap (no growth on a real-time thread).
+    pub fn reserve(&mut self, n: usize) {
+        let room = self.cap.saturating_sub(self.items.len());
+        self.items.reserve(n.min(room));
+    }
+
+    /// Samples offered so far (kept or not).
+    pub fn offered(&self) -> u64 {
+        self.seen
+    }
+}
+
+impl<T> std::ops::Deref for Decimated<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        &self.items
+    }
+}
+
+#[cfg(test)]
+mod decimation_tests {
+    use super::*;
+
+    #[test]
+    fn decimated_series_stays_bounded_and_uniform() {
+        let mut d = Decimated::with_cap(8);
+        for i in 0..100u64 {
+            d.push(i);
+        }
+        assert!(d.len() <= 8, "{} samples held", d.len());
+        // Uniform: consecutive kept indices differ by the same stride.
+        let gaps: Vec<u64> = d.windows(2).map(|w| w[1] - w[0]).collect();
+        assert!(gaps.iter().all(|&g| g == gaps[0]), "gaps {gaps:?}");
+        assert_eq!(d[0], 0);
+        assert_eq!(d.offered(), 100);
+        let mut short = Decimated::with_cap(8);
+        (0..8u64).for_each(|i| short.push(i));
+        assert_eq!(&short[..], &[0, 1, 2, 3, 4, 5, 6, 7]);
+    }
+
+    #[test]
+    fn running_error_is_exact() {
+        let mut r = RunningError::default();
+        for e in [3.0, 4.0, 1.0] {
+            r.push(e);
+        }
+        let s = r.stats(&[3.0, 4.0, 1.0]);
+        assert!((s.rms - (26.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!((s.max, s.last, s.count, s.p95), (4.0, 1.0, 3, 4.0));
+    }
+}

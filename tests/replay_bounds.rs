@@ -8,6 +8,14 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
+/// The tests of this file take turns: each replays or simulates on every core, and the real-time
+/// test measures whether vision keeps up with the wall clock, which it cannot promise while
+/// another replay runs beside it on a 2-core machine.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    TURN.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -38,6 +46,7 @@ fn replay(
 
 #[test]
 fn gps_denied_default_flight_stays_bounded_and_beats_ins_only() {
+    let _turn = serial();
     let r = replay(None, 0, Pacing::Replay, 1.0, None);
     let h = r.horizontal_error_m;
     let ins = r.ins_only.horizontal_error_m;
@@ -66,6 +75,7 @@ fn gps_denied_default_flight_stays_bounded_and_beats_ins_only() {
 
 #[test]
 fn gps_denied_default_flight_meets_max_error_and_consistency_bounds() {
+    let _turn = serial();
     let r = replay(None, 0, Pacing::Replay, 1.0, None);
     println!(
         "max horizontal error {:.2} m; {:.3} of epochs inside the 95 % NEES bound (mean NEES {:.2})",
@@ -85,6 +95,7 @@ fn gps_denied_default_flight_meets_max_error_and_consistency_bounds() {
 
 #[test]
 fn thread_timing_does_not_change_the_output() {
+    let _turn = serial();
     let dir = tempdir("determinism");
     let mut digests = Vec::new();
     let mut bytes = Vec::new();
@@ -106,6 +117,7 @@ fn thread_timing_does_not_change_the_output() {
 
 #[test]
 fn real_time_at_speed_4_gives_the_replay_digest() {
+    let _turn = serial();
     let rt = replay(None, 0, Pacing::RealTime, 4.0, Some(30.0));
     let re = replay(None, 0, Pacing::Replay, 1.0, Some(30.0));
     assert_eq!(rt.fixes.dropped_late, 0, "fixes dropped late at 4×");
@@ -121,6 +133,7 @@ fn tempdir(name: &str) -> PathBuf {
 
 #[test]
 fn thesis_equivalent_300_m_flight_stays_within_10_m_rms() {
+    let _turn = serial();
     let dir = tempdir("thesis300");
     let scenario_path = root().join("data/thesis300.toml");
     let scenario = orthonav_replay::Scenario::from_toml_file(&scenario_path).expect("scenario");
@@ -155,6 +168,7 @@ fn thesis_equivalent_300_m_flight_stays_within_10_m_rms() {
 
 #[test]
 fn nav_mcap_holds_foxglove_valid_tracks_and_frames() {
+    let _turn = serial();
     use orthonav_replay::mcap_io::schema_text;
     use orthonav_replay::schema_check::check_json;
     let out = tempdir("foxglove");

@@ -4,7 +4,7 @@
 use super::vision::{VisionLink, VisionOutcome, VisionRequest};
 use super::{Input, Output, Pacing};
 use crate::config::ServiceConfig;
-use crate::metrics::{ErrorStats, NeesAccumulator};
+use crate::metrics::{Decimated, ErrorStats, NeesAccumulator, RunningError};
 use crossbeam_channel::Sender;
 use nalgebra::{Matrix2, Matrix3, Rotation3, SMatrix, UnitQuaternion, Vector2, Vector3};
 use orthonav_filter::earth::{Geodetic, LocalFrame};
@@ -87,8 +87,11 @@ pub type TrackPoint = ([f64; 2], [f64; 2], Option<[f64; 2]>);
 pub struct InsSummary {
     /// Counters.
     pub counters: Counters,
-    /// Error series against the reference, from initialisation on.
-    pub errors: Vec<ErrorSample>,
+    /// Error series against the reference, from initialisation on (decimated on long runs).
+    pub errors: Decimated<ErrorSample>,
+    /// Exact running statistics after denial: aided horizontal, aided vertical, INS-only
+    /// horizontal, INS-only vertical; and the aided horizontal error while GPS aided.
+    pub running: [RunningError; 5],
     /// Whether the reference is simulated truth (else GPS).
     pub reference_is_truth: bool,
     /// Position NEES (3 DOF) after denial.
@@ -98,52 +101,44 @@ pub struct InsSummary {
     /// First and last IMU stamps.
     pub time_range: Option<(TimeNs, TimeNs)>,
     /// Exposure times of fused fixes, and of refused/rejected ones (s), and fix positions.
-    pub fix_marks: Vec<(f64, bool, [f64; 2])>,
+    pub fix_marks: Decimated<(f64, bool, [f64; 2])>,
     /// Local frame origin used.
     pub origin: Option<LogOrigin>,
     /// Track of the aided estimate, INS-only and reference, local north/east (m), at the state rate.
-    pub tracks: Vec<TrackPoint>,
+    pub tracks: Decimated<TrackPoint>,
     /// Why the run could not start navigating, if it never did.
     pub not_started: Option<String>,
 }
 
 impl InsSummary {
-    fn denied(&self, f: impl Fn(&ErrorSample) -> f64) -> ErrorStats {
-        ErrorStats::of(
-            &self
-                .errors
-                .iter()
-                .filter(|e| e.gps_denied)
-                .map(f)
-                .collect::<Vec<_>>(),
-        )
+    fn stats(&self, which: usize, denied: bool, f: impl Fn(&ErrorSample) -> f64) -> ErrorStats {
+        let sample: Vec<f64> = self
+            .errors
+            .iter()
+            .filter(|e| e.gps_denied == denied)
+            .map(f)
+            .collect();
+        self.running[which].stats(&sample)
     }
     /// Horizontal error statistics of the aided run while GPS was denied.
     pub fn horizontal(&self) -> ErrorStats {
-        self.denied(|e| e.horizontal_m)
+        self.stats(0, true, |e| e.horizontal_m)
     }
     /// Vertical error statistics of the aided run while GPS was denied.
     pub fn vertical(&self) -> ErrorStats {
-        self.denied(|e| e.vertical_m)
+        self.stats(1, true, |e| e.vertical_m)
     }
     /// Horizontal error statistics of the INS-only run while GPS was denied.
     pub fn ins_only_horizontal(&self) -> ErrorStats {
-        self.denied(|e| e.ins_only_horizontal_m)
+        self.stats(2, true, |e| e.ins_only_horizontal_m)
     }
     /// Vertical error statistics of the INS-only run while GPS was denied.
     pub fn ins_only_vertical(&self) -> ErrorStats {
-        self.denied(|e| e.ins_only_vertical_m)
+        self.stats(3, true, |e| e.ins_only_vertical_m)
     }
     /// Horizontal error statistics while GPS aided the filter.
     pub fn aided_horizontal(&self) -> ErrorStats {
-        ErrorStats::of(
-            &self
-                .errors
-                .iter()
-                .filter(|e| !e.gps_denied)
-                .map(|e| e.horizontal_m)
-                .collect::<Vec<_>>(),
-        )
+        self.stats(4, false, |e| e.horizontal_m)
     }
 }
 
@@ -1069,7 +1064,7 @@ impl NavLoop {
             if gps_denied && let Some(inv) = pp.try_inverse() {
                 self.summary.nees.push((e.transpose() * inv * e)[(0, 0)]);
             }
-            self.summary.errors.push(ErrorSample {
+            let sample = ErrorSample {
                 t_s: t.as_secs_f64(),
                 horizontal_m: e.x.hypot(e.y),
                 vertical_m: e.z.abs(),
@@ -1077,7 +1072,17 @@ impl NavLoop {
                 ins_only_horizontal_m: e_ins.x.hypot(e_ins.y),
                 ins_only_vertical_m: e_ins.z.abs(),
                 gps_denied,
-            });
+            };
+            let r = &mut self.summary.running;
+            if gps_denied {
+                r[0].push(sample.horizontal_m);
+                r[1].push(sample.vertical_m);
+                r[2].push(sample.ins_only_horizontal_m);
+                r[3].push(sample.ins_only_vertical_m);
+            } else {
+                r[4].push(sample.horizontal_m);
+            }
+            self.summary.errors.push(sample);
         }
     }
 
