@@ -2,7 +2,7 @@
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use orthonav_filter::earth::{Geodetic, LocalFrame};
-use orthonav_replay::{LogMessage, Scenario, read_all, simulate};
+use orthonav_replay::{LogMessage, Scenario, Stamped, TruthPose, read_all, simulate};
 use std::path::{Path, PathBuf};
 
 fn data_dir() -> PathBuf {
@@ -24,22 +24,14 @@ fn default_flight_without_camera() -> Scenario {
     s
 }
 
-fn exp_so3(v: &Vector3<f64>) -> Matrix3<f64> {
-    Rotation3::from_scaled_axis(*v).into_inner()
-}
-
-fn c_of(q: [f64; 4]) -> Matrix3<f64> {
-    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
-        .to_rotation_matrix()
-        .into_inner()
-}
-
-#[test]
-fn noise_free_imu_integrates_back_to_the_truth_over_the_default_flight() {
-    let s = default_flight_without_camera().noise_free();
-    assert!(s.duration_s >= 180.0);
-    let out = tmp("consistency.mcap");
-    simulate(&s, &data_dir(), &out, &mut |_| {}).unwrap();
+/// Simulates `s` into a temporary log `name`: its messages, the local frame of its origin and
+/// its truth samples.
+fn simulate_flight(
+    s: &Scenario,
+    name: &str,
+) -> (Vec<LogMessage>, LocalFrame, Vec<Stamped<TruthPose>>) {
+    let out = tmp(name);
+    simulate(s, &data_dir(), &out, &mut |_| {}).unwrap();
     let (msgs, stop) = read_all(&out).unwrap();
     assert!(stop.is_none());
     let origin = msgs
@@ -54,14 +46,32 @@ fn noise_free_imu_integrates_back_to_the_truth_over_the_default_flight() {
         origin.lon_deg,
         origin.alt_m,
     ));
-    let omega = frame.earth_rate_ned();
-    let truth: Vec<_> = msgs
+    let truth = msgs
         .iter()
         .filter_map(|m| match m {
             LogMessage::Truth(t) => Some(t.clone()),
             _ => None,
         })
         .collect();
+    (msgs, frame, truth)
+}
+
+fn exp_so3(v: &Vector3<f64>) -> Matrix3<f64> {
+    Rotation3::from_scaled_axis(*v).into_inner()
+}
+
+fn c_of(q: [f64; 4]) -> Matrix3<f64> {
+    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
+        .to_rotation_matrix()
+        .into_inner()
+}
+
+#[test]
+fn noise_free_imu_integrates_back_to_the_truth_over_the_default_flight() {
+    let s = default_flight_without_camera().noise_free();
+    assert!(s.duration_s >= 180.0);
+    let (msgs, frame, truth) = simulate_flight(&s, "consistency.mcap");
+    let omega = frame.earth_rate_ned();
     let t0 = &truth[0];
     // Reference strapdown integrator at the IMU rate, second order: attitude by the rotation
     // vector of each sample (Earth rate removed), velocity with the mid-interval attitude,
@@ -242,29 +252,7 @@ fn filter_ins_follows_the_noise_free_default_flight_for_600_s_within_0_1_m() {
     use orthonav_filter::{FilterConfig, InitialState, Navigator, NominalState};
     let mut s = default_flight_without_camera().noise_free();
     s.duration_s = 600.0;
-    let out = tmp("ins_600.mcap");
-    simulate(&s, &data_dir(), &out, &mut |_| {}).unwrap();
-    let (msgs, stop) = read_all(&out).unwrap();
-    assert!(stop.is_none());
-    let origin = msgs
-        .iter()
-        .find_map(|m| match m {
-            LogMessage::Origin(o) => Some(o.msg),
-            _ => None,
-        })
-        .unwrap();
-    let frame = LocalFrame::new(Geodetic::from_degrees(
-        origin.lat_deg,
-        origin.lon_deg,
-        origin.alt_m,
-    ));
-    let truth: Vec<_> = msgs
-        .iter()
-        .filter_map(|m| match m {
-            LogMessage::Truth(t) => Some(t.clone()),
-            _ => None,
-        })
-        .collect();
+    let (msgs, frame, truth) = simulate_flight(&s, "ins_600.mcap");
     let t0 = &truth[0];
     let nominal = NominalState {
         pos_ned_m: Vector3::from(t0.msg.pos_ned_m),
