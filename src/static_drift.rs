@@ -39,6 +39,25 @@ pub const STILL_GYRO_SIGMA_RAD_S: f64 = 0.02;
 /// Largest accelerometer scatter (1σ per axis, m/s²) of a still 1 s window.
 pub const STILL_ACCEL_SIGMA_M_S2: f64 = 0.2;
 
+/// Mean and largest per-axis standard deviation of one sensor (`f` picks gyro or accelerometer)
+/// over `w` (non-empty).
+fn mean_and_sigma(w: &[Stamped<ImuSample>], f: fn(&ImuSample) -> [f64; 3]) -> (Vector3<f64>, f64) {
+    let n = w.len() as f64;
+    let mean = w
+        .iter()
+        .fold(Vector3::zeros(), |a, s| a + Vector3::from(f(&s.msg)))
+        / n;
+    let sigma = w
+        .iter()
+        .fold(Vector3::<f64>::zeros(), |a, s| {
+            let d = Vector3::from(f(&s.msg)) - mean;
+            a + d.component_mul(&d)
+        })
+        .map(|v| (v / n).sqrt())
+        .max();
+    (mean, sigma)
+}
+
 /// The longest run of consecutive still 1 s windows: `(first, last)` sample indices.
 fn longest_still_span(imu: &[Stamped<ImuSample>]) -> Option<(usize, usize)> {
     let t0 = imu.first()?.t;
@@ -49,23 +68,9 @@ fn longest_still_span(imu: &[Stamped<ImuSample>]) -> Option<(usize, usize)> {
     for i in 1..=imu.len() {
         if i == imu.len() || second(i) != second(start) {
             let w = &imu[start..i];
-            let sd = |f: fn(&ImuSample) -> [f64; 3]| {
-                let n = w.len() as f64;
-                let m = w
-                    .iter()
-                    .fold(Vector3::zeros(), |a, s| a + Vector3::from(f(&s.msg)))
-                    / n;
-                w.iter()
-                    .fold(Vector3::<f64>::zeros(), |a, s| {
-                        let d = Vector3::from(f(&s.msg)) - m;
-                        a + d.component_mul(&d)
-                    })
-                    .map(|v| (v / n).sqrt())
-                    .max()
-            };
             let still = w.len() >= 10
-                && sd(|s| s.gyro_rad_s) < STILL_GYRO_SIGMA_RAD_S
-                && sd(|s| s.accel_m_s2) < STILL_ACCEL_SIGMA_M_S2;
+                && mean_and_sigma(w, |s| s.gyro_rad_s).1 < STILL_GYRO_SIGMA_RAD_S
+                && mean_and_sigma(w, |s| s.accel_m_s2).1 < STILL_ACCEL_SIGMA_M_S2;
             windows.push((start, i - 1, still));
             start = i;
         }
@@ -169,7 +174,7 @@ pub fn static_drift(
     let imu = &imu[first..=last];
     let t0 = imu[0].t;
     let level_end = t0 + TimeNs::from_secs_f64(level_s);
-    let (rest, free): (Vec<_>, Vec<_>) = imu.iter().partition(|s| s.t <= level_end);
+    let (rest, free) = imu.split_at(imu.partition_point(|s| s.t <= level_end));
     if rest.len() < 10 {
         return Err(format!(
             "only {} IMU samples in the {level_s} s levelling window",
@@ -181,22 +186,8 @@ pub fn static_drift(
             "no IMU samples after the {level_s} s levelling window"
         ));
     }
-    let n = rest.len() as f64;
-    let mean = |f: fn(&ImuSample) -> [f64; 3]| {
-        rest.iter()
-            .fold(Vector3::zeros(), |a, s| a + Vector3::from(f(&s.msg)))
-            / n
-    };
-    let f_mean = mean(|s| s.accel_m_s2);
-    let w_mean = mean(|s| s.gyro_rad_s);
-    let w_sigma = rest
-        .iter()
-        .fold(Vector3::<f64>::zeros(), |a, s| {
-            let d = Vector3::from(s.msg.gyro_rad_s) - w_mean;
-            a + d.component_mul(&d)
-        })
-        .map(|v| (v / n).sqrt())
-        .max();
+    let (f_mean, _) = mean_and_sigma(rest, |s| s.accel_m_s2);
+    let (w_mean, w_sigma) = mean_and_sigma(rest, |s| s.gyro_rad_s);
     let (roll, pitch) = coarse_level(f_mean);
     let q = UnitQuaternion::from_euler_angles(roll, pitch, 0.0);
     let frame = LocalFrame::new(Geodetic::from_degrees(lat_deg, 0.0, 0.0));
@@ -223,7 +214,7 @@ pub fn static_drift(
         let mut nav = Navigator::new(frame, t_start, init, filter);
         let mut curve = Vec::with_capacity(free.len());
         let mut samples = Vec::with_capacity(free.len());
-        for s in &free {
+        for s in free {
             let mut w = Vector3::from(s.msg.gyro_rad_s);
             if calibrated {
                 w -= gyro_bias;
