@@ -1,12 +1,12 @@
 //! The service's promises on the embedded default flight: bounded GPS-denied error, a real
 //! INS-only baseline, consistency, speed, and determinism whatever the thread timing.
 
-use orthonav::commands::load_config;
-use orthonav::replay_cmd::{self, ReplayOptions, ReplayReport};
+mod common;
+
+use common::{default_config, replay_default, replay_log, root};
+use orthonav::replay_cmd::ReplayReport;
 use orthonav::service::Pacing;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 /// The tests of this file take turns: each replays or simulates on every core, and the real-time
 /// test measures whether vision keeps up with the wall clock, which it cannot promise while
@@ -16,10 +16,6 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     TURN.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
 fn replay(
     out: Option<&Path>,
     jitter_ms: u64,
@@ -27,21 +23,9 @@ fn replay(
     speed: f64,
     duration_s: Option<f64>,
 ) -> ReplayReport {
-    let mut config = load_config(None).expect("default config");
-    config.vision.map = Some(root().join("data/naip_2018.tif"));
+    let mut config = default_config();
     config.faults.vision_jitter_max_ms = jitter_ms;
-    config.output.plots = false;
-    let opts = ReplayOptions {
-        log: root().join("data/default.mcap"),
-        config,
-        out: out.map(Path::to_path_buf),
-        pacing,
-        speed,
-        duration_s,
-        stop: Arc::new(AtomicBool::new(false)),
-        progress: false,
-    };
-    replay_cmd::run(&opts).expect("replay of the default log")
+    replay_default(config, out, pacing, speed, duration_s)
 }
 
 #[test]
@@ -140,20 +124,7 @@ fn thesis_equivalent_300_m_flight_stays_within_10_m_rms() {
     let log = dir.join("thesis300.mcap");
     orthonav_replay::simulate(&scenario, &root().join("data"), &log, &mut |_| {})
         .expect("simulate");
-    let mut config = load_config(None).expect("default config");
-    config.vision.map = Some(root().join("data/naip_2018.tif"));
-    config.output.plots = false;
-    let opts = ReplayOptions {
-        log,
-        config,
-        out: None,
-        pacing: Pacing::Replay,
-        speed: 1.0,
-        duration_s: None,
-        stop: Arc::new(AtomicBool::new(false)),
-        progress: false,
-    };
-    let r = replay_cmd::run(&opts).expect("replay");
+    let r = replay_log(&log, default_config(), None, Pacing::Replay, 1.0, None);
     let h = r.horizontal_error_m;
     eprintln!(
         "300 m: rms {:.2} p95 {:.2} max {:.2} final {:.2} m",

@@ -2,44 +2,23 @@
 //! the right ones, and a camera outage followed by re-acquisition.
 
 use nalgebra::Vector3;
-use orthonav::commands::load_config;
+mod common;
+
+use common::{default_config, replay_default, root};
 use orthonav::config::ServiceConfig;
-use orthonav::replay_cmd::{self, ReplayOptions, ReplayReport};
+use orthonav::replay_cmd::ReplayReport;
 use orthonav::service::Pacing;
 use orthonav_replay::{LogMessage, read_all};
-use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use std::path::Path;
 
 fn replay(config: ServiceConfig, out: Option<&Path>) -> ReplayReport {
-    let opts = ReplayOptions {
-        log: root().join("data/default.mcap"),
-        config,
-        out: out.map(Path::to_path_buf),
-        pacing: Pacing::Replay,
-        speed: 1.0,
-        duration_s: None,
-        stop: Arc::new(AtomicBool::new(false)),
-        progress: false,
-    };
-    replay_cmd::run(&opts).expect("replay of the default log")
-}
-
-fn config() -> ServiceConfig {
-    let mut c = load_config(None).expect("default config");
-    c.vision.map = Some(root().join("data/naip_2018.tif"));
-    c.output.plots = false;
-    c
+    replay_default(config, out, Pacing::Replay, 1.0, None)
 }
 
 #[test]
 fn thirty_percent_wrong_fixes_are_rejected_and_the_error_stays_near_the_clean_run() {
-    let clean = replay(config(), None);
-    let mut c = config();
+    let clean = replay(default_config(), None);
+    let mut c = default_config();
     c.faults.wrong_fix_fraction = 0.3;
     let faulty = replay(c, None);
     let k = &faulty.counters;
@@ -64,7 +43,7 @@ fn after_a_60_s_camera_outage_the_matcher_reacquires_within_10_s_and_the_error_r
     let (start_s, len_s) = (100.0, 60.0);
     let back_s = start_s + len_s;
     let out = std::env::temp_dir().join(format!("orthonav-outage-{}", std::process::id()));
-    let mut c = config();
+    let mut c = default_config();
     c.faults.camera_outage_start_s = Some(start_s);
     c.faults.camera_outage_s = len_s;
     replay(c, Some(&out));
