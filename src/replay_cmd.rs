@@ -137,7 +137,11 @@ struct McapSink {
 }
 
 /// Input topics copied into `nav.mcap` as they are.
-const COPIED_TOPICS: [&str; 3] = ["/camera/image", "/camera/calibration", "/gps"];
+const COPIED_TOPICS: [&str; 3] = [
+    topics::CAMERA_IMAGE,
+    topics::CAMERA_CALIBRATION,
+    topics::GPS,
+];
 
 impl McapSink {
     fn copy_inputs(&self, w: &mut LogWriter, until: TimeNs) -> std::result::Result<(), String> {
@@ -157,7 +161,9 @@ impl McapSink {
                     &raw.data,
                 )
                 .map_err(|e| e.to_string())?;
-            } else if let Ok(LogMessage::Truth(t)) = LogMessage::decode(&raw) {
+            } else if topic == topics::TRUTH_POSE
+                && let Ok(LogMessage::Truth(t)) = LogMessage::decode(&raw)
+            {
                 let track = LogMessage::NavLocation(Stamped::new(
                     t.t,
                     GpsFix {
