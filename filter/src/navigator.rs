@@ -87,6 +87,22 @@ pub enum FuseError {
     },
 }
 
+impl FuseError {
+    /// What went wrong, as static text (without the stamps): for reports built where nothing may
+    /// allocate.
+    pub fn summary(&self) -> &'static str {
+        match self {
+            FuseError::InFuture { .. } => "not fused: fix stamped after the filter time",
+            FuseError::TooOld { .. } => "not fused: fix older than the filter history",
+            FuseError::InvalidMeasurement => {
+                "not fused: non-finite value or covariance not positive definite"
+            }
+            FuseError::Degenerate => "not fused: innovation covariance not positive definite",
+            FuseError::StepFull { .. } => "not fused: too many fixes at one IMU step",
+        }
+    }
+}
+
 /// The outcome of one fix.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UpdateReport {

@@ -7,6 +7,7 @@
 
 use orthonav_filter::TimeNs;
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 
 /// One message and its time of validity.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -170,8 +171,9 @@ pub struct FixEvent {
     pub matched: bool,
     /// Whether the filter fused it (matched and inside the gate).
     pub fused: bool,
-    /// Why it was refused or rejected, if it was.
-    pub reason: Option<String>,
+    /// Why it was refused or rejected, if it was. The service's own reasons are static text, so
+    /// that deciding a fix allocates nothing on the INS thread; the matcher's come owned.
+    pub reason: Option<Cow<'static, str>>,
     /// Fix position, local north/east (m); `None` when the matcher gave none.
     pub north_east_m: Option<[f64; 2]>,
     /// 1σ of the fix, north/east (m).
@@ -186,7 +188,7 @@ pub struct FixEvent {
 
 impl FixEvent {
     /// A frame with no fix (yet): not matched, not fused, nothing measured.
-    pub fn unmatched(exposure: TimeNs, reason: Option<String>) -> Self {
+    pub fn unmatched(exposure: TimeNs, reason: Option<Cow<'static, str>>) -> Self {
         FixEvent {
             exposure,
             matched: false,

@@ -17,6 +17,7 @@ use orthonav_vision::camera::{CameraPose, Intrinsics};
 use orthonav_vision::crs::Crs;
 use orthonav_vision::locate::SearchWindow;
 use serde::Serialize;
+use std::borrow::Cow;
 use std::collections::VecDeque;
 
 /// Counters of everything the INS thread saw, accepted or refused.
@@ -915,7 +916,7 @@ impl NavLoop {
                 self.summary.counters.fixes_dropped_late += 1;
                 let event = FixEvent::unmatched(
                     p.exposure,
-                    Some("late: not ready at its fusion time".into()),
+                    Some(Cow::Borrowed("late: not ready at its fusion time")),
                 );
                 self.summary
                     .fix_marks
@@ -948,7 +949,7 @@ impl NavLoop {
             } => ((east_m, north_m, cov_en_m2), score),
             VisionOutcome::Refused(reason) => {
                 self.summary.counters.fixes_refused += 1;
-                event.reason = Some(reason);
+                event.reason = Some(Cow::Owned(reason));
                 return event;
             }
         };
@@ -1012,12 +1013,14 @@ impl NavLoop {
                     }
                 } else {
                     self.summary.counters.fixes_gated += 1;
-                    event.reason = Some(format!("gate: test ratio {:.2} > 1", r.test_ratio));
+                    // The ratio itself is in `test_ratio`.
+                    event.reason = Some(Cow::Borrowed("gate: test ratio > 1"));
                 }
             }
             Err(e) => {
                 self.summary.counters.fixes_gated += 1;
-                event.reason = Some(format!("not fused: {e}"));
+                tracing::debug!("fix at {} {e}", p.exposure);
+                event.reason = Some(Cow::Borrowed(e.summary()));
             }
         }
         event
