@@ -25,7 +25,7 @@
 //! the reader at the lap boundary; finished laps are dropped on the calling thread; the vision link
 //! never blocks on a full request queue ([`ThreadLink::real_time`]).
 
-use crate::cli::BenchLoopArgs;
+use crate::cli::{BenchLoopArgs, ReleaseWait};
 use crate::commands::{load_config, stop_flag};
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
@@ -78,6 +78,9 @@ pub struct CpuUse {
     pub ins_thread_pct: f64,
     /// Vision thread (%).
     pub vision_thread_pct: f64,
+    /// Reader, the thread that releases the log's messages (%): about 100 with
+    /// `--release-wait spin`, which keeps the INS core busy between releases.
+    pub reader_thread_pct: f64,
 }
 
 /// The bench report (`--json`).
@@ -108,8 +111,11 @@ pub struct LoopReport {
     pub cpu: CpuUse,
     /// Whether the INS and vision threads could be pinned to separate cores.
     pub pinned: bool,
-    /// Whether real-time (SCHED_FIFO) priority was granted.
+    /// Whether the priorities asked for were granted: SCHED_FIFO for the INS and vision threads,
+    /// and for the reader SCHED_FIFO (`sleep`) or the highest nice level (`spin`).
     pub realtime_priority: bool,
+    /// How the reader waited for each release (`spin` or `sleep`).
+    pub release_wait: Option<ReleaseWait>,
     /// Minor page faults taken by the INS thread while it ran the log.
     pub ins_minor_faults: i64,
     /// With `--hog-vision-core`: whether the hog got the vision core at its real-time priority.
@@ -182,6 +188,7 @@ struct TrialOptions {
     speed: f64,
     seconds: f64,
     hog_vision_core: bool,
+    release_wait: ReleaseWait,
     spin: Option<Duration>,
 }
 
@@ -211,12 +218,16 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
         speed,
         seconds,
         hog_vision_core,
+        release_wait,
         spin,
     } = o;
     let cfg = load_config(None)?;
     let stop = stop_flag();
     let cores = core_affinity::get_core_ids().unwrap_or_default();
     let (ins_core, vision_core) = (cores.first().copied(), cores.get(1).copied());
+    // This thread builds the next laps' filters: it does so beside the vision thread, off the INS
+    // core.
+    realtime::pin(vision_core);
     let geometry = map.map(|m| MapGeometry {
         crs: m.crs,
         ground_alt_m: None,
@@ -288,7 +299,10 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
                 ok
             })
         });
-        let drain = s.spawn(move || for _ in out_rx {});
+        let drain = s.spawn(move || {
+            realtime::pin(vision_core);
+            for _ in out_rx {}
+        });
         let ins_thread = s.spawn(move || {
             let pinned = realtime::pin(ins_core);
             let rt = realtime::try_fifo(realtime::INS_PRIORITY);
@@ -368,12 +382,16 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
         let stop = &stop;
         let reader = s.spawn(move || {
             let pinned = realtime::pin(ins_core);
-            let rt = realtime::try_fifo(realtime::READER_PRIORITY);
+            let rt = match release_wait {
+                ReleaseWait::Spin => realtime::try_nice(realtime::SPINNING_READER_NICE),
+                ReleaseWait::Sleep => realtime::try_fifo(realtime::READER_PRIORITY),
+            };
             let spin = spin.unwrap_or(if rt {
                 crate::pacing::SPIN_BEFORE_REALTIME
             } else {
                 crate::pacing::SPIN_BEFORE
             });
+            let c0 = realtime::thread_cpu_s();
             let start = Instant::now();
             let mut laps = 0u64;
             let mut release_late = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).ok();
@@ -396,7 +414,10 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
                     // Copied before the wait: a frame's bytes are allocated off the release path.
                     let msg = input.clone();
                     let before = trace.as_ref().and_then(realtime::SchedStat::read);
-                    crate::pacing::wait_until_spinning(start, due, spin);
+                    match release_wait {
+                        ReleaseWait::Spin => crate::pacing::spin_until(start + due),
+                        ReleaseWait::Sleep => crate::pacing::wait_until_spinning(start, due, spin),
+                    }
                     let late = Instant::now() - (start + due);
                     if let Some(h) = release_late.as_mut() {
                         let _ = h.record((late.as_micros() as u64).max(1));
@@ -422,7 +443,8 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
                     break;
                 }
             }
-            (laps, pinned, rt, release_late)
+            let cpu_s = realtime::thread_cpu_s() - c0;
+            (laps, pinned, rt, release_late, cpu_s)
         });
         // This thread builds the next lap's filter ahead of time and drops the finished ones.
         loop {
@@ -456,7 +478,7 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
         thread: "ins",
         what: "panicked".into(),
     })?;
-    let (laps, reader_pinned, reader_rt, release_late) =
+    let (laps, reader_pinned, reader_rt, release_late, reader_cpu_s) =
         reader_res.map_err(|_| ServiceError::Worker {
             thread: "reader",
             what: "panicked".into(),
@@ -511,9 +533,11 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
             cpu: CpuUse {
                 ins_thread_pct: 100.0 * ins.cpu_s / seconds,
                 vision_thread_pct: 100.0 * vis_cpu / seconds,
+                reader_thread_pct: 100.0 * reader_cpu_s / seconds,
             },
             pinned: ins.pinned && vis_pinned && reader_pinned,
             realtime_priority: ins.realtime && vis_rt && reader_rt,
+            release_wait: Some(release_wait),
             ins_minor_faults: ins.minor_faults,
             hog_vision_core: hog_granted,
             max_speed: None,
@@ -560,6 +584,7 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         speed,
         seconds: a.seconds,
         hog_vision_core: a.hog_vision_core,
+        release_wait: a.release_wait,
         spin: a.spin_us.map(Duration::from_micros),
     };
     let mut t = trial(&inputs, map.as_ref(), opts(a.speed))?;
@@ -608,8 +633,16 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         println!("{}", serde_json::to_string(r).unwrap_or_default());
     } else {
         println!(
-            "speed {:.1}× for {:.0} s ({} laps), pinned {}, real-time priority {}",
-            r.speed, r.seconds, r.laps, r.pinned, r.realtime_priority
+            "speed {:.1}× for {:.0} s ({} laps), pinned {}, priorities granted {}, reader {}",
+            r.speed,
+            r.seconds,
+            r.laps,
+            r.pinned,
+            r.realtime_priority,
+            match a.release_wait {
+                ReleaseWait::Spin => "spinning",
+                ReleaseWait::Sleep => "sleeping",
+            }
         );
         println!(
             "IMU steps {}: {} deadline misses; latency p50 {:.0} µs p99 {:.0} µs p99.9 {:.0} µs max {:.0} µs",
@@ -640,8 +673,8 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
             r.vision_latency_ms.max
         );
         println!(
-            "CPU: INS thread {:.1} %, vision thread {:.1} %",
-            r.cpu.ins_thread_pct, r.cpu.vision_thread_pct
+            "CPU: INS thread {:.1} %, vision thread {:.1} %, reader {:.1} %",
+            r.cpu.ins_thread_pct, r.cpu.vision_thread_pct, r.cpu.reader_thread_pct
         );
         if let Some(m) = r.max_speed {
             println!("max speed {m:.1}× with no deadline miss and no late fix");

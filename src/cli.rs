@@ -1,6 +1,6 @@
 //! The command line: one subcommand per use (see `orthonav --help`).
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
 /// GPS-denied UAV navigation: strapdown INS fused with orthophoto-matching position fixes in a
@@ -235,8 +235,12 @@ pub struct BenchLoopArgs {
     /// thread (vision degrades to late fixes; the INS loop must not miss a deadline).
     #[arg(long)]
     pub hog_vision_core: bool,
-    /// How long before each release the reader stops sleeping and spins (µs); default 50 with
-    /// real-time priority, 300 without.
+    /// How the reader waits for each release: `spin` keeps the INS core busy between releases
+    /// (no wake-up latency; one core's worth of CPU), `sleep` sleeps on a timer until just before it.
+    #[arg(long, value_enum, default_value_t = ReleaseWait::Spin)]
+    pub release_wait: ReleaseWait,
+    /// With `--release-wait sleep`: how long before each release the reader stops sleeping and
+    /// spins (µs); default 50 with real-time priority, 300 without.
     #[arg(long)]
     pub spin_us: Option<u64>,
     /// Output folder for the latency histogram.
@@ -245,6 +249,17 @@ pub struct BenchLoopArgs {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// How the bench's reader waits for the release time of each message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReleaseWait {
+    /// Busy-wait on the INS core as a normal thread at the highest nice level: the core never
+    /// idles, so no release waits for a timer interrupt or for the hypervisor to wake the vCPU.
+    Spin,
+    /// Sleep on a timer as a SCHED_FIFO thread, spinning only for the last `--spin-us`.
+    Sleep,
 }
 
 /// `orthonav bench`.

@@ -34,3 +34,10 @@ pub fn wait_until_spinning(start: Instant, due: Duration, spin: Duration) {
         }
     }
 }
+
+/// Busy-waits until `deadline` without ever sleeping (see `orthonav bench-loop --release-wait`).
+pub fn spin_until(deadline: Instant) {
+    while Instant::now() < deadline {
+        std::hint::spin_loop();
+    }
+}

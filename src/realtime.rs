@@ -28,6 +28,18 @@ pub fn try_fifo(priority: i32) -> bool {
     unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) == 0 }
 }
 
+/// The nice level of the spinning reader of `orthonav bench-loop --release-wait spin`: the highest,
+/// so that normal tasks sharing the INS core get only short slices beside it.
+pub const SPINNING_READER_NICE: i32 = -20;
+
+/// Sets the nice level of the calling thread (Linux nice levels are per thread); `true` if granted.
+pub fn try_nice(nice: i32) -> bool {
+    // SAFETY: gettid has no preconditions.
+    let tid = unsafe { libc::gettid() };
+    // SAFETY: setpriority only changes the scheduling weight of the given thread.
+    unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, nice) == 0 }
+}
+
 /// Pins the calling thread to `core`; `true` if done.
 pub fn pin(core: Option<core_affinity::CoreId>) -> bool {
     core.is_some_and(core_affinity::set_for_current)
