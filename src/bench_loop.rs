@@ -225,6 +225,12 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
     let stop = stop_flag();
     let cores = core_affinity::get_core_ids().unwrap_or_default();
     let (ins_core, vision_core) = (cores.first().copied(), cores.get(1).copied());
+    if cores.len() < 2 {
+        tracing::warn!(
+            "{} core(s) allowed to this process: the INS and vision threads cannot have a core each",
+            cores.len()
+        );
+    }
     // This thread builds the next laps' filters: it does so beside the vision thread, off the INS
     // core.
     realtime::pin(vision_core);
