@@ -7,18 +7,21 @@
 //! is not finished before the next sample is due. Per frame: latency from release (exposure) to the
 //! answer of the vision thread, and fixes dropped late at their fusion time.
 //!
-//! # Why the reader is a real-time thread on the INS core
+//! # Why the reader spins on the INS core
 //!
-//! The rare millisecond IMU steps (p99.9 2.2 ms, max 6 ms, a deadline miss in 30 s at 1×) were
-//! not the step: timed in phases, the step itself (INS thread receiving the sample → published
-//! state) stayed under 20 µs on every slow step, with no page fault. The whole delay was the
-//! release: the reader was an ordinary (CFS) thread, and on a machine whose two cores also run
-//! builds and a fuzzer, its wake-up at a release could wait one or more scheduler ticks (1–5 ms)
-//! behind them. The reader now runs pinned to the INS core at SCHED_FIFO just below the INS thread
-//! ([`realtime::READER_PRIORITY`]): it preempts every normal task when its timer fires, and it
-//! can never delay a step, since the INS thread preempts it. Its spin before a release is short
-//! ([`crate::pacing::SPIN_BEFORE_REALTIME`]) because a spinning real-time thread would otherwise
-//! eat the core at high speed factors until the kernel's real-time throttling stops it.
+//! The rare millisecond IMU steps were not the step: timed in phases, the step itself (INS thread
+//! receiving the sample → published state) stayed under 20 µs on every slow step, with no page
+//! fault. The delay was the release. A reader sleeping on a timer, even at SCHED_FIFO, woke up to
+//! 8–27 ms late on an otherwise idle machine: its core was idle, so the vCPU was halted, and on
+//! this `PREEMPT_NONE` kernel in a VM the wake-up waited for the hypervisor or for kernel work on
+//! the core. A thread that never sleeps is never woken: pinned to the INS core and busy-waiting,
+//! it saw gaps of at most 0.3–0.8 ms in 20 s on the idle machine. It is a normal thread at the
+//! highest nice level, not a real-time one: a real-time thread that never sleeps is throttled by
+//! the kernel for 50 ms of every second. The INS thread, at SCHED_FIFO on the same core, preempts
+//! it at every message, so its spin never delays a step. The price is that core's CPU, reported
+//! (`cpu.reader_thread_pct`); `--release-wait sleep` is the timer-driven reader, for comparison.
+//! What remains is what the guest cannot control: tasks of other processes on the INS core (moved
+//! away by `scripts/shield_core.sh`) and time the host takes the vCPU away.
 //!
 //! The INS thread does not allocate while it runs the log: the summary series of each lap are
 //! reserved with the filter for that lap, which is built on the calling thread and handed over by
