@@ -216,7 +216,14 @@ struct InsRun {
     minor_faults: i64,
 }
 
-fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result<Trial> {
+/// `cores`: the cores the process may use, read once before any thread is pinned (the calling
+/// thread pins itself to the vision core, and the OS then reports only that one for it).
+fn trial(
+    inputs: &[Input],
+    map: Option<&Arc<GeoMap>>,
+    cores: &[core_affinity::CoreId],
+    o: TrialOptions,
+) -> Result<Trial> {
     let TrialOptions {
         speed,
         seconds,
@@ -226,7 +233,6 @@ fn trial(inputs: &[Input], map: Option<&Arc<GeoMap>>, o: TrialOptions) -> Result
     } = o;
     let cfg = load_config(None)?;
     let stop = stop_flag();
-    let cores = core_affinity::get_core_ids().unwrap_or_default();
     let (ins_core, vision_core) = (cores.first().copied(), cores.get(1).copied());
     if cores.len() < 2 {
         tracing::warn!(
@@ -596,7 +602,8 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         release_wait: a.release_wait,
         spin: a.spin_us.map(Duration::from_micros),
     };
-    let mut t = trial(&inputs, map.as_ref(), opts(a.speed))?;
+    let cores = core_affinity::get_core_ids().unwrap_or_default();
+    let mut t = trial(&inputs, map.as_ref(), &cores, opts(a.speed))?;
     if a.find_max_speed {
         // Bisection on a log scale between a speed that held and one that failed.
         let ok = |r: &LoopReport| r.deadline_misses == 0 && r.dropped_late == 0;
@@ -604,7 +611,7 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         let mut hi = f64::INFINITY;
         let mut s = a.speed.max(1.0) * 2.0;
         for _ in 0..8 {
-            let r = trial(&inputs, map.as_ref(), opts(s))?.report;
+            let r = trial(&inputs, map.as_ref(), &cores, opts(s))?.report;
             tracing::info!(
                 "speed {s:.1}×: {} misses, {} late",
                 r.deadline_misses,
