@@ -7,16 +7,22 @@
 //!     --map ../shared/data/naip/m_4709963_se_14_1_20180716.tif \
 //!     --frames ../shared/data/naip/m_4709963_se_14_1_20160816.tif \
 //!     --agl 600 --n 100 --seed 1 [--matchers go,ncc,...] [--json out.json] [--csv per_frame.csv]
-//!     [--height-offset 0.17] [--scales 0.8,0.9,1,1.1,1.2] [--step 10]
-//!     [--max-peak-ratio 0.8] [--min-peak-z 4.5]
+//!     [--height-offset ±0.17] [--scales 0.8,0.9,1,1.1,1.2] [--step 10]
+//!     [--max-peak-ratio 0.8] [--min-peak-z 4.5] [--plot PREFIX]
+//!     [--no-pose-error] [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
 //! ```
+//!
+//! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
+//! offset; otherwise the told height errs uniformly within ±2 %). `--plot PREFIX` draws the error
+//! per frame of each matcher into `PREFIX_<matcher>.png`, as the thesis' figures 5.1–5.9
+//! (`scripts/thesis_parity.sh` reruns them all). The `--*-error-scale` multipliers scale one
+//! component of the told-pose error (1 = as above, 0 = exact), for diagnosis.
 //!
 //! The per-frame CSV also carries the peak's z-score and, as diagnostics of a second cue, the
 //! distance between the go peak and the peaks of `ncc` and `ncc-grad` on the same template and
-//! window with their own ratio and z-score (at height multiplier 1).
-//!
-//! ```text
-//! ```
+//! window with their own ratio and z-score (at height multiplier 1); then the told-pose errors
+//! and `tilt_de_m, tilt_dn_m`, the fix offset the told attitude error alone implies (where the
+//! optical axis meets the ground under the true attitude minus under the told one).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -40,6 +46,11 @@ struct Frame {
     img: image::GrayImage,
     truth: CameraPose,
     told: CameraPose,
+    /// Told height error (fraction), roll, pitch, yaw errors (degrees).
+    told_err: [f64; 4],
+    /// Fix offset the told attitude alone implies (east, north, metres): where the optical
+    /// axis meets the ground under the truth minus under the told attitude at the true position.
+    tilt_shift: (f64, f64),
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -123,6 +134,18 @@ fn main() -> Result<(), String> {
     } else {
         1.0
     };
+    // Multipliers of the told-pose error components (1 = the INS-like errors; for diagnosis).
+    let part = |name: &str| -> Result<f64, String> {
+        arg(&args, name)
+            .unwrap_or("1".into())
+            .parse()
+            .map_err(|e| format!("{name}: {e}"))
+    };
+    let (tilt_k, yaw_k, height_k) = (
+        part("--tilt-error-scale")?,
+        part("--yaw-error-scale")?,
+        part("--height-error-scale")?,
+    );
     let max_ratio: Option<f64> = arg(&args, "--max-peak-ratio").map(|s| s.parse().unwrap_or(1.0));
     let min_z: Option<f64> = arg(&args, "--min-peak-z").map(|s| s.parse().unwrap_or(0.0));
     let map = Arc::new(GeoMap::open(Path::new(&map_path), None).map_err(|e| e.to_string())?);
@@ -144,19 +167,24 @@ fn main() -> Result<(), String> {
         let roll = gauss(&mut rng) * 2f64.to_radians();
         let pitch = gauss(&mut rng) * 2f64.to_radians();
         let truth = CameraPose::from_body(east, north, agl, roll, pitch, yaw, nadir_mount());
-        let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
-        let h_err = if h_off > 0.0 {
-            sign * h_off
+        // The sign draw stays in the stream so the frames do not depend on the offset.
+        let _sign = rng.random::<bool>();
+        let h_err = if h_off != 0.0 {
+            h_off
         } else {
             (rng.random::<f64>() * 2.0 - 1.0) * 0.02
         };
         let (de, dn) = (20.0 * gauss(&mut rng), 20.0 * gauss(&mut rng));
         let (dy, dp, dr) = (
-            gauss(&mut rng) * pose_err,
-            gauss(&mut rng) * pose_err,
-            gauss(&mut rng) * pose_err,
+            gauss(&mut rng) * pose_err * yaw_k,
+            gauss(&mut rng) * pose_err * tilt_k,
+            gauss(&mut rng) * pose_err * tilt_k,
         );
-        let h_err = h_err * pose_err;
+        let h_err = if h_off != 0.0 {
+            h_err
+        } else {
+            h_err * pose_err * height_k
+        };
         let told = CameraPose::from_body(
             east + de,
             north + dn,
@@ -167,7 +195,28 @@ fn main() -> Result<(), String> {
             nadir_mount(),
         );
         let img = render_view(&other, &cam, &truth).map_err(|e| e.to_string())?;
-        frames.push(Frame { img, truth, told });
+        let at_truth = CameraPose {
+            east_m: east,
+            north_m: north,
+            height_agl_m: agl,
+            ..told
+        };
+        let (u0, v0) = (cam.cx, cam.cy);
+        let tilt_shift = match (
+            truth.pixel_to_ground(&cam, u0, v0),
+            at_truth.pixel_to_ground(&cam, u0, v0),
+        ) {
+            (Some(a), Some(b)) => (a.0 - b.0, a.1 - b.1),
+            _ => (f64::NAN, f64::NAN),
+        };
+        let told_err = [h_err, dr * 0.3, dp * 0.3, dy];
+        frames.push(Frame {
+            img,
+            truth,
+            told,
+            told_err,
+            tilt_shift,
+        });
     }
     let window = SearchWindow {
         sigma_east_m: 20.0,
@@ -176,7 +225,7 @@ fn main() -> Result<(), String> {
     };
     let mut rows = Vec::new();
     let mut csv = String::from(
-        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z\n",
+        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m\n",
     );
     for name in &names {
         let mut cfg = LocateConfig {
@@ -191,12 +240,26 @@ fn main() -> Result<(), String> {
         if let Some(z) = min_z {
             cfg.min_peak_z = z;
         }
+        if let Some(e) = arg(&args, "--orient-eps") {
+            cfg.features.orientation_eps_rel =
+                e.parse().map_err(|e| format!("--orient-eps: {e}"))?;
+        }
         let stepped = step > 1;
         let loc = Locator::new(map.clone(), cfg.clone()).map_err(|e| e.to_string())?;
         let (mut ok, mut acc, mut acc_ok, mut before, mut in3) =
             (0usize, 0usize, 0usize, 0usize, 0usize);
         let (mut errs_ok, mut t_pipe, mut t_match) = (Vec::new(), Vec::new(), Vec::new());
+        let mut per_frame: Vec<FrameError> = Vec::with_capacity(frames.len());
         for (k, f) in frames.iter().enumerate() {
+            let told_cols = format!(
+                ",{:.4},{:.3},{:.3},{:.3},{:.2},{:.2}",
+                f.told_err[0],
+                f.told_err[1],
+                f.told_err[2],
+                f.told_err[3],
+                f.tilt_shift.0,
+                f.tilt_shift.1
+            );
             let t0 = Instant::now();
             let res = if stepped {
                 strided_locate(&loc, &f.img, &cam, &f.told, window, step)
@@ -243,6 +306,12 @@ fn main() -> Result<(), String> {
             if let Some(fx) = fix {
                 let (de, dn) = (fx.east_m - f.truth.east_m, fx.north_m - f.truth.north_m);
                 let err = de.hypot(dn);
+                per_frame.push(FrameError {
+                    frame: k,
+                    east_m: de,
+                    north_m: dn,
+                    accepted,
+                });
                 let good = err < 10.0;
                 ok += good as usize;
                 acc += accepted as usize;
@@ -260,20 +329,31 @@ fn main() -> Result<(), String> {
                     }
                 }
                 csv.push_str(&format!(
-                    "{name},{k},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2},{diag}\n",
+                    "{name},{k},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2},{diag}{told_cols}\n",
                     fx.score, fx.peak_ratio, fx.scale, fx.cov_en_m2[0][0].sqrt(), fx.cov_en_m2[1][1].sqrt()
                 ));
             } else {
-                csv.push_str(&format!("{name},{k},,,,false,,,,,,{diag}\n"));
+                csv.push_str(&format!("{name},{k},,,,false,,,,,,{diag}{told_cols}\n"));
             }
         }
         let nf = frames.len() as f64;
+        let label = if stepped {
+            format!("{}@{step}px", loc.matcher_name())
+        } else {
+            loc.matcher_name().to_string()
+        };
+        if let Some(prefix) = arg(&args, "--plot") {
+            let path = format!("{prefix}_{}.png", label.replace('@', "_"));
+            let title = format!(
+                "{label}, {agl:.0} m AGL, told height {:+.0} %: success {:.2}, median error of successes {:.1} m",
+                h_off * 100.0,
+                ok as f64 / nf,
+                median(&mut errs_ok.clone())
+            );
+            plot_errors(Path::new(&path), &title, frames.len(), &per_frame)?;
+        }
         rows.push(Row {
-            matcher: if stepped {
-                format!("{}@{step}px", loc.matcher_name())
-            } else {
-                loc.matcher_name().to_string()
-            },
+            matcher: label,
             agl_m: agl,
             frames: frames.len(),
             success: ok as f64 / nf,
@@ -334,6 +414,105 @@ fn main() -> Result<(), String> {
     if let Some(p) = arg(&args, "--csv") {
         std::fs::write(&p, csv).map_err(|e| e.to_string())?;
     }
+    Ok(())
+}
+
+/// Error of one frame's fix (refusals after matching included), metres.
+struct FrameError {
+    frame: usize,
+    east_m: f64,
+    north_m: f64,
+    accepted: bool,
+}
+
+/// Error per frame, as the thesis' figures 5.1–5.9 show it: east, north and total error of the
+/// fix against the truth for every frame; accepted fixes marked, errors above the axis drawn at
+/// its top.
+fn plot_errors(path: &Path, title: &str, n: usize, e: &[FrameError]) -> Result<(), String> {
+    use plotters::prelude::*;
+    orthonav::plot::ensure_font();
+    let err = |x: &dyn std::fmt::Display| format!("{}: {x}", path.display());
+    let root = BitMapBackend::new(path, (900, 380)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| err(&x))?;
+    let y_max = 40.0;
+    let clip = |v: f64| v.clamp(-y_max, y_max);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 16))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..n.max(1) as f64, -y_max..y_max)
+        .map_err(|x| err(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc("frame")
+        .y_desc("error (m)")
+        .label_style(("sans-serif", 13))
+        .max_light_lines(0)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .draw()
+        .map_err(|x| err(&x))?;
+    for lim in [-10.0, 10.0] {
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, lim), (n as f64, lim)],
+                BLACK.mix(0.4).stroke_width(1),
+            ))
+            .map_err(|x| err(&x))?;
+    }
+    type Axis = fn(&FrameError) -> f64;
+    let series: [(&str, RGBColor, Axis); 2] = [
+        ("east", RGBColor(31, 119, 180), |f| f.east_m),
+        ("north", RGBColor(255, 127, 14), |f| f.north_m),
+    ];
+    for (label, color, get) in series {
+        chart
+            .draw_series(
+                e.iter()
+                    .map(|f| Circle::new((f.frame as f64, clip(get(f))), 2, color.filled())),
+            )
+            .map_err(|x| err(&x))?
+            .label(label)
+            .legend(move |(x, y)| Circle::new((x + 9, y), 2, color.filled()));
+    }
+    chart
+        .draw_series(LineSeries::new(
+            e.iter()
+                .map(|f| (f.frame as f64, clip(f.east_m.hypot(f.north_m)))),
+            BLACK.stroke_width(1),
+        ))
+        .map_err(|x| err(&x))?
+        .label("total")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
+    chart
+        .draw_series(e.iter().filter(|f| f.accepted).map(|f| {
+            Circle::new(
+                (f.frame as f64, clip(f.east_m.hypot(f.north_m))),
+                3,
+                GREEN.filled(),
+            )
+        }))
+        .map_err(|x| err(&x))?
+        .label("total, fix accepted")
+        .legend(|(x, y)| Circle::new((x + 9, y), 3, GREEN.filled()));
+    chart
+        .draw_series(
+            e.iter()
+                .filter(|f| !f.accepted)
+                .map(|f| Cross::new((f.frame as f64, clip(f.east_m.hypot(f.north_m))), 3, RED)),
+        )
+        .map_err(|x| err(&x))?
+        .label("total, fix refused")
+        .legend(|(x, y)| Cross::new((x + 9, y), 3, RED));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 12))
+        .position(SeriesLabelPosition::LowerLeft)
+        .draw()
+        .map_err(|x| err(&x))?;
+    root.present().map_err(|x| err(&x))?;
     Ok(())
 }
 
