@@ -31,7 +31,7 @@ use std::time::Instant;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{Fix, LocateConfig, Locator, Refusal, SearchWindow};
 use orthonav_vision::map::GeoMap;
-use orthonav_vision::matcher::{MATCHER_NAMES, trust};
+use orthonav_vision::matcher::{MATCHER_NAMES, TileGoMatcher, trust};
 use orthonav_vision::render::render_view;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -156,13 +156,22 @@ fn main() -> Result<(), String> {
     let margin = 0.6 * agl * (cam.width as f64 / cam.fx).hypot(cam.height as f64 / cam.fy) + 130.0;
     let mut frames = Vec::with_capacity(n);
     let (a, b) = (map.extent(), other.extent());
-    for _ in 0..n {
+    let pairs = args.iter().any(|a| a == "--pairs");
+    let mut last_place = (0.0, 0.0);
+    for k in 0..n {
         let e0 = a.0.max(b.0) + margin;
         let n0 = a.1.max(b.1) + margin;
         let e1 = a.2.min(b.2) - margin;
         let n1 = a.3.min(b.3) - margin;
         let east = e0 + rng.random::<f64>() * (e1 - e0).max(0.0);
         let north = n0 + rng.random::<f64>() * (n1 - n0).max(0.0);
+        // `--pairs`: every odd frame sees the place of the frame before, with its own pose.
+        let (east, north) = if pairs && k % 2 == 1 {
+            last_place
+        } else {
+            (east, north)
+        };
+        last_place = (east, north);
         let yaw = rng.random::<f64>() * std::f64::consts::TAU;
         let roll = gauss(&mut rng) * 2f64.to_radians();
         let pitch = gauss(&mut rng) * 2f64.to_radians();
@@ -225,7 +234,7 @@ fn main() -> Result<(), String> {
     };
     let mut rows = Vec::new();
     let mut csv = String::from(
-        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m\n",
+        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,tiles,tiles_agree,tile_z_min,tile_z_med,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m\n",
     );
     for name in &names {
         let mut cfg = LocateConfig {
@@ -269,6 +278,9 @@ fn main() -> Result<(), String> {
             t_pipe.push(t0.elapsed().as_secs_f64() * 1e3);
             let mut diag = String::from(",,,,,,");
             if let Ok(p) = loc.prepare(&f.img, &cam, &f.told, window, 1.0) {
+                if let Some(dir) = arg(&args, "--dump-dir") {
+                    dump(Path::new(&dir), k, &p, loc.index(), &f.img)?;
+                }
                 let t1 = Instant::now();
                 let s = loc.score(&p);
                 let ex = cfg.exclusion_m / loc.pixel_m();
@@ -293,7 +305,31 @@ fn main() -> Result<(), String> {
                             None => diag.push_str(",,,"),
                         }
                     }
+                    // Tile agreement (3×3 tiles of gradient orientation): how many tiles peak
+                    // within 1.5 px of this peak, and their standardised score at it.
+                    let tiles = TileGoMatcher::new(3)
+                        .tile_surfaces(&p.template, loc.index(), p.window)
+                        .unwrap_or_default();
+                    let (mut agree, mut at) = (0usize, Vec::new());
+                    for t in &tiles {
+                        if let Some(q) = trust::analyse(t, ex) {
+                            agree += ((q.x as f64 - pa.x as f64).hypot(q.y as f64 - pa.y as f64)
+                                <= 1.5) as usize;
+                        }
+                        at.push(t.get(pa.x, pa.y).unwrap_or(f32::NAN) as f64);
+                    }
+                    at.sort_by(|a, b| a.total_cmp(b));
+                    diag.push_str(&format!(
+                        ",{},{agree},{:.3},{:.3}",
+                        tiles.len(),
+                        at.first().copied().unwrap_or(f64::NAN),
+                        at.get(at.len() / 2).copied().unwrap_or(f64::NAN)
+                    ));
+                } else {
+                    diag.push_str(",,,,");
                 }
+            } else {
+                diag.push_str(",,,,");
             }
             let (fix, accepted) = match &res {
                 Ok(fx) => (Some(fx.clone()), true),
@@ -415,6 +451,41 @@ fn main() -> Result<(), String> {
         std::fs::write(&p, csv).map_err(|e| e.to_string())?;
     }
     Ok(())
+}
+
+/// Writes the frame, its template and the map window of frame `k` as PGM files into `dir`.
+fn dump(
+    dir: &Path,
+    k: usize,
+    p: &orthonav_vision::locate::Prepared,
+    map: &orthonav_vision::matcher::MapIndex,
+    frame: &image::GrayImage,
+) -> Result<(), String> {
+    let e = |x: std::io::Error| x.to_string();
+    std::fs::create_dir_all(dir).map_err(e)?;
+    let pgm = |name: &str, w: usize, h: usize, v: &[f32]| -> Result<(), String> {
+        let mut out = format!("P5\n{w} {h}\n255\n").into_bytes();
+        out.extend(
+            v.iter()
+                .map(|x| (x * 255.0).round().clamp(0.0, 255.0) as u8),
+        );
+        std::fs::write(dir.join(format!("{k:03}_{name}.pgm")), out).map_err(e)
+    };
+    let t = &p.template;
+    let tg: Vec<f32> = t.gray.iter().map(|v| v / 255.0).collect();
+    pgm("template", t.width, t.height, &tg)?;
+    let w = p.window;
+    let win: Vec<f32> = (w.y0..w.y0 + w.height)
+        .flat_map(|y| map.gray[y * map.width + w.x0..y * map.width + w.x0 + w.width].to_vec())
+        .collect();
+    pgm("window", w.width, w.height, &win)?;
+    let fr: Vec<f32> = frame.as_raw().iter().map(|v| *v as f32 / 255.0).collect();
+    pgm(
+        "frame",
+        frame.width() as usize,
+        frame.height() as usize,
+        &fr,
+    )
 }
 
 /// Error of one frame's fix (refusals after matching included), metres.

@@ -32,9 +32,10 @@ pub struct SearchWindow {
     pub radius_m: f64,
 }
 
-/// Configuration of the pipeline. The default matcher (gradient orientation),
-/// `max_peak_ratio` and `min_peak_z` were chosen on 2016 frames against the 2018 map
-/// (see the evaluation example) and checked on 2020 frames.
+/// Configuration of the pipeline. The default matcher (gradient orientation voted over 3 × 3
+/// tiles, [`crate::matcher::TileGoMatcher`]), `max_peak_ratio` and `min_peak_z` were chosen on
+/// 2016 frames against the 2018 map (see the evaluation example) and checked on 2020 frames and
+/// fresh seeds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LocateConfig {
     /// Matcher name (see [`crate::matcher::MATCHER_NAMES`]).
@@ -77,7 +78,7 @@ pub struct LocateConfig {
 impl Default for LocateConfig {
     fn default() -> Self {
         Self {
-            matcher: "go".to_string(),
+            matcher: "go-tiles3".to_string(),
             features: FeatureConfig::default(),
             k_sigma: 3.0,
             min_search_m: 15.0,

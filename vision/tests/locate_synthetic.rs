@@ -86,6 +86,7 @@ fn every_matcher_finds_a_rendered_view_within_three_metres_or_its_plateau() {
         ..t
     };
     for name in [
+        "go-tiles3",
         "go",
         "ncc",
         "ncc-grad",
@@ -101,7 +102,7 @@ fn every_matcher_finds_a_rendered_view_within_three_metres_or_its_plateau() {
         let loc = Locator::new(map.clone(), cfg).unwrap();
         let fix = match loc.locate(&frame, &cam(), &prior, WINDOW) {
             Ok(f) => f,
-            Err(Refusal::Rejected { fix, reason }) if name != "go" => {
+            Err(Refusal::Rejected { fix, reason }) if !name.starts_with("go") => {
                 eprintln!("{name} rejected ({reason:?})");
                 *fix
             }

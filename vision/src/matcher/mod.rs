@@ -13,12 +13,14 @@ pub mod features;
 pub mod fft;
 pub mod hausdorff;
 pub mod ncc;
+pub mod tiles;
 pub mod trust;
 
 use rustfft::num_complex::Complex32;
 
 pub use hausdorff::{EdgeMatcher, EdgeScore};
 pub use ncc::{Channel, GoMatcher, NccMatcher};
+pub use tiles::{TileGoMatcher, TileSurface};
 
 /// Errors of the matchers (bad sizes; never a panic).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -319,6 +321,40 @@ impl Template {
         })
     }
 
+    /// The `w × h` part of the template from `(x0, y0)` (clamped to the template), with its
+    /// masks and features as computed on the whole template (edge rasters are dropped).
+    pub fn crop(&self, x0: usize, y0: usize, w: usize, h: usize) -> Template {
+        let x0 = x0.min(self.width.saturating_sub(1));
+        let y0 = y0.min(self.height.saturating_sub(1));
+        let w = w.clamp(1, self.width - x0);
+        let h = h.clamp(1, self.height - y0);
+        fn part<T: Copy>(
+            v: &[T],
+            src_w: usize,
+            x0: usize,
+            y0: usize,
+            w: usize,
+            h: usize,
+        ) -> Vec<T> {
+            (y0..y0 + h)
+                .flat_map(|y| v[y * src_w + x0..y * src_w + x0 + w].iter().copied())
+                .collect()
+        }
+        let sw = self.width;
+        Template {
+            width: w,
+            height: h,
+            gray: part(&self.gray, sw, x0, y0, w, h),
+            mask: part(&self.mask, sw, x0, y0, w, h),
+            grad_mag: part(&self.grad_mag, sw, x0, y0, w, h),
+            edges: Vec::new(),
+            edge_points: Vec::new(),
+            dist: Vec::new(),
+            orient: part(&self.orient, sw, x0, y0, w, h),
+            inner_mask: part(&self.inner_mask, sw, x0, y0, w, h),
+        }
+    }
+
     /// Number of pixels covered by the frame.
     pub fn coverage(&self) -> usize {
         self.mask.iter().filter(|m| **m).count()
@@ -361,6 +397,12 @@ pub fn matcher_by_name(name: &str) -> Option<Box<dyn Matcher>> {
         "hausdorff-0.5" => Box::new(EdgeMatcher::new(EdgeScore::Hausdorff { alpha: 0.5 })),
         "hausdorff-modified" => Box::new(EdgeMatcher::new(EdgeScore::ModifiedHausdorff)),
         "search-count" => Box::new(EdgeMatcher::new(EdgeScore::SearchCount)),
+        _ if name.starts_with("go-tiles") => Box::new(TileGoMatcher::new(
+            name["go-tiles".len()..]
+                .parse()
+                .ok()
+                .filter(|n| (1..=8).contains(n))?,
+        )),
         _ => return None,
     })
 }
@@ -377,4 +419,5 @@ pub const MATCHER_NAMES: &[&str] = &[
     "hausdorff-0.5",
     "hausdorff-modified",
     "search-count",
+    "go-tiles3",
 ];

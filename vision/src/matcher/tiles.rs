@@ -1,0 +1,316 @@
+//! Gradient orientation per tile: the template's bounding box is cut into `n × n` tiles, each
+//! tile is correlated with the map on its own ([`GoMatcher`]), its surface standardised (mean 0,
+//! standard deviation 1 over the surface), and the tiles' surfaces are averaged.
+//!
+//! Why: across years a few strong structures change (a shoreline after a wet year, a new field
+//! boundary) while the rest of the frame still fits. In one correlation over the whole frame the
+//! changed structure can outweigh the rest and pull the peak tens of metres off; here every tile
+//! with structure gets one vote of the same weight, so the tiles that still fit outvote it.
+//! Measured on 2016 and 2020 frames against the 2018 map (see the evaluation example): at
+//! 600 m success rose from 0.71–0.78 to 0.79–0.87 on 2020 frames, at about 1 ms per frame.
+//!
+//! Cost: each tile is correlated over its own sub-window (the tile plus the search span), so
+//! the FFTs are small; 3 × 3 tiles cost about 1.5× one whole-frame correlation.
+
+use super::{GoMatcher, MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
+
+/// The tile matcher (`go-tilesN`, N = tiles per side).
+#[derive(Debug, Clone)]
+pub struct TileGoMatcher {
+    name: String,
+    n: usize,
+}
+
+/// One tile's standardised surface, over the same offsets as the whole template's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TileSurface {
+    /// Tile's left column in the template.
+    pub x0: usize,
+    /// Tile's top row in the template.
+    pub y0: usize,
+    /// Tile width.
+    pub width: usize,
+    /// Tile height.
+    pub height: usize,
+    /// `(s − mean) / std` of the tile's gradient-orientation correlation.
+    pub surface: ScoreSurface,
+}
+
+/// The `n × n` tile rectangles `(x0, y0, width, height)` of a `tw × th` template (`n` clamped
+/// to `1..=min(tw, th)`), row by row; together they cover the template exactly.
+pub fn tile_rects(tw: usize, th: usize, n: usize) -> Vec<(usize, usize, usize, usize)> {
+    let n = n.clamp(1, tw.min(th).max(1));
+    let mut v = Vec::with_capacity(n * n);
+    for ty in 0..n {
+        for tx in 0..n {
+            let (x0, x1) = (tx * tw / n, (tx + 1) * tw / n);
+            let (y0, y1) = (ty * th / n, (ty + 1) * th / n);
+            v.push((x0, y0, x1 - x0, y1 - y0));
+        }
+    }
+    v
+}
+
+impl TileGoMatcher {
+    /// A tile matcher with `n × n` tiles (`n` clamped to 1..=8).
+    pub fn new(n: usize) -> Self {
+        let n = n.clamp(1, 8);
+        Self {
+            name: format!("go-tiles{n}"),
+            n,
+        }
+    }
+
+    /// Tiles per side.
+    pub fn tiles_per_side(&self) -> usize {
+        self.n
+    }
+
+    /// The standardised surface of every tile that votes: tiles with at least half a tile's
+    /// share of the template's covered pixels (corners of a yawed footprint carry too little)
+    /// and a surface with a spread.
+    pub fn tile_surfaces(
+        &self,
+        template: &Template,
+        map: &MapIndex,
+        window: WindowRect,
+    ) -> Result<Vec<TileSurface>, MatchError> {
+        map.check_window(window, template.width, template.height)?;
+        let (tw, th) = (template.width, template.height);
+        let (sw, sh) = (window.width + 1 - tw, window.height + 1 - th);
+        let total = template.inner_mask.iter().filter(|m| **m).count();
+        let rects = tile_rects(tw, th, self.n);
+        let k = rects.len();
+        let mut out = Vec::with_capacity(k);
+        for (x0, y0, w, h) in rects {
+            let tile = template.crop(x0, y0, w, h);
+            let inside = tile.inner_mask.iter().filter(|m| **m).count();
+            if 2 * inside * k < total {
+                continue;
+            }
+            // The tile's offsets are the template's: its window is the template's window
+            // shifted by the tile's corner, cut to the tile plus the search span.
+            let sub = WindowRect {
+                x0: window.x0 + x0,
+                y0: window.y0 + y0,
+                width: w + sw - 1,
+                height: h + sh - 1,
+            };
+            let mut s = GoMatcher.score_surface(&tile, map, sub)?;
+            let (mut n_f, mut s1, mut s2) = (0usize, 0.0f64, 0.0f64);
+            for v in s.data.iter().filter(|v| v.is_finite()) {
+                n_f += 1;
+                s1 += *v as f64;
+                s2 += (*v as f64).powi(2);
+            }
+            // A tile over flat map somewhere in the window has undefined scores there; it
+            // cannot vote everywhere, so it does not vote.
+            if n_f < sw * sh || n_f < 2 {
+                continue;
+            }
+            let mean = s1 / n_f as f64;
+            let sd = (s2 / n_f as f64 - mean * mean).max(0.0).sqrt();
+            if sd <= 1e-9 {
+                continue;
+            }
+            for v in &mut s.data {
+                *v = ((*v as f64 - mean) / sd) as f32;
+            }
+            out.push(TileSurface {
+                x0,
+                y0,
+                width: w,
+                height: h,
+                surface: s,
+            });
+        }
+        Ok(out)
+    }
+}
+
+impl Matcher for TileGoMatcher {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The mean of the tiles' standardised surfaces (in standard deviations); the whole
+    /// template's correlation when no tile votes.
+    fn score_surface(
+        &self,
+        template: &Template,
+        map: &MapIndex,
+        window: WindowRect,
+    ) -> Result<ScoreSurface, MatchError> {
+        let tiles = self.tile_surfaces(template, map, window)?;
+        let Some(first) = tiles.first() else {
+            return GoMatcher.score_surface(template, map, window);
+        };
+        let mut acc = vec![0.0f64; first.surface.data.len()];
+        for t in &tiles {
+            for (a, v) in acc.iter_mut().zip(&t.surface.data) {
+                *a += *v as f64;
+            }
+        }
+        let k = tiles.len() as f64;
+        Ok(ScoreSurface {
+            width: first.surface.width,
+            height: first.surface.height,
+            data: acc.iter().map(|a| (a / k) as f32).collect(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::FeatureConfig;
+    use super::*;
+    use rustfft::num_complex::Complex32;
+
+    fn lcg(seed: u64, n: usize) -> Vec<f32> {
+        let mut s = seed.wrapping_add(0x9E3779B97F4A7C15);
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (s >> 40) as f32 / (1u64 << 24) as f32
+            })
+            .collect()
+    }
+
+    /// A random map, and the template cut from it at `(ox, oy)` with noise of amplitude
+    /// `noise` (1 = as strong as the texture) and optionally a masked-out corner.
+    fn setup(
+        seed: u64,
+        (mw, mh): (usize, usize),
+        (tw, th): (usize, usize),
+        (ox, oy): (usize, usize),
+        noise: f32,
+        holes: bool,
+    ) -> (MapIndex, Vec<f32>, Vec<bool>) {
+        let cfg = FeatureConfig::default();
+        let map = MapIndex::new(lcg(seed, mw * mh), mw, mh, &cfg).unwrap();
+        let nz = lcg(seed + 1, tw * th);
+        let mut tg = vec![0.0; tw * th];
+        let mut mask = vec![true; tw * th];
+        for y in 0..th {
+            for x in 0..tw {
+                tg[y * tw + x] = map.gray[(oy + y) * mw + ox + x] + noise * nz[y * tw + x];
+                if holes && x + y < tw / 3 {
+                    mask[y * tw + x] = false;
+                }
+            }
+        }
+        (map, tg, mask)
+    }
+
+    fn argmax(s: &ScoreSurface) -> (usize, usize) {
+        let i = (0..s.data.len())
+            .max_by(|a, b| s.data[*a].total_cmp(&s.data[*b]))
+            .unwrap();
+        (i % s.width, i / s.width)
+    }
+
+    #[test]
+    fn tiles_cover_the_template_exactly() {
+        for (tw, th, n) in [(10, 7, 3), (91, 73, 3), (5, 5, 8), (1, 9, 2)] {
+            let mut hits = vec![0u8; tw * th];
+            for (x0, y0, w, h) in tile_rects(tw, th, n) {
+                assert!(w > 0 && h > 0);
+                for y in y0..y0 + h {
+                    for x in x0..x0 + w {
+                        hits[y * tw + x] += 1;
+                    }
+                }
+            }
+            assert!(hits.iter().all(|h| *h == 1), "{tw}x{th} n={n}");
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        /// Each tile's surface, computed on its own small sub-window, equals the whole-window
+        /// correlation of the template with everything outside the tile masked out.
+        #[test]
+        fn each_tile_equals_go_of_the_template_masked_to_it(
+            seed in 0u64..10_000, tw in 6usize..20, th in 6usize..20,
+            extra_w in 1usize..10, extra_h in 1usize..10, n in 1usize..4, holes: bool,
+        ) {
+            let (mw, mh) = (tw + extra_w, th + extra_h);
+            let (map, tg, mask) = setup(seed, (mw, mh), (tw, th), (extra_w / 2, extra_h / 2), 0.3, holes);
+            let cfg = FeatureConfig::default();
+            let t = Template::new(tg, mask, tw, th, &cfg).unwrap();
+            let win = WindowRect { x0: 0, y0: 0, width: mw, height: mh };
+            let tiles = TileGoMatcher::new(n).tile_surfaces(&t, &map, win).unwrap();
+            for ts in &tiles {
+                let mut r = t.clone();
+                for y in 0..th {
+                    for x in 0..tw {
+                        if x < ts.x0 || x >= ts.x0 + ts.width || y < ts.y0 || y >= ts.y0 + ts.height {
+                            r.orient[y * tw + x] = Complex32::new(0.0, 0.0);
+                            r.inner_mask[y * tw + x] = false;
+                        }
+                    }
+                }
+                let full = GoMatcher.score_surface(&r, &map, win).unwrap();
+                let f: Vec<f64> = full.data.iter().map(|v| *v as f64).collect();
+                let mean = f.iter().sum::<f64>() / f.len() as f64;
+                let sd = (f.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / f.len() as f64).sqrt();
+                proptest::prop_assert_eq!((full.width, full.height), (ts.surface.width, ts.surface.height));
+                for (a, b) in ts.surface.data.iter().zip(&f) {
+                    let want = (b - mean) / sd;
+                    proptest::prop_assert!((*a as f64 - want).abs() < 5e-3 * want.abs().max(1.0),
+                        "tile at {},{}: {} vs {}", ts.x0, ts.y0, a, want);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn peaks_at_the_true_offset() {
+        let (ox, oy) = (7, 4);
+        let (map, tg, mask) = setup(99, (48, 36), (30, 24), (ox, oy), 0.3, true);
+        let t = Template::new(tg, mask, 30, 24, &FeatureConfig::default()).unwrap();
+        let win = WindowRect {
+            x0: 0,
+            y0: 0,
+            width: 48,
+            height: 36,
+        };
+        let s = TileGoMatcher::new(3).score_surface(&t, &map, win).unwrap();
+        assert_eq!(argmax(&s), (ox, oy));
+    }
+
+    #[test]
+    fn one_changed_tile_does_not_move_the_peak() {
+        // The template fits the map at (ox, oy) only weakly (heavy noise, as across years),
+        // except that its top-left tile was replaced by a crisp, high-contrast copy of the map
+        // somewhere else: that tile alone fits perfectly at another offset, and its strong
+        // gradients dominate one whole-template correlation, which is pulled there (checked
+        // below, or the test would prove nothing); the tiles' vote is not.
+        let (mw, mh, tw, th) = (60usize, 50usize, 36usize, 30usize);
+        let (ox, oy) = (6, 9);
+        let (other_x, other_y) = (20usize, 3usize);
+        let (map, mut tg, mask) = setup(7, (mw, mh), (tw, th), (ox, oy), 2.5, false);
+        for y in 0..th / 3 {
+            for x in 0..tw / 3 {
+                tg[y * tw + x] = 10.0 * map.gray[(other_y + y) * mw + other_x + x];
+            }
+        }
+        let t = Template::new(tg, mask, tw, th, &FeatureConfig::default()).unwrap();
+        let win = WindowRect {
+            x0: 0,
+            y0: 0,
+            width: mw,
+            height: mh,
+        };
+        let s = TileGoMatcher::new(3).score_surface(&t, &map, win).unwrap();
+        assert_eq!(argmax(&s), (ox, oy));
+        let whole = GoMatcher.score_surface(&t, &map, win).unwrap();
+        assert_eq!(
+            argmax(&whole),
+            (other_x, other_y),
+            "premise: one correlation is pulled"
+        );
+    }
+}
