@@ -74,6 +74,10 @@ struct Row {
     median_pipeline_ms: f64,
     median_match_ms: f64,
     within_3sigma_of_accepted_correct: f64,
+    /// Precision when the fix is compared with the position the told attitude implies (the
+    /// truth plus `tilt_de_m, tilt_dn_m`): what the image can tell, without the told attitude's
+    /// own error, which the filter models in its measurement (not the acceptance metric).
+    precision_given_attitude: f64,
     refusals_before_match: usize,
 }
 
@@ -257,6 +261,7 @@ fn main() -> Result<(), String> {
         let loc = Locator::new(map.clone(), cfg.clone()).map_err(|e| e.to_string())?;
         let (mut ok, mut acc, mut acc_ok, mut before, mut in3) =
             (0usize, 0usize, 0usize, 0usize, 0usize);
+        let mut acc_ok_att = 0usize;
         let (mut errs_ok, mut t_pipe, mut t_match) = (Vec::new(), Vec::new(), Vec::new());
         let mut per_frame: Vec<FrameError> = Vec::with_capacity(frames.len());
         for (k, f) in frames.iter().enumerate() {
@@ -311,7 +316,7 @@ fn main() -> Result<(), String> {
                         .tile_surfaces(&p.template, loc.index(), p.window)
                         .unwrap_or_default();
                     let (mut agree, mut at) = (0usize, Vec::new());
-                    for t in &tiles {
+                    for t in tiles.iter().map(|t| &t.surface) {
                         if let Some(q) = trust::analyse(t, ex) {
                             agree += ((q.x as f64 - pa.x as f64).hypot(q.y as f64 - pa.y as f64)
                                 <= 1.5) as usize;
@@ -352,6 +357,8 @@ fn main() -> Result<(), String> {
                 ok += good as usize;
                 acc += accepted as usize;
                 acc_ok += (accepted && good) as usize;
+                let att_err = (de - f.tilt_shift.0).hypot(dn - f.tilt_shift.1);
+                acc_ok_att += (accepted && att_err < 10.0) as usize;
                 if good {
                     errs_ok.push(err);
                 }
@@ -403,6 +410,11 @@ fn main() -> Result<(), String> {
             recall: acc_ok as f64 / nf,
             median_pipeline_ms: median(&mut t_pipe),
             median_match_ms: median(&mut t_match),
+            precision_given_attitude: if acc > 0 {
+                acc_ok_att as f64 / acc as f64
+            } else {
+                f64::NAN
+            },
             within_3sigma_of_accepted_correct: if acc_ok > 0 {
                 in3 as f64 / acc_ok as f64
             } else {
@@ -413,7 +425,7 @@ fn main() -> Result<(), String> {
         eprintln!("done {name}");
     }
     println!(
-        "{:<20} {:>5} {:>7} {:>8} {:>6} {:>9} {:>7} {:>8} {:>8} {:>6}",
+        "{:<20} {:>5} {:>7} {:>8} {:>6} {:>9} {:>7} {:>8} {:>8} {:>6} {:>8}",
         "matcher",
         "agl",
         "success",
@@ -423,11 +435,12 @@ fn main() -> Result<(), String> {
         "recall",
         "pipe_ms",
         "match_ms",
-        "in3σ"
+        "in3σ",
+        "prec_att"
     );
     for r in &rows {
         println!(
-            "{:<20} {:>5.0} {:>7.3} {:>8.2} {:>6} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>6.3}",
+            "{:<20} {:>5.0} {:>7.3} {:>8.2} {:>6} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>6.3} {:>8.3}",
             r.matcher,
             r.agl_m,
             r.success,
@@ -437,7 +450,8 @@ fn main() -> Result<(), String> {
             r.recall,
             r.median_pipeline_ms,
             r.median_match_ms,
-            r.within_3sigma_of_accepted_correct
+            r.within_3sigma_of_accepted_correct,
+            r.precision_given_attitude
         );
     }
     if let Some(p) = arg(&args, "--json") {
@@ -503,88 +517,100 @@ fn plot_errors(path: &Path, title: &str, n: usize, e: &[FrameError]) -> Result<(
     use plotters::prelude::*;
     orthonav::plot::ensure_font();
     let err = |x: &dyn std::fmt::Display| format!("{}: {x}", path.display());
-    let root = BitMapBackend::new(path, (900, 380)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| err(&x))?;
-    let y_max = 40.0;
-    let clip = |v: f64| v.clamp(-y_max, y_max);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 16))
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(50)
-        .build_cartesian_2d(0.0..n.max(1) as f64, -y_max..y_max)
-        .map_err(|x| err(&x))?;
-    chart
-        .configure_mesh()
-        .x_desc("frame")
-        .y_desc("error (m)")
-        .label_style(("sans-serif", 13))
-        .max_light_lines(0)
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .draw()
-        .map_err(|x| err(&x))?;
-    for lim in [-10.0, 10.0] {
+    let (w, h) = (900u32, 380u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| err(&x))?;
+        let y_max = 40.0;
+        let clip = |v: f64| v.clamp(-y_max, y_max);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..n.max(1) as f64, -y_max..y_max)
+            .map_err(|x| err(&x))?;
+        chart
+            .configure_mesh()
+            .x_desc("frame")
+            .y_desc("error (m)")
+            .label_style(("sans-serif", 13))
+            .max_light_lines(0)
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .draw()
+            .map_err(|x| err(&x))?;
+        for lim in [-10.0, 10.0] {
+            chart
+                .draw_series(LineSeries::new(
+                    [(0.0, lim), (n as f64, lim)],
+                    BLACK.mix(0.4).stroke_width(1),
+                ))
+                .map_err(|x| err(&x))?;
+        }
+        type Axis = fn(&FrameError) -> f64;
+        let series: [(&str, RGBColor, Axis); 2] = [
+            ("east", RGBColor(31, 119, 180), |f| f.east_m),
+            ("north", RGBColor(255, 127, 14), |f| f.north_m),
+        ];
+        for (label, color, get) in series {
+            chart
+                .draw_series(
+                    e.iter()
+                        .map(|f| Circle::new((f.frame as f64, clip(get(f))), 2, color.filled())),
+                )
+                .map_err(|x| err(&x))?
+                .label(label)
+                .legend(move |(x, y)| Circle::new((x + 9, y), 2, color.filled()));
+        }
         chart
             .draw_series(LineSeries::new(
-                [(0.0, lim), (n as f64, lim)],
-                BLACK.mix(0.4).stroke_width(1),
+                e.iter()
+                    .map(|f| (f.frame as f64, clip(f.east_m.hypot(f.north_m)))),
+                BLACK.stroke_width(1),
             ))
-            .map_err(|x| err(&x))?;
-    }
-    type Axis = fn(&FrameError) -> f64;
-    let series: [(&str, RGBColor, Axis); 2] = [
-        ("east", RGBColor(31, 119, 180), |f| f.east_m),
-        ("north", RGBColor(255, 127, 14), |f| f.north_m),
-    ];
-    for (label, color, get) in series {
+            .map_err(|x| err(&x))?
+            .label("total")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
+        chart
+            .draw_series(e.iter().filter(|f| f.accepted).map(|f| {
+                Circle::new(
+                    (f.frame as f64, clip(f.east_m.hypot(f.north_m))),
+                    3,
+                    GREEN.filled(),
+                )
+            }))
+            .map_err(|x| err(&x))?
+            .label("total, fix accepted")
+            .legend(|(x, y)| Circle::new((x + 9, y), 3, GREEN.filled()));
         chart
             .draw_series(
                 e.iter()
-                    .map(|f| Circle::new((f.frame as f64, clip(get(f))), 2, color.filled())),
+                    .filter(|f| !f.accepted)
+                    .map(|f| Cross::new((f.frame as f64, clip(f.east_m.hypot(f.north_m))), 3, RED)),
             )
             .map_err(|x| err(&x))?
-            .label(label)
-            .legend(move |(x, y)| Circle::new((x + 9, y), 2, color.filled()));
+            .label("total, fix refused")
+            .legend(|(x, y)| Cross::new((x + 9, y), 3, RED));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 12))
+            .position(SeriesLabelPosition::LowerLeft)
+            .draw()
+            .map_err(|x| err(&x))?;
+        root.present().map_err(|x| err(&x))?;
     }
-    chart
-        .draw_series(LineSeries::new(
-            e.iter()
-                .map(|f| (f.frame as f64, clip(f.east_m.hypot(f.north_m)))),
-            BLACK.stroke_width(1),
-        ))
-        .map_err(|x| err(&x))?
-        .label("total")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
-    chart
-        .draw_series(e.iter().filter(|f| f.accepted).map(|f| {
-            Circle::new(
-                (f.frame as f64, clip(f.east_m.hypot(f.north_m))),
-                3,
-                GREEN.filled(),
-            )
-        }))
-        .map_err(|x| err(&x))?
-        .label("total, fix accepted")
-        .legend(|(x, y)| Circle::new((x + 9, y), 3, GREEN.filled()));
-    chart
-        .draw_series(
-            e.iter()
-                .filter(|f| !f.accepted)
-                .map(|f| Cross::new((f.frame as f64, clip(f.east_m.hypot(f.north_m))), 3, RED)),
-        )
-        .map_err(|x| err(&x))?
-        .label("total, fix refused")
-        .legend(|(x, y)| Cross::new((x + 9, y), 3, RED));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 12))
-        .position(SeriesLabelPosition::LowerLeft)
-        .draw()
-        .map_err(|x| err(&x))?;
-    root.present().map_err(|x| err(&x))?;
-    Ok(())
+    // Written with the best PNG compression: a plot is mostly flat colour (about 40 KB).
+    let file = std::fs::File::create(path).map_err(|x| err(&x))?;
+    let enc = image::codecs::png::PngEncoder::new_with_quality(
+        std::io::BufWriter::new(file),
+        image::codecs::png::CompressionType::Best,
+        image::codecs::png::FilterType::Adaptive,
+    );
+    image::ImageEncoder::write_image(enc, &buf, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|x| err(&x))
 }
 
 /// The thesis' coarse search: only offsets on a `step`-pixel grid are scored (no sub-pixel

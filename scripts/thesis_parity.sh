@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Reruns the thesis' experiments (its figures 5.1–5.9: error per frame) on the NAIP frames and
 # writes one PNG per experiment and matcher, plus summary.txt, into OUT (default
-# bench/results/thesis_parity).
+# out/thesis_parity; a few of them are kept in bench/results/thesis_parity).
 #
 #   scripts/thesis_parity.sh [OUT] [FRAMES_YEAR_TIF] [AGL] [SEED]
 #
@@ -11,7 +11,7 @@
 # pitch, 1° yaw, prior position σ 20 m); the thesis ignored roll and pitch.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-OUT=${1:-bench/results/thesis_parity}
+OUT=${1:-out/thesis_parity}
 DATA=${DATA:-../shared/data/naip}
 MAP=${MAP:-$DATA/m_4709963_se_14_1_20180716.tif}
 FRAMES=${2:-$DATA/m_4709963_se_14_1_20160816.tif}
@@ -45,9 +45,9 @@ for s in 5 10 15; do
 done
 # Our default on the same frames: exact height, ±17 % without and with a search over scale.
 SCALES=0.8,0.85,0.9,0.95,1,1.05,1.1,1.15,1.2,1.25
-run "default_h0" --matchers go
-run "default_hplus17" --matchers go --height-offset 0.17
-run "default_hminus17" --matchers go --height-offset -0.17
-run "default_scales_hplus17" --matchers go --height-offset 0.17 --scales "$SCALES"
-run "default_scales_hminus17" --matchers go --height-offset -0.17 --scales "$SCALES"
+run "default_h0" --matchers go-tiles3
+run "default_hplus17" --matchers go-tiles3 --height-offset 0.17
+run "default_hminus17" --matchers go-tiles3 --height-offset -0.17
+run "default_scales_hplus17" --matchers go-tiles3 --height-offset 0.17 --scales "$SCALES"
+run "default_scales_hminus17" --matchers go-tiles3 --height-offset -0.17 --scales "$SCALES"
 echo "plots and summary in $OUT"
