@@ -10,19 +10,23 @@
 //!     [--height-offset ±0.17] [--scales 0.8,0.9,1,1.1,1.2] [--step 10]
 //!     [--max-peak-ratio 0.8] [--min-peak-z 4.5] [--plot PREFIX]
 //!     [--no-pose-error] [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
+//!     [--exclusion-m 15] [--orient-eps 1] [--pairs] [--dump-dir DIR]
 //! ```
 //!
 //! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
 //! offset; otherwise the told height errs uniformly within ±2 %). `--plot PREFIX` draws the error
 //! per frame of each matcher into `PREFIX_<matcher>.png`, as the thesis' figures 5.1–5.9
 //! (`scripts/thesis_parity.sh` reruns them all). The `--*-error-scale` multipliers scale one
-//! component of the told-pose error (1 = as above, 0 = exact), for diagnosis.
+//! component of the told-pose error (1 = as above, 0 = exact), for diagnosis. `--pairs` makes
+//! every odd frame look at the place of the frame before with its own pose (do two views of one
+//! place err alike?); `--dump-dir` writes each frame, its template and map window as PGM.
 //!
 //! The per-frame CSV also carries the peak's z-score and, as diagnostics of a second cue, the
 //! distance between the go peak and the peaks of `ncc` and `ncc-grad` on the same template and
 //! window with their own ratio and z-score (at height multiplier 1); then the told-pose errors
 //! and `tilt_de_m, tilt_dn_m`, the fix offset the told attitude error alone implies (where the
-//! optical axis meets the ground under the true attitude minus under the told one).
+//! optical axis meets the ground under the true attitude minus under the told one), the
+//! template's texture and whether the window was clipped.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -238,7 +242,7 @@ fn main() -> Result<(), String> {
     };
     let mut rows = Vec::new();
     let mut csv = String::from(
-        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,tiles,tiles_agree,tile_z_min,tile_z_med,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m\n",
+        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,tiles,tiles_agree,tile_z_min,tile_z_med,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m,texture,clipped\n",
     );
     for name in &names {
         let mut cfg = LocateConfig {
@@ -252,6 +256,9 @@ fn main() -> Result<(), String> {
         }
         if let Some(z) = min_z {
             cfg.min_peak_z = z;
+        }
+        if let Some(e) = arg(&args, "--exclusion-m") {
+            cfg.exclusion_m = e.parse().map_err(|e| format!("--exclusion-m: {e}"))?;
         }
         if let Some(e) = arg(&args, "--orient-eps") {
             cfg.features.orientation_eps_rel =
@@ -372,11 +379,12 @@ fn main() -> Result<(), String> {
                     }
                 }
                 csv.push_str(&format!(
-                    "{name},{k},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2},{diag}{told_cols}\n",
-                    fx.score, fx.peak_ratio, fx.scale, fx.cov_en_m2[0][0].sqrt(), fx.cov_en_m2[1][1].sqrt()
+                    "{name},{k},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2},{diag}{told_cols},{:.3},{}\n",
+                    fx.score, fx.peak_ratio, fx.scale, fx.cov_en_m2[0][0].sqrt(), fx.cov_en_m2[1][1].sqrt(),
+                    fx.texture, fx.window_clipped
                 ));
             } else {
-                csv.push_str(&format!("{name},{k},,,,false,,,,,,{diag}{told_cols}\n"));
+                csv.push_str(&format!("{name},{k},,,,false,,,,,,{diag}{told_cols},,\n"));
             }
         }
         let nf = frames.len() as f64;
