@@ -7,16 +7,26 @@
 //!     --map ../shared/data/naip/m_4709963_se_14_1_20180716.tif \
 //!     --frames ../shared/data/naip/m_4709963_se_14_1_20160816.tif \
 //!     --agl 600 --n 100 --seed 1 [--matchers go,ncc,...] [--json out.json] [--csv per_frame.csv]
-//!     [--height-offset 0.17] [--scales 0.8,0.9,1,1.1,1.2] [--step 10]
-//!     [--max-peak-ratio 0.8] [--min-peak-z 4.5]
+//!     [--height-offset ±0.17] [--scales 0.8,0.9,1,1.1,1.2] [--step 10]
+//!     [--max-peak-ratio 0.8] [--min-peak-z 4.5] [--plot PREFIX]
+//!     [--no-pose-error] [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
+//!     [--exclusion-m 15] [--orient-eps 1] [--pairs] [--dump-dir DIR]
 //! ```
+//!
+//! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
+//! offset; otherwise the told height errs uniformly within ±2 %). `--plot PREFIX` draws the error
+//! per frame of each matcher into `PREFIX_<matcher>.png`, as the thesis' figures 5.1–5.9
+//! (`scripts/thesis_parity.sh` reruns them all). The `--*-error-scale` multipliers scale one
+//! component of the told-pose error (1 = as above, 0 = exact), for diagnosis. `--pairs` makes
+//! every odd frame look at the place of the frame before with its own pose (do two views of one
+//! place err alike?); `--dump-dir` writes each frame, its template and map window as PGM.
 //!
 //! The per-frame CSV also carries the peak's z-score and, as diagnostics of a second cue, the
 //! distance between the go peak and the peaks of `ncc` and `ncc-grad` on the same template and
-//! window with their own ratio and z-score (at height multiplier 1).
-//!
-//! ```text
-//! ```
+//! window with their own ratio and z-score (at height multiplier 1); then the told-pose errors
+//! and `tilt_de_m, tilt_dn_m`, the fix offset the told attitude error alone implies (where the
+//! optical axis meets the ground under the true attitude minus under the told one), the
+//! template's texture and whether the window was clipped.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -25,7 +35,7 @@ use std::time::Instant;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{Fix, LocateConfig, Locator, Refusal, SearchWindow};
 use orthonav_vision::map::GeoMap;
-use orthonav_vision::matcher::{MATCHER_NAMES, trust};
+use orthonav_vision::matcher::{MATCHER_NAMES, TileGoMatcher, trust};
 use orthonav_vision::render::render_view;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -40,6 +50,11 @@ struct Frame {
     img: image::GrayImage,
     truth: CameraPose,
     told: CameraPose,
+    /// Told height error (fraction), roll, pitch, yaw errors (degrees).
+    told_err: [f64; 4],
+    /// Fix offset the told attitude alone implies (east, north, metres): where the optical
+    /// axis meets the ground under the truth minus under the told attitude at the true position.
+    tilt_shift: (f64, f64),
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -63,6 +78,10 @@ struct Row {
     median_pipeline_ms: f64,
     median_match_ms: f64,
     within_3sigma_of_accepted_correct: f64,
+    /// Precision when the fix is compared with the position the told attitude implies (the
+    /// truth plus `tilt_de_m, tilt_dn_m`): what the image can tell, without the told attitude's
+    /// own error, which the filter models in its measurement (not the acceptance metric).
+    precision_given_attitude: f64,
     refusals_before_match: usize,
 }
 
@@ -123,6 +142,18 @@ fn main() -> Result<(), String> {
     } else {
         1.0
     };
+    // Multipliers of the told-pose error components (1 = the INS-like errors; for diagnosis).
+    let part = |name: &str| -> Result<f64, String> {
+        arg(&args, name)
+            .unwrap_or("1".into())
+            .parse()
+            .map_err(|e| format!("{name}: {e}"))
+    };
+    let (tilt_k, yaw_k, height_k) = (
+        part("--tilt-error-scale")?,
+        part("--yaw-error-scale")?,
+        part("--height-error-scale")?,
+    );
     let max_ratio: Option<f64> = arg(&args, "--max-peak-ratio").map(|s| s.parse().unwrap_or(1.0));
     let min_z: Option<f64> = arg(&args, "--min-peak-z").map(|s| s.parse().unwrap_or(0.0));
     let map = Arc::new(GeoMap::open(Path::new(&map_path), None).map_err(|e| e.to_string())?);
@@ -133,30 +164,44 @@ fn main() -> Result<(), String> {
     let margin = 0.6 * agl * (cam.width as f64 / cam.fx).hypot(cam.height as f64 / cam.fy) + 130.0;
     let mut frames = Vec::with_capacity(n);
     let (a, b) = (map.extent(), other.extent());
-    for _ in 0..n {
+    let pairs = args.iter().any(|a| a == "--pairs");
+    let mut last_place = (0.0, 0.0);
+    for k in 0..n {
         let e0 = a.0.max(b.0) + margin;
         let n0 = a.1.max(b.1) + margin;
         let e1 = a.2.min(b.2) - margin;
         let n1 = a.3.min(b.3) - margin;
         let east = e0 + rng.random::<f64>() * (e1 - e0).max(0.0);
         let north = n0 + rng.random::<f64>() * (n1 - n0).max(0.0);
+        // `--pairs`: every odd frame sees the place of the frame before, with its own pose.
+        let (east, north) = if pairs && k % 2 == 1 {
+            last_place
+        } else {
+            (east, north)
+        };
+        last_place = (east, north);
         let yaw = rng.random::<f64>() * std::f64::consts::TAU;
         let roll = gauss(&mut rng) * 2f64.to_radians();
         let pitch = gauss(&mut rng) * 2f64.to_radians();
         let truth = CameraPose::from_body(east, north, agl, roll, pitch, yaw, nadir_mount());
-        let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
-        let h_err = if h_off > 0.0 {
-            sign * h_off
+        // The sign draw stays in the stream so the frames do not depend on the offset.
+        let _sign = rng.random::<bool>();
+        let h_err = if h_off != 0.0 {
+            h_off
         } else {
             (rng.random::<f64>() * 2.0 - 1.0) * 0.02
         };
         let (de, dn) = (20.0 * gauss(&mut rng), 20.0 * gauss(&mut rng));
         let (dy, dp, dr) = (
-            gauss(&mut rng) * pose_err,
-            gauss(&mut rng) * pose_err,
-            gauss(&mut rng) * pose_err,
+            gauss(&mut rng) * pose_err * yaw_k,
+            gauss(&mut rng) * pose_err * tilt_k,
+            gauss(&mut rng) * pose_err * tilt_k,
         );
-        let h_err = h_err * pose_err;
+        let h_err = if h_off != 0.0 {
+            h_err
+        } else {
+            h_err * pose_err * height_k
+        };
         let told = CameraPose::from_body(
             east + de,
             north + dn,
@@ -167,7 +212,28 @@ fn main() -> Result<(), String> {
             nadir_mount(),
         );
         let img = render_view(&other, &cam, &truth).map_err(|e| e.to_string())?;
-        frames.push(Frame { img, truth, told });
+        let at_truth = CameraPose {
+            east_m: east,
+            north_m: north,
+            height_agl_m: agl,
+            ..told
+        };
+        let (u0, v0) = (cam.cx, cam.cy);
+        let tilt_shift = match (
+            truth.pixel_to_ground(&cam, u0, v0),
+            at_truth.pixel_to_ground(&cam, u0, v0),
+        ) {
+            (Some(a), Some(b)) => (a.0 - b.0, a.1 - b.1),
+            _ => (f64::NAN, f64::NAN),
+        };
+        let told_err = [h_err, dr * 0.3, dp * 0.3, dy];
+        frames.push(Frame {
+            img,
+            truth,
+            told,
+            told_err,
+            tilt_shift,
+        });
     }
     let window = SearchWindow {
         sigma_east_m: 20.0,
@@ -176,7 +242,7 @@ fn main() -> Result<(), String> {
     };
     let mut rows = Vec::new();
     let mut csv = String::from(
-        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z\n",
+        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,tiles,tiles_agree,tile_z_min,tile_z_med,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m,texture,clipped\n",
     );
     for name in &names {
         let mut cfg = LocateConfig {
@@ -191,12 +257,30 @@ fn main() -> Result<(), String> {
         if let Some(z) = min_z {
             cfg.min_peak_z = z;
         }
+        if let Some(e) = arg(&args, "--exclusion-m") {
+            cfg.exclusion_m = e.parse().map_err(|e| format!("--exclusion-m: {e}"))?;
+        }
+        if let Some(e) = arg(&args, "--orient-eps") {
+            cfg.features.orientation_eps_rel =
+                e.parse().map_err(|e| format!("--orient-eps: {e}"))?;
+        }
         let stepped = step > 1;
         let loc = Locator::new(map.clone(), cfg.clone()).map_err(|e| e.to_string())?;
         let (mut ok, mut acc, mut acc_ok, mut before, mut in3) =
             (0usize, 0usize, 0usize, 0usize, 0usize);
+        let mut acc_ok_att = 0usize;
         let (mut errs_ok, mut t_pipe, mut t_match) = (Vec::new(), Vec::new(), Vec::new());
+        let mut per_frame: Vec<FrameError> = Vec::with_capacity(frames.len());
         for (k, f) in frames.iter().enumerate() {
+            let told_cols = format!(
+                ",{:.4},{:.3},{:.3},{:.3},{:.2},{:.2}",
+                f.told_err[0],
+                f.told_err[1],
+                f.told_err[2],
+                f.told_err[3],
+                f.tilt_shift.0,
+                f.tilt_shift.1
+            );
             let t0 = Instant::now();
             let res = if stepped {
                 strided_locate(&loc, &f.img, &cam, &f.told, window, step)
@@ -206,6 +290,9 @@ fn main() -> Result<(), String> {
             t_pipe.push(t0.elapsed().as_secs_f64() * 1e3);
             let mut diag = String::from(",,,,,,");
             if let Ok(p) = loc.prepare(&f.img, &cam, &f.told, window, 1.0) {
+                if let Some(dir) = arg(&args, "--dump-dir") {
+                    dump(Path::new(&dir), k, &p, loc.index(), &f.img)?;
+                }
                 let t1 = Instant::now();
                 let s = loc.score(&p);
                 let ex = cfg.exclusion_m / loc.pixel_m();
@@ -230,7 +317,31 @@ fn main() -> Result<(), String> {
                             None => diag.push_str(",,,"),
                         }
                     }
+                    // Tile agreement (3×3 tiles of gradient orientation): how many tiles peak
+                    // within 1.5 px of this peak, and their standardised score at it.
+                    let tiles = TileGoMatcher::new(3)
+                        .tile_surfaces(&p.template, loc.index(), p.window)
+                        .unwrap_or_default();
+                    let (mut agree, mut at) = (0usize, Vec::new());
+                    for t in tiles.iter().map(|t| &t.surface) {
+                        if let Some(q) = trust::analyse(t, ex) {
+                            agree += ((q.x as f64 - pa.x as f64).hypot(q.y as f64 - pa.y as f64)
+                                <= 1.5) as usize;
+                        }
+                        at.push(t.get(pa.x, pa.y).unwrap_or(f32::NAN) as f64);
+                    }
+                    at.sort_by(|a, b| a.total_cmp(b));
+                    diag.push_str(&format!(
+                        ",{},{agree},{:.3},{:.3}",
+                        tiles.len(),
+                        at.first().copied().unwrap_or(f64::NAN),
+                        at.get(at.len() / 2).copied().unwrap_or(f64::NAN)
+                    ));
+                } else {
+                    diag.push_str(",,,,");
                 }
+            } else {
+                diag.push_str(",,,,");
             }
             let (fix, accepted) = match &res {
                 Ok(fx) => (Some(fx.clone()), true),
@@ -243,10 +354,18 @@ fn main() -> Result<(), String> {
             if let Some(fx) = fix {
                 let (de, dn) = (fx.east_m - f.truth.east_m, fx.north_m - f.truth.north_m);
                 let err = de.hypot(dn);
+                per_frame.push(FrameError {
+                    frame: k,
+                    east_m: de,
+                    north_m: dn,
+                    accepted,
+                });
                 let good = err < 10.0;
                 ok += good as usize;
                 acc += accepted as usize;
                 acc_ok += (accepted && good) as usize;
+                let att_err = (de - f.tilt_shift.0).hypot(dn - f.tilt_shift.1);
+                acc_ok_att += (accepted && att_err < 10.0) as usize;
                 if good {
                     errs_ok.push(err);
                 }
@@ -260,20 +379,32 @@ fn main() -> Result<(), String> {
                     }
                 }
                 csv.push_str(&format!(
-                    "{name},{k},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2},{diag}\n",
-                    fx.score, fx.peak_ratio, fx.scale, fx.cov_en_m2[0][0].sqrt(), fx.cov_en_m2[1][1].sqrt()
+                    "{name},{k},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2},{diag}{told_cols},{:.3},{}\n",
+                    fx.score, fx.peak_ratio, fx.scale, fx.cov_en_m2[0][0].sqrt(), fx.cov_en_m2[1][1].sqrt(),
+                    fx.texture, fx.window_clipped
                 ));
             } else {
-                csv.push_str(&format!("{name},{k},,,,false,,,,,,{diag}\n"));
+                csv.push_str(&format!("{name},{k},,,,false,,,,,,{diag}{told_cols},,\n"));
             }
         }
         let nf = frames.len() as f64;
+        let label = if stepped {
+            format!("{}@{step}px", loc.matcher_name())
+        } else {
+            loc.matcher_name().to_string()
+        };
+        if let Some(prefix) = arg(&args, "--plot") {
+            let path = format!("{prefix}_{}.png", label.replace('@', "_"));
+            let title = format!(
+                "{label}, {agl:.0} m AGL, told height {:+.0} %: success {:.2}, median error of successes {:.1} m",
+                h_off * 100.0,
+                ok as f64 / nf,
+                median(&mut errs_ok.clone())
+            );
+            plot_errors(Path::new(&path), &title, frames.len(), &per_frame)?;
+        }
         rows.push(Row {
-            matcher: if stepped {
-                format!("{}@{step}px", loc.matcher_name())
-            } else {
-                loc.matcher_name().to_string()
-            },
+            matcher: label,
             agl_m: agl,
             frames: frames.len(),
             success: ok as f64 / nf,
@@ -287,6 +418,11 @@ fn main() -> Result<(), String> {
             recall: acc_ok as f64 / nf,
             median_pipeline_ms: median(&mut t_pipe),
             median_match_ms: median(&mut t_match),
+            precision_given_attitude: if acc > 0 {
+                acc_ok_att as f64 / acc as f64
+            } else {
+                f64::NAN
+            },
             within_3sigma_of_accepted_correct: if acc_ok > 0 {
                 in3 as f64 / acc_ok as f64
             } else {
@@ -297,7 +433,7 @@ fn main() -> Result<(), String> {
         eprintln!("done {name}");
     }
     println!(
-        "{:<20} {:>5} {:>7} {:>8} {:>6} {:>9} {:>7} {:>8} {:>8} {:>6}",
+        "{:<20} {:>5} {:>7} {:>8} {:>6} {:>9} {:>7} {:>8} {:>8} {:>6} {:>8}",
         "matcher",
         "agl",
         "success",
@@ -307,11 +443,12 @@ fn main() -> Result<(), String> {
         "recall",
         "pipe_ms",
         "match_ms",
-        "in3σ"
+        "in3σ",
+        "prec_att"
     );
     for r in &rows {
         println!(
-            "{:<20} {:>5.0} {:>7.3} {:>8.2} {:>6} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>6.3}",
+            "{:<20} {:>5.0} {:>7.3} {:>8.2} {:>6} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>6.3} {:>8.3}",
             r.matcher,
             r.agl_m,
             r.success,
@@ -321,7 +458,8 @@ fn main() -> Result<(), String> {
             r.recall,
             r.median_pipeline_ms,
             r.median_match_ms,
-            r.within_3sigma_of_accepted_correct
+            r.within_3sigma_of_accepted_correct,
+            r.precision_given_attitude
         );
     }
     if let Some(p) = arg(&args, "--json") {
@@ -335,6 +473,152 @@ fn main() -> Result<(), String> {
         std::fs::write(&p, csv).map_err(|e| e.to_string())?;
     }
     Ok(())
+}
+
+/// Writes the frame, its template and the map window of frame `k` as PGM files into `dir`.
+fn dump(
+    dir: &Path,
+    k: usize,
+    p: &orthonav_vision::locate::Prepared,
+    map: &orthonav_vision::matcher::MapIndex,
+    frame: &image::GrayImage,
+) -> Result<(), String> {
+    let e = |x: std::io::Error| x.to_string();
+    std::fs::create_dir_all(dir).map_err(e)?;
+    let pgm = |name: &str, w: usize, h: usize, v: &[f32]| -> Result<(), String> {
+        let mut out = format!("P5\n{w} {h}\n255\n").into_bytes();
+        out.extend(
+            v.iter()
+                .map(|x| (x * 255.0).round().clamp(0.0, 255.0) as u8),
+        );
+        std::fs::write(dir.join(format!("{k:03}_{name}.pgm")), out).map_err(e)
+    };
+    let t = &p.template;
+    let tg: Vec<f32> = t.gray.iter().map(|v| v / 255.0).collect();
+    pgm("template", t.width, t.height, &tg)?;
+    let w = p.window;
+    let win: Vec<f32> = (w.y0..w.y0 + w.height)
+        .flat_map(|y| map.gray[y * map.width + w.x0..y * map.width + w.x0 + w.width].to_vec())
+        .collect();
+    pgm("window", w.width, w.height, &win)?;
+    let fr: Vec<f32> = frame.as_raw().iter().map(|v| *v as f32 / 255.0).collect();
+    pgm(
+        "frame",
+        frame.width() as usize,
+        frame.height() as usize,
+        &fr,
+    )
+}
+
+/// Error of one frame's fix (refusals after matching included), metres.
+struct FrameError {
+    frame: usize,
+    east_m: f64,
+    north_m: f64,
+    accepted: bool,
+}
+
+/// Error per frame, as the thesis' figures 5.1–5.9 show it: east, north and total error of the
+/// fix against the truth for every frame; accepted fixes marked, errors above the axis drawn at
+/// its top.
+fn plot_errors(path: &Path, title: &str, n: usize, e: &[FrameError]) -> Result<(), String> {
+    use plotters::prelude::*;
+    orthonav::plot::ensure_font();
+    let err = |x: &dyn std::fmt::Display| format!("{}: {x}", path.display());
+    let (w, h) = (900u32, 380u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| err(&x))?;
+        let y_max = 40.0;
+        let clip = |v: f64| v.clamp(-y_max, y_max);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..n.max(1) as f64, -y_max..y_max)
+            .map_err(|x| err(&x))?;
+        chart
+            .configure_mesh()
+            .x_desc("frame")
+            .y_desc("error (m)")
+            .label_style(("sans-serif", 13))
+            .max_light_lines(0)
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .draw()
+            .map_err(|x| err(&x))?;
+        for lim in [-10.0, 10.0] {
+            chart
+                .draw_series(LineSeries::new(
+                    [(0.0, lim), (n as f64, lim)],
+                    BLACK.mix(0.4).stroke_width(1),
+                ))
+                .map_err(|x| err(&x))?;
+        }
+        type Axis = fn(&FrameError) -> f64;
+        let series: [(&str, RGBColor, Axis); 2] = [
+            ("east", RGBColor(31, 119, 180), |f| f.east_m),
+            ("north", RGBColor(255, 127, 14), |f| f.north_m),
+        ];
+        for (label, color, get) in series {
+            chart
+                .draw_series(
+                    e.iter()
+                        .map(|f| Circle::new((f.frame as f64, clip(get(f))), 2, color.filled())),
+                )
+                .map_err(|x| err(&x))?
+                .label(label)
+                .legend(move |(x, y)| Circle::new((x + 9, y), 2, color.filled()));
+        }
+        chart
+            .draw_series(LineSeries::new(
+                e.iter()
+                    .map(|f| (f.frame as f64, clip(f.east_m.hypot(f.north_m)))),
+                BLACK.stroke_width(1),
+            ))
+            .map_err(|x| err(&x))?
+            .label("total")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
+        chart
+            .draw_series(e.iter().filter(|f| f.accepted).map(|f| {
+                Circle::new(
+                    (f.frame as f64, clip(f.east_m.hypot(f.north_m))),
+                    3,
+                    GREEN.filled(),
+                )
+            }))
+            .map_err(|x| err(&x))?
+            .label("total, fix accepted")
+            .legend(|(x, y)| Circle::new((x + 9, y), 3, GREEN.filled()));
+        chart
+            .draw_series(
+                e.iter()
+                    .filter(|f| !f.accepted)
+                    .map(|f| Cross::new((f.frame as f64, clip(f.east_m.hypot(f.north_m))), 3, RED)),
+            )
+            .map_err(|x| err(&x))?
+            .label("total, fix refused")
+            .legend(|(x, y)| Cross::new((x + 9, y), 3, RED));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 12))
+            .position(SeriesLabelPosition::LowerLeft)
+            .draw()
+            .map_err(|x| err(&x))?;
+        root.present().map_err(|x| err(&x))?;
+    }
+    // Written with the best PNG compression: a plot is mostly flat colour (about 40 KB).
+    let file = std::fs::File::create(path).map_err(|x| err(&x))?;
+    let enc = image::codecs::png::PngEncoder::new_with_quality(
+        std::io::BufWriter::new(file),
+        image::codecs::png::CompressionType::Best,
+        image::codecs::png::FilterType::Adaptive,
+    );
+    image::ImageEncoder::write_image(enc, &buf, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|x| err(&x))
 }
 
 /// The thesis' coarse search: only offsets on a `step`-pixel grid are scored (no sub-pixel
