@@ -246,19 +246,8 @@ pub fn naive_edge(t: &Template, map: &MapIndex, win: WindowRect, score: EdgeScor
 #[cfg(test)]
 mod tests {
     use super::super::FeatureConfig;
+    use super::super::test_util::lcg;
     use super::*;
-
-    fn lcg(seed: u64, n: usize) -> Vec<f32> {
-        let mut s = seed.wrapping_add(0x9E3779B97F4A7C15);
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (s >> 40) as f32 / (1u64 << 24) as f32
-            })
-            .collect()
-    }
 
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(16))]

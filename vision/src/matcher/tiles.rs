@@ -163,20 +163,9 @@ impl Matcher for TileGoMatcher {
 #[cfg(test)]
 mod tests {
     use super::super::FeatureConfig;
+    use super::super::test_util::lcg;
     use super::*;
     use rustfft::num_complex::Complex32;
-
-    fn lcg(seed: u64, n: usize) -> Vec<f32> {
-        let mut s = seed.wrapping_add(0x9E3779B97F4A7C15);
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (s >> 40) as f32 / (1u64 << 24) as f32
-            })
-            .collect()
-    }
 
     /// A random map, and the template cut from it at `(ox, oy)` with noise of amplitude
     /// `noise` (1 = as strong as the texture) and optionally a masked-out corner.
