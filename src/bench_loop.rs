@@ -95,6 +95,8 @@ pub struct LoopReport {
     pub seconds: f64,
     /// IMU steps run.
     pub imu_steps: u64,
+    /// The deadline of an IMU step: the sample period over the speed (µs).
+    pub deadline_us: f64,
     /// IMU steps not finished before the next sample was due.
     pub deadline_misses: u64,
     /// Release → published state latency of IMU steps (µs).
@@ -534,6 +536,7 @@ fn trial(
             speed,
             seconds,
             imu_steps: ins.steps,
+            deadline_us: deadline_slack.as_secs_f64() * 1e6,
             deadline_misses: ins.misses,
             imu_latency_us: micro(ins.latency.as_ref()),
             imu_step_us: micro(ins.handle.as_ref()),
@@ -640,6 +643,7 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         "latency (µs)",
         &t.imu_latencies_us,
         60,
+        Some((t.report.deadline_us, "deadline (next sample due)")),
     )?;
     let p = a.out.join("bench_loop.json");
     let text = serde_json::to_string_pretty(&t.report).unwrap_or_default();

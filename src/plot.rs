@@ -252,41 +252,49 @@ pub fn track_over_map(
     Ok(())
 }
 
-/// A histogram of `values` in `bins` equal bins, log-scaled counts, with a label for the x axis.
+/// Histogram of positive `values` (e.g. latencies) in `bins` logarithmic bins, on a log-log chart:
+/// the body of the distribution and its rare tail are both visible. `marker` draws a vertical line
+/// at a value (e.g. the deadline) with its label.
 pub fn histogram(
     path: &Path,
     title: &str,
     x_label: &str,
     values: &[f64],
     bins: usize,
+    marker: Option<(f64, &str)>,
 ) -> Result<()> {
     ensure_font();
-    let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    if finite.is_empty() {
-        return Ok(());
-    }
-    let lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = finite
+    let positive: Vec<f64> = values
         .iter()
         .copied()
-        .fold(f64::NEG_INFINITY, f64::max)
-        .max(lo + 1e-9);
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .collect();
+    if positive.is_empty() {
+        return Ok(());
+    }
+    let lo = positive.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut hi = positive.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if let Some((m, _)) = marker.filter(|(m, _)| m.is_finite() && *m > 0.0) {
+        hi = hi.max(m * 1.2);
+    }
+    let (l0, l1) = (lo.log10(), hi.log10().max(lo.log10() + 1e-6));
     let bins = bins.max(1);
-    let width = (hi - lo) / bins as f64;
+    let width = (l1 - l0) / bins as f64;
     let mut counts = vec![0u64; bins];
-    for v in &finite {
-        let i = (((v - lo) / width) as usize).min(bins - 1);
+    for v in &positive {
+        let i = (((v.log10() - l0) / width) as usize).min(bins - 1);
         counts[i] += 1;
     }
     let max_count = counts.iter().copied().max().unwrap_or(1).max(1);
     let root = BitMapBackend::new(path, (1000, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+    let y_top = max_count as f64 * 2.0;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(lo..hi, (0.8f64..(max_count as f64 * 2.0)).log_scale())
+        .build_cartesian_2d((lo..hi).log_scale(), (0.8f64..y_top).log_scale())
         .map_err(|e| plot_err(path, e))?;
     chart
         .configure_mesh()
@@ -302,11 +310,29 @@ pub fn histogram(
                 .enumerate()
                 .filter(|(_, c)| **c > 0)
                 .map(|(i, &c)| {
-                    let x0 = lo + i as f64 * width;
-                    Rectangle::new([(x0, 0.8), (x0 + width, c as f64)], BLUE.mix(0.7).filled())
+                    let x0 = 10f64.powf(l0 + i as f64 * width);
+                    let x1 = 10f64.powf(l0 + (i + 1) as f64 * width);
+                    Rectangle::new([(x0, 0.8), (x1, c as f64)], BLUE.mix(0.7).filled())
                 }),
         )
         .map_err(|e| plot_err(path, e))?;
+    if let Some((m, label)) = marker.filter(|(m, _)| m.is_finite() && *m > 0.0) {
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(m, 0.8), (m, y_top)],
+                RED.stroke_width(2),
+            )))
+            .map_err(|e| plot_err(path, e))?
+            .label(label)
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+    }
     root.present().map_err(|e| plot_err(path, e))?;
     Ok(())
 }
