@@ -219,7 +219,7 @@ pub struct NoiseArgs {
 pub struct BenchLoopArgs {
     /// The MCAP log (default: data/default.mcap), looped when shorter than `--seconds`.
     pub log: Option<PathBuf>,
-    /// Wall-clock length of the run (s).
+    /// Wall-clock length of the run (s); of each trial with `--find-max-speed`.
     #[arg(long, default_value_t = 30.0)]
     pub seconds: f64,
     /// Speed factor against the wall clock.
@@ -243,7 +243,8 @@ pub struct BenchLoopArgs {
     /// spins (µs); default 50 with real-time priority, 300 without.
     #[arg(long)]
     pub spin_us: Option<u64>,
-    /// Output folder for the latency histogram.
+    /// Output folder for the latency histogram (`imu_latency.png`) and the report
+    /// (`bench_loop.json`).
     #[arg(long, default_value = "out/bench-loop")]
     pub out: PathBuf,
     /// Print the report as JSON.
