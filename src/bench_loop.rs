@@ -395,7 +395,8 @@ fn trial(
                 minor_faults,
             }
         });
-        // The reader shares the INS core, below the INS thread (see `realtime::READER_PRIORITY`).
+        // The reader shares the INS core, below the INS thread: spinning at nice -20, or sleeping at
+        // `realtime::READER_PRIORITY` (see the module doc).
         let stop = &stop;
         let reader = s.spawn(move || {
             let pinned = realtime::pin(ins_core);
@@ -403,11 +404,15 @@ fn trial(
                 ReleaseWait::Spin => realtime::try_nice(realtime::SPINNING_READER_NICE),
                 ReleaseWait::Sleep => realtime::try_fifo(realtime::READER_PRIORITY),
             };
-            let spin = spin.unwrap_or(if rt {
-                crate::pacing::SPIN_BEFORE_REALTIME
-            } else {
-                crate::pacing::SPIN_BEFORE
-            });
+            // How long before each release the reader stops sleeping: always, when it spins.
+            let spin = match release_wait {
+                ReleaseWait::Spin => Duration::MAX,
+                ReleaseWait::Sleep => spin.unwrap_or(if rt {
+                    crate::pacing::SPIN_BEFORE_REALTIME
+                } else {
+                    crate::pacing::SPIN_BEFORE
+                }),
+            };
             let c0 = realtime::thread_cpu_s();
             let start = Instant::now();
             let mut laps = 0u64;
@@ -431,10 +436,7 @@ fn trial(
                     // Copied before the wait: a frame's bytes are allocated off the release path.
                     let msg = input.clone();
                     let before = trace.as_ref().and_then(realtime::SchedStat::read);
-                    match release_wait {
-                        ReleaseWait::Spin => crate::pacing::spin_until(start + due),
-                        ReleaseWait::Sleep => crate::pacing::wait_until_spinning(start, due, spin),
-                    }
+                    crate::pacing::wait_until_spinning(start, due, spin);
                     let late = Instant::now() - (start + due);
                     if let Some(h) = release_late.as_mut() {
                         let _ = h.record((late.as_micros() as u64).max(1));

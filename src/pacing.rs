@@ -18,7 +18,8 @@ pub fn wait_until(start: Instant, due: Duration) {
     wait_until_spinning(start, due, SPIN_BEFORE);
 }
 
-/// Waits until `start + due`: sleeps while further than `spin` from it, then spins.
+/// Waits until `start + due`: sleeps while further than `spin` from it, then spins
+/// (`Duration::MAX`: never sleeps, as the spinning reader of `orthonav bench-loop`).
 pub fn wait_until_spinning(start: Instant, due: Duration, spin: Duration) {
     let deadline = start + due;
     loop {
@@ -32,12 +33,5 @@ pub fn wait_until_spinning(start: Instant, due: Duration, spin: Duration) {
         } else {
             std::hint::spin_loop();
         }
-    }
-}
-
-/// Busy-waits until `deadline` without ever sleeping (see `orthonav bench-loop --release-wait`).
-pub fn spin_until(deadline: Instant) {
-    while Instant::now() < deadline {
-        std::hint::spin_loop();
     }
 }
