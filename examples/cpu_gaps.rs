@@ -12,17 +12,8 @@
 //! This is what bounds `orthonav bench-loop`'s reader, which spins on the INS core the same way
 //! (at the same nice level, -20).
 
-use std::os::unix::fs::FileExt;
+use orthonav::realtime::SchedStat;
 use std::time::{Duration, Instant};
-
-/// (run, wait) of the calling thread so far (ns).
-fn sched_stat(f: &std::fs::File) -> Option<(u64, u64)> {
-    let mut buf = [0u8; 96];
-    let n = f.read_at(&mut buf, 0).ok()?;
-    let text = std::str::from_utf8(buf.get(..n)?).ok()?;
-    let mut it = text.split_ascii_whitespace().map(|x| x.parse::<u64>().ok());
-    Some((it.next()??, it.next()??))
-}
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();
@@ -37,14 +28,14 @@ fn main() -> Result<(), String> {
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
     let niced = orthonav::realtime::try_nice(orthonav::realtime::SPINNING_READER_NICE);
     println!("spinning {seconds} s on core {core} (pinned {pinned}, nice -20 {niced})");
-    let stat = std::fs::File::open("/proc/thread-self/schedstat").map_err(|e| e.to_string())?;
+    let stat = SchedStat::open().ok_or("no /proc/thread-self/schedstat on this kernel")?;
     let bounds_us = [50u64, 100, 250, 500, 1000, 5000, 20000];
     let mut counts = [0u64; 7];
     let (mut guest_ms, mut host_ms) = (0.0, 0.0);
     let start = Instant::now();
     let end = start + Duration::from_secs_f64(seconds);
     let mut last = start;
-    let mut last_stat = sched_stat(&stat);
+    let mut last_stat = stat.read();
     let mut last_stat_at = start;
     let mut worst = Duration::ZERO;
     while last < end {
@@ -56,11 +47,11 @@ fn main() -> Result<(), String> {
         }
         // Statistics read every 20 ms, and right after every gap over 1 ms (reading costs ~2 µs).
         if gap > Duration::from_millis(1) || now - last_stat_at > Duration::from_millis(20) {
-            let s = sched_stat(&stat);
+            let s = stat.read();
             if gap > Duration::from_millis(1)
                 && let (Some(a), Some(b)) = (last_stat, s)
             {
-                let waited_ms = (b.1 - a.1) as f64 * 1e-6;
+                let waited_ms = (b.wait_ns - a.wait_ns) as f64 * 1e-6;
                 let gap_ms = gap.as_secs_f64() * 1e3;
                 let (by_guest, by_host) = (waited_ms.min(gap_ms), (gap_ms - waited_ms).max(0.0));
                 guest_ms += by_guest;
