@@ -17,6 +17,27 @@ pub fn ensure_font() {
     });
 }
 
+/// Draws the legend box every plot here uses, at `position`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    path: &Path,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(position)
+        .draw()
+        .map_err(|e| plot_err(path, e))
+}
+
+/// The legend's sample of a line series of `color`.
+fn legend_line(color: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+}
+
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> ServiceError {
     ServiceError::output(path, std::io::Error::other(e.to_string()))
 }
@@ -80,9 +101,7 @@ pub fn error_vs_time(
             ))
             .map_err(|e| plot_err(path, e))?
             .label(s.label)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
+            .legend(legend_line(color));
     }
     let mark = y_max * 0.02;
     if !accepted_fix_times_s.is_empty() {
@@ -107,14 +126,7 @@ pub fn error_vs_time(
             .label("fix refused / rejected")
             .legend(|(x, y)| Cross::new((x + 10, y), 3, RED));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()
-        .map_err(|e| plot_err(path, e))?;
+    draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, path)?;
     root.present().map_err(|e| plot_err(path, e))?;
     Ok(())
 }
@@ -236,18 +248,10 @@ pub fn track_over_map(
                 ))
                 .map_err(|e| plot_err(path, e))?
                 .label(t.label)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                .legend(legend_line(color));
         }
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| plot_err(path, e))?;
+    draw_legend(&mut chart, SeriesLabelPosition::MiddleRight, path)?;
     root.present().map_err(|e| plot_err(path, e))?;
     Ok(())
 }
@@ -324,14 +328,8 @@ pub fn histogram(
             )))
             .map_err(|e| plot_err(path, e))?
             .label(label)
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
+            .legend(legend_line(RED));
+        draw_legend(&mut chart, SeriesLabelPosition::MiddleRight, path)?;
     }
     root.present().map_err(|e| plot_err(path, e))?;
     Ok(())
