@@ -46,6 +46,26 @@ fn gauss(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// How a told-attitude error is drawn, in units of its stated size (0.3° roll/pitch, 1° yaw).
+#[derive(Clone, Copy, PartialEq)]
+enum ErrorDist {
+    /// Uniform within ± the stated size, as the told height's ±2 %.
+    Uniform,
+    /// Normal with the stated size as σ (a stress case: 0.3 % of draws beyond 3σ).
+    Gauss,
+}
+
+/// One told-attitude error; both kinds take the same two draws from `rng`, so the frames and
+/// every other error do not depend on the kind.
+fn told_error(rng: &mut ChaCha8Rng, dist: ErrorDist) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random();
+    match dist {
+        ErrorDist::Uniform => 2.0 * u1 - 1.0,
+        ErrorDist::Gauss => (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos(),
+    }
+}
+
 struct Frame {
     img: image::GrayImage,
     truth: CameraPose,
@@ -154,6 +174,15 @@ fn main() -> Result<(), String> {
         part("--yaw-error-scale")?,
         part("--height-error-scale")?,
     );
+    let dist = match arg(&args, "--attitude-error").as_deref() {
+        None | Some("uniform") => ErrorDist::Uniform,
+        Some("gauss") => ErrorDist::Gauss,
+        Some(other) => {
+            return Err(format!(
+                "--attitude-error {other}: expected uniform or gauss"
+            ));
+        }
+    };
     let max_ratio: Option<f64> = arg(&args, "--max-peak-ratio").map(|s| s.parse().unwrap_or(1.0));
     let min_z: Option<f64> = arg(&args, "--min-peak-z").map(|s| s.parse().unwrap_or(0.0));
     let map = Arc::new(GeoMap::open(Path::new(&map_path), None).map_err(|e| e.to_string())?);
@@ -193,9 +222,9 @@ fn main() -> Result<(), String> {
         };
         let (de, dn) = (20.0 * gauss(&mut rng), 20.0 * gauss(&mut rng));
         let (dy, dp, dr) = (
-            gauss(&mut rng) * pose_err * yaw_k,
-            gauss(&mut rng) * pose_err * tilt_k,
-            gauss(&mut rng) * pose_err * tilt_k,
+            told_error(&mut rng, dist) * pose_err * yaw_k,
+            told_error(&mut rng, dist) * pose_err * tilt_k,
+            told_error(&mut rng, dist) * pose_err * tilt_k,
         );
         let h_err = if h_off != 0.0 {
             h_err

@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# The vision acceptance grid: the 2018 map against frames rendered from every other NAIP year
+# in DATA, at 600 m and 300 m above ground, over several seeds of 100 frames each. Prints one
+# markdown table per matcher: success, precision and recall as median [min–max] over the seeds.
+#
+#   scripts/vision_acceptance.sh [SEEDS] [MATCHERS] [-- extra vision_eval args]
+#
+#   SEEDS     default "1 2 3 4 5 6"
+#   MATCHERS  default go-tiles3 (comma separated, as --matchers)
+#   e.g. scripts/vision_acceptance.sh "1 2 3" go,go-tiles3 -- --attitude-error gauss
+#
+# Raw JSON rows go to OUT (default out/vision_acceptance).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SEEDS=${1:-1 2 3 4 5 6}
+MATCHERS=${2:-go-tiles3}
+shift $(($# > 2 ? 2 : $#))
+[[ ${1:-} == -- ]] && shift
+DATA=${DATA:-../shared/data/naip}
+MAP=${MAP:-$DATA/m_4709963_se_14_1_20180716.tif}
+OUT=${OUT:-out/vision_acceptance}
+RUN=${RUN:-}   # e.g. RUN="taskset -c 1 nice -n 10"
+N=${N:-100}
+mkdir -p "$OUT"
+$RUN cargo build --release --quiet --example vision_eval
+EVAL=target/release/examples/vision_eval
+: >"$OUT/rows.jsonl"
+for frames in "$DATA"/m_*.tif; do
+    [[ $frames == "$MAP" ]] && continue
+    year=$(basename "$frames" .tif | grep -o '[0-9]\{8\}$' | cut -c1-4)
+    for agl in 600 300; do
+        for seed in $SEEDS; do
+            $RUN "$EVAL" --map "$MAP" --frames "$frames" --agl "$agl" --n "$N" --seed "$seed" \
+                --matchers "$MATCHERS" --json "$OUT/$year-$agl-$seed.json" "$@" >/dev/null 2>&1
+            jq -c --arg year "$year" --argjson seed "$seed" \
+                '.[] | . + {year: $year, seed: $seed}' "$OUT/$year-$agl-$seed.json" >>"$OUT/rows.jsonl"
+        done
+    done
+done
+jq -rs '
+  def med: sort | .[(length / 2 | floor)];
+  def cell(f): (map(f) | "\(med * 1000 | round / 1000) [\(min * 1000 | round / 1000)–\(max * 1000 | round / 1000)]");
+  group_by(.matcher)[] |
+  "\n\(.[0].matcher)\n\n| frames | AGL | seeds | success | precision | recall | pipeline ms |\n|---|---|---|---|---|---|---|",
+  (group_by([.year, -.agl_m])[] |
+    "| \(.[0].year) | \(.[0].agl_m) m | \(length) | \(cell(.success)) | \(cell(.precision)) | \(cell(.recall)) | \(map(.median_pipeline_ms) | med * 100 | round / 100) |")
+' "$OUT/rows.jsonl"
