@@ -9,12 +9,15 @@
 //!     --agl 600 --n 100 --seed 1 [--matchers go,ncc,...] [--json out.json] [--csv per_frame.csv]
 //!     [--height-offset ±0.17] [--scales 0.8,0.9,1,1.1,1.2] [--step 10]
 //!     [--max-peak-ratio 0.8] [--min-peak-z 4.5] [--plot PREFIX]
-//!     [--no-pose-error] [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
+//!     [--attitude-error uniform|gauss] [--no-pose-error] [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
 //!     [--exclusion-m 15] [--orient-eps 1] [--pairs] [--dump-dir DIR]
 //! ```
 //!
 //! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
-//! offset; otherwise the told height errs uniformly within ±2 %). `--plot PREFIX` draws the error
+//! offset; otherwise the told height errs uniformly within ±2 %). The told roll and pitch err by
+//! up to ±0.3° and the yaw by up to ±1°, uniformly (`--attitude-error uniform`, the default), or
+//! with those sizes as σ (`--attitude-error gauss`, a stress case with tails); the prior position
+//! errs by σ 20 m per axis. `--plot PREFIX` draws the error
 //! per frame of each matcher into `PREFIX_<matcher>.png`, as the thesis' figures 5.1–5.9
 //! (`scripts/thesis_parity.sh` reruns them all). The `--*-error-scale` multipliers scale one
 //! component of the told-pose error (1 = as above, 0 = exact), for diagnosis. `--pairs` makes

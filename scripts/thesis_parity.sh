@@ -45,9 +45,9 @@ for s in 5 10 15; do
 done
 # Our default on the same frames: exact height, ±17 % without and with a search over scale.
 SCALES=0.8,0.85,0.9,0.95,1,1.05,1.1,1.15,1.2,1.25
-run "default_h0" --matchers go-tiles3
-run "default_hplus17" --matchers go-tiles3 --height-offset 0.17
-run "default_hminus17" --matchers go-tiles3 --height-offset -0.17
-run "default_scales_hplus17" --matchers go-tiles3 --height-offset 0.17 --scales "$SCALES"
-run "default_scales_hminus17" --matchers go-tiles3 --height-offset -0.17 --scales "$SCALES"
+run "default_h0" --matchers go-tiles6
+run "default_hplus17" --matchers go-tiles6 --height-offset 0.17
+run "default_hminus17" --matchers go-tiles6 --height-offset -0.17
+run "default_scales_hplus17" --matchers go-tiles6 --height-offset 0.17 --scales "$SCALES"
+run "default_scales_hminus17" --matchers go-tiles6 --height-offset -0.17 --scales "$SCALES"
 echo "plots and summary in $OUT"

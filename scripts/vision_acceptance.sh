@@ -1,19 +1,20 @@
 #!/usr/bin/env bash
 # The vision acceptance grid: the 2018 map against frames rendered from every other NAIP year
 # in DATA, at 600 m and 300 m above ground, over several seeds of 100 frames each. Prints one
-# markdown table per matcher: success, precision and recall as median [min–max] over the seeds.
+# markdown table per matcher: success, precision and recall as median [min–max] over the seeds,
+# and the precision pooled over all the seeds' accepted fixes (wrong / accepted).
 #
 #   scripts/vision_acceptance.sh [SEEDS] [MATCHERS] [-- extra vision_eval args]
 #
 #   SEEDS     default "1 2 3 4 5 6"
-#   MATCHERS  default go-tiles3 (comma separated, as --matchers)
-#   e.g. scripts/vision_acceptance.sh "1 2 3" go,go-tiles3 -- --attitude-error gauss
+#   MATCHERS  default go-tiles6, the default matcher (comma separated, as --matchers)
+#   e.g. scripts/vision_acceptance.sh "1 2 3" go,go-tiles6 -- --attitude-error gauss
 #
 # Raw JSON rows go to OUT (default out/vision_acceptance).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SEEDS=${1:-1 2 3 4 5 6}
-MATCHERS=${2:-go-tiles3}
+MATCHERS=${2:-go-tiles6}
 shift $(($# > 2 ? 2 : $#))
 [[ ${1:-} == -- ]] && shift
 DATA=${DATA:-../shared/data/naip}
@@ -41,7 +42,7 @@ jq -rs '
   def med: sort | .[(length / 2 | floor)];
   def cell(f): (map(f) | "\(med * 1000 | round / 1000) [\(min * 1000 | round / 1000)–\(max * 1000 | round / 1000)]");
   group_by(.matcher)[] |
-  "\n\(.[0].matcher)\n\n| frames | AGL | seeds | success | precision | recall | pipeline ms |\n|---|---|---|---|---|---|---|",
+  "\n\(.[0].matcher)\n\n| frames | AGL | seeds | success | precision | pooled precision | recall | pipeline ms |\n|---|---|---|---|---|---|---|---|",
   (group_by([.year, -.agl_m])[] |
-    "| \(.[0].year) | \(.[0].agl_m) m | \(length) | \(cell(.success)) | \(cell(.precision)) | \(cell(.recall)) | \(map(.median_pipeline_ms) | med * 100 | round / 100) |")
+    "| \(.[0].year) | \(.[0].agl_m) m | \(length) | \(cell(.success)) | \(cell(.precision)) | \((map(.precision * .accepted | round) | add) as $ok | (map(.accepted) | add) as $acc | "\($ok / $acc * 1000 | round / 1000) (\($acc - $ok) of \($acc) wrong)") | \(cell(.recall)) | \(map(.median_pipeline_ms) | med * 100 | round / 100) |")
 ' "$OUT/rows.jsonl"

@@ -78,7 +78,7 @@ pub struct LocateConfig {
 impl Default for LocateConfig {
     fn default() -> Self {
         Self {
-            matcher: "go-tiles3".to_string(),
+            matcher: "go-tiles6".to_string(),
             features: FeatureConfig::default(),
             k_sigma: 3.0,
             min_search_m: 15.0,

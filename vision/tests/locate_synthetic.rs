@@ -86,6 +86,7 @@ fn every_matcher_finds_a_rendered_view_within_three_metres_or_its_plateau() {
         ..t
     };
     for name in [
+        "go-tiles6",
         "go-tiles3",
         "go",
         "ncc",

@@ -438,4 +438,5 @@ pub const MATCHER_NAMES: &[&str] = &[
     "hausdorff-modified",
     "search-count",
     "go-tiles3",
+    "go-tiles6",
 ];

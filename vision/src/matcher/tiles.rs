@@ -6,11 +6,14 @@
 //! boundary) while the rest of the frame still fits. In one correlation over the whole frame the
 //! changed structure can outweigh the rest and pull the peak tens of metres off; here every tile
 //! with structure gets one vote of the same weight, so the tiles that still fit outvote it.
-//! Measured on 2016 and 2020 frames against the 2018 map (see the evaluation example): at
-//! 600 m success rose from 0.71–0.78 to 0.79–0.87 on 2020 frames, at about 1 ms per frame.
+//! Smaller tiles vote more often and each changed structure spoils fewer votes: over 1200
+//! frames per year and height (`scripts/vision_acceptance.sh`), 6 × 6 tiles against 3 × 3 raised
+//! the pooled precision of accepted fixes on 2016 frames from 0.992 to 0.995 at 600 m and from
+//! 0.977 to 0.993 at 300 m, and on 2020 frames from 0.974 to 0.990 and 0.940 to 0.980.
 //!
 //! Cost: each tile is correlated over its own sub-window (the tile plus the search span), so
-//! the FFTs are small; 3 × 3 tiles cost about 1.5× one whole-frame correlation.
+//! the FFTs are small; 6 × 6 tiles cost about 2.5× one whole-frame correlation (1.5 ms per
+//! frame at 600 m for the whole pipeline).
 
 use super::{GoMatcher, MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
 
