@@ -40,11 +40,18 @@ pub enum ServiceError {
 }
 
 impl ServiceError {
-    /// Bad input in `file`: `what` says what was wrong and where.
+    /// Bad input in `file`: `what` says what was wrong and where. A `what` that already starts
+    /// by naming `file` (the log and map errors do) is not prefixed a second time.
     pub fn input(file: impl AsRef<Path>, what: impl std::fmt::Display) -> Self {
+        let file = file.as_ref();
+        let what = what.to_string();
+        let named = format!("{}: ", file.display());
         ServiceError::Input {
-            file: file.as_ref().to_path_buf(),
-            what: what.to_string(),
+            file: file.to_path_buf(),
+            what: what
+                .strip_prefix(&named)
+                .map(str::to_string)
+                .unwrap_or(what),
         }
     }
 
@@ -68,3 +75,16 @@ impl ServiceError {
 
 /// Result of a service command.
 pub type Result<T> = std::result::Result<T, ServiceError>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn input_names_the_file_once() {
+        let e = ServiceError::input("a/log.mcap", "a/log.mcap: not an MCAP file");
+        assert_eq!(e.to_string(), "a/log.mcap: not an MCAP file");
+        let e = ServiceError::input("a/log.mcap", "truncated at byte 12");
+        assert_eq!(e.to_string(), "a/log.mcap: truncated at byte 12");
+    }
+}
