@@ -99,11 +99,13 @@ pub fn prefault_thread_heap(bytes: usize) {
 
 /// How long the hog of `--hog-vision-core` spins in each cycle.
 pub const HOG_BUSY: Duration = Duration::from_millis(800);
-/// How long it then sleeps: the hog takes 93 % of its core, under the kernel's real-time limit
-/// (`sched_rt_runtime_us`, 95 % by default). A hog over that limit is throttled and borrows the
-/// real-time runtime of the other core, where it then throttles the INS thread: measured, a
-/// 100 % hog gave steps 11 ms late on the INS core.
-pub const HOG_IDLE: Duration = Duration::from_millis(60);
+/// How long it then sleeps: the hog spins 800 ms of every second, so that with the vision
+/// thread beside it (1–4 % of the core) the real-time load of the vision core stays well under
+/// the kernel's real-time limit (`sched_rt_runtime_us`, 950 ms per second by default), in any
+/// one-second period. Over that limit the vision core borrows real-time runtime from the INS
+/// core, and there the INS thread is throttled: measured, a 100 % hog gave steps 11 ms late on
+/// the INS core.
+pub const HOG_IDLE: Duration = Duration::from_millis(200);
 
 /// A CPU hog: spins for [`HOG_BUSY`], sleeps for [`HOG_IDLE`], until `stop` is set. Pinned to the
 /// vision core at [`HOG_PRIORITY`], it takes that core from the vision thread for 800 ms at a time,
