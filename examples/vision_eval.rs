@@ -9,7 +9,8 @@
 //!     --agl 600 --n 100 --seed 1 [--matchers go,ncc,...] [--json out.json] [--csv per_frame.csv]
 //!     [--height-offset ±0.17] [--scales 0.8,0.9,1,1.1,1.2] [--step 10]
 //!     [--max-peak-ratio 0.8] [--min-peak-z 4.5] [--plot PREFIX]
-//!     [--attitude-error uniform|gauss] [--no-pose-error] [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
+//!     [--attitude-error uniform|gauss] [--no-pose-error]
+//!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
 //!     [--exclusion-m 15] [--orient-eps 1] [--pairs] [--dump-dir DIR]
 //! ```
 //!
@@ -17,8 +18,8 @@
 //! offset; otherwise the told height errs uniformly within ±2 %). The told roll and pitch err by
 //! up to ±0.3° and the yaw by up to ±1°, uniformly (`--attitude-error uniform`, the default), or
 //! with those sizes as σ (`--attitude-error gauss`, a stress case with tails); the prior position
-//! errs by σ 20 m per axis. `--plot PREFIX` draws the error
-//! per frame of each matcher into `PREFIX_<matcher>.png`, as the thesis' figures 5.1–5.9
+//! errs by σ 20 m per axis. `--plot PREFIX` draws the error per frame of each matcher into
+//! `PREFIX_<matcher>.png`, as the thesis' figures 5.1–5.9
 //! (`scripts/thesis_parity.sh` reruns them all). The `--*-error-scale` multipliers scale one
 //! component of the told-pose error (1 = as above, 0 = exact), for diagnosis. `--pairs` makes
 //! every odd frame look at the place of the frame before with its own pose (do two views of one
@@ -43,10 +44,18 @@ use orthonav_vision::render::render_view;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random::<f64>().max(1e-300);
-    let u2: f64 = rng.random();
+/// Two uniform draws in (0, 1): the input of [`box_muller`].
+fn two_draws(rng: &mut ChaCha8Rng) -> (f64, f64) {
+    (rng.random::<f64>().max(1e-300), rng.random())
+}
+
+/// A standard normal variate from two uniform draws.
+fn box_muller((u1, u2): (f64, f64)) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+    box_muller(two_draws(rng))
 }
 
 /// How a told-attitude error is drawn, in units of its stated size (0.3° roll/pitch, 1° yaw).
@@ -61,11 +70,10 @@ enum ErrorDist {
 /// One told-attitude error; both kinds take the same two draws from `rng`, so the frames and
 /// every other error do not depend on the kind.
 fn told_error(rng: &mut ChaCha8Rng, dist: ErrorDist) -> f64 {
-    let u1: f64 = rng.random::<f64>().max(1e-300);
-    let u2: f64 = rng.random();
+    let draws = two_draws(rng);
     match dist {
-        ErrorDist::Uniform => 2.0 * u1 - 1.0,
-        ErrorDist::Gauss => (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos(),
+        ErrorDist::Uniform => 2.0 * draws.0 - 1.0,
+        ErrorDist::Gauss => box_muller(draws),
     }
 }
 
