@@ -225,9 +225,12 @@ mod tests {
         /// correlation of the template with everything outside the tile masked out.
         #[test]
         fn each_tile_equals_go_of_the_template_masked_to_it(
-            seed in 0u64..10_000, tw in 6usize..20, th in 6usize..20,
-            extra_w in 1usize..10, extra_h in 1usize..10, n in 1usize..4, holes: bool,
+            seed in 0u64..10_000, tw in 6usize..24, th in 6usize..24,
+            extra_w in 1usize..10, extra_h in 1usize..10, n in 1usize..7, holes: bool,
         ) {
+            // Tiles of at least 3 pixels a side (the default's are 7 and more): in smaller ones
+            // the f32 transforms' rounding is no longer small against the tile's own spread.
+            proptest::prop_assume!(tw.min(th) / n >= 3);
             let (mw, mh) = (tw + extra_w, th + extra_h);
             let (map, tg, mask) = setup(seed, (mw, mh), (tw, th), (extra_w / 2, extra_h / 2), 0.3, holes);
             let cfg = FeatureConfig::default();
@@ -269,18 +272,21 @@ mod tests {
             width: 48,
             height: 36,
         };
-        let s = TileGoMatcher::new(3).score_surface(&t, &map, win).unwrap();
-        assert_eq!(argmax(&s), (ox, oy));
+        for n in [3, 6] {
+            let s = TileGoMatcher::new(n).score_surface(&t, &map, win).unwrap();
+            assert_eq!(argmax(&s), (ox, oy), "{n} × {n} tiles");
+        }
     }
 
-    #[test]
-    fn one_changed_tile_does_not_move_the_peak() {
-        // The template fits the map at (ox, oy) only weakly (heavy noise, as across years),
-        // except that its top-left tile was replaced by a crisp, high-contrast copy of the map
-        // somewhere else: that tile alone fits perfectly at another offset, and its strong
-        // gradients dominate one whole-template correlation, which is pulled there (checked
-        // below, or the test would prove nothing); the tiles' vote is not.
-        let (mw, mh, tw, th) = (60usize, 50usize, 36usize, 30usize);
+    /// The template fits the map at (ox, oy) only weakly (heavy noise, as across years), except
+    /// that its top-left ninth was replaced by a crisp, high-contrast copy of the map somewhere
+    /// else: that part alone fits perfectly at another offset, and its strong gradients dominate
+    /// one whole-template correlation, which is pulled there (checked, or the test would prove
+    /// nothing); the tiles' vote is not. Tiles of 12 × 10 pixels in both cases (`n × n` tiles
+    /// of a `12n × 10n` template), near the default's at 600 m (15 × 11).
+    fn changed_ninth_with_tiles(n: usize) {
+        let (tw, th) = (12 * n, 10 * n);
+        let (mw, mh) = (tw + 24, th + 20);
         let (ox, oy) = (6, 9);
         let (other_x, other_y) = (20usize, 3usize);
         let (map, mut tg, mask) = setup(7, (mw, mh), (tw, th), (ox, oy), 2.5, false);
@@ -296,13 +302,23 @@ mod tests {
             width: mw,
             height: mh,
         };
-        let s = TileGoMatcher::new(3).score_surface(&t, &map, win).unwrap();
-        assert_eq!(argmax(&s), (ox, oy));
+        let s = TileGoMatcher::new(n).score_surface(&t, &map, win).unwrap();
+        assert_eq!(argmax(&s), (ox, oy), "{n} × {n} tiles");
         let whole = GoMatcher.score_surface(&t, &map, win).unwrap();
         assert_eq!(
             argmax(&whole),
             (other_x, other_y),
-            "premise: one correlation is pulled"
+            "premise: one correlation is pulled ({tw} × {th} template)"
         );
+    }
+
+    #[test]
+    fn one_changed_ninth_does_not_move_the_peak_of_3_by_3_tiles() {
+        changed_ninth_with_tiles(3);
+    }
+
+    #[test]
+    fn one_changed_ninth_does_not_move_the_peak_of_6_by_6_tiles() {
+        changed_ninth_with_tiles(6);
     }
 }
