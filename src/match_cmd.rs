@@ -219,8 +219,17 @@ pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<Matc
 pub fn run(a: &MatchArgs) -> Result<()> {
     let intr = read_camera(&a.camera)?;
     let map = Arc::new(GeoMap::open(&a.map, None).map_err(|e| ServiceError::input(&a.map, e))?);
-    let locator =
-        Locator::new(map, LocateConfig::default()).map_err(|e| ServiceError::input(&a.map, e))?;
+    let mut cfg = LocateConfig::default();
+    if let Some(name) = &a.matcher {
+        if orthonav_vision::matcher::matcher_by_name(name).is_none() {
+            return Err(ServiceError::Usage(format!(
+                "--matcher {name}: unknown; one of {}",
+                orthonav_vision::matcher::MATCHER_NAMES.join(", ")
+            )));
+        }
+        cfg.matcher = name.clone();
+    }
+    let locator = Locator::new(map, cfg).map_err(|e| ServiceError::input(&a.map, e))?;
     let queries = match (&a.queries, &a.frame) {
         (Some(q), _) => {
             let text = std::fs::read_to_string(q)

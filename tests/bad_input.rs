@@ -263,6 +263,30 @@ fn a_frame_of_the_wrong_size_is_refused() {
 }
 
 #[test]
+fn an_unknown_matcher_is_a_usage_error_that_lists_the_known_ones() {
+    let d = scratch("matcher_name");
+    let cam = thesis_camera(&d);
+    let out = orthonav(&[
+        "match",
+        "--map",
+        "data/naip_2018.tif",
+        "--camera",
+        &cam,
+        "--frame",
+        "x.png",
+        "--prior-east",
+        "488000",
+        "--prior-north",
+        "5207500",
+        "--agl",
+        "600",
+        "--matcher",
+        "go-tiles99",
+    ]);
+    assert_refused(&out, &["--matcher go-tiles99", "go-tiles6"]);
+}
+
+#[test]
 fn a_queries_csv_with_a_bad_number_names_the_line_and_column() {
     let d = scratch("queries");
     let q = write(&d, "q.csv", b"id,file,agl,roll_deg,pitch_deg,yaw_deg,prior_east,prior_north\n1,f.png,600,0,0,abc,488000,5207500\n");
