@@ -124,40 +124,44 @@ impl Fft2 {
         self.len() == 0
     }
 
-    fn run(&mut self, buf: &mut [Complex32], forward: bool) {
+    /// In-place unnormalised forward transform of a row-major `width × height` buffer. The
+    /// spectrum is left column-major (frequency `(kx, ky)` at `kx·height + ky`): the matchers
+    /// only multiply spectra element by element and pair `k` with `−k` ([`Self::neg_index`]),
+    /// and [`Self::inverse`] takes this layout back, so one transpose each way is saved.
+    pub fn forward(&mut self, buf: &mut [Complex32]) {
         let (w, h) = (self.width, self.height);
         if buf.len() != w * h || w == 0 || h == 0 {
             return;
         }
-        let (row, col) = if forward {
-            (&self.row_f, &self.col_f)
-        } else {
-            (&self.row_i, &self.col_i)
-        };
-        row.process_with_scratch(buf, &mut self.scratch);
+        self.row_f.process_with_scratch(buf, &mut self.scratch);
         transpose(buf, &mut self.transposed, w, h);
-        col.process_with_scratch(&mut self.transposed, &mut self.scratch);
-        transpose(&self.transposed, buf, h, w);
+        self.col_f
+            .process_with_scratch(&mut self.transposed, &mut self.scratch);
+        buf.copy_from_slice(&self.transposed);
     }
 
-    /// In-place unnormalised forward transform.
-    pub fn forward(&mut self, buf: &mut [Complex32]) {
-        self.run(buf, true);
-    }
-
-    /// In-place unnormalised inverse transform (divide by `len()` to invert `forward`).
+    /// In-place unnormalised inverse of [`Self::forward`] (divide by `len()`): takes a
+    /// column-major spectrum, leaves a row-major `width × height` buffer.
     pub fn inverse(&mut self, buf: &mut [Complex32]) {
-        self.run(buf, false);
+        let (w, h) = (self.width, self.height);
+        if buf.len() != w * h || w == 0 || h == 0 {
+            return;
+        }
+        self.col_i.process_with_scratch(buf, &mut self.scratch);
+        transpose(buf, &mut self.transposed, h, w);
+        self.row_i
+            .process_with_scratch(&mut self.transposed, &mut self.scratch);
+        buf.copy_from_slice(&self.transposed);
     }
 
-    /// Index of the frequency `-k` of index `i` (2-D, modulo the size).
+    /// Index of the frequency `−k` of the spectrum index `i` (column-major, modulo the size).
     #[inline]
     pub fn neg_index(&self, i: usize) -> usize {
         let (w, h) = (self.width, self.height);
-        let (x, y) = (i % w, i / w);
-        let nx = if x == 0 { 0 } else { w - x };
-        let ny = if y == 0 { 0 } else { h - y };
-        ny * w + nx
+        let (kx, ky) = (i / h, i % h);
+        let nx = if kx == 0 { 0 } else { w - kx };
+        let ny = if ky == 0 { 0 } else { h - ky };
+        nx * h + ny
     }
 
     /// Splits the spectrum `z = F(a + i·b)` of two real signals into `(F(a), F(b))`.
