@@ -9,14 +9,14 @@
 //! Smaller tiles vote more often and each changed structure spoils fewer votes: over 1200
 //! frames per year and height (`scripts/vision_acceptance.sh`), 6 × 6 tiles against 3 × 3 raised
 //! the pooled precision of accepted fixes on 2016 frames from 0.992 to 0.995 at 600 m and from
-//! 0.977 to 0.993 at 300 m, and on 2020 frames from 0.974 to 0.990 and 0.940 to 0.980.
+//! 0.979 to 0.993 at 300 m, and on 2020 frames from 0.974 to 0.990 and 0.940 to 0.980.
 //! Tiles need pixels to vote with, though: in the setting of the changed-ninth test below
 //! (heavy noise), 6 × 6 tiles of a 36 × 30 template (6 × 5 pixels each) were pulled to the
 //! changed part, while 3 × 3 tiles of the same template (12 × 10 pixels) were not. At 300 m the
 //! default's tiles are about 7 × 5 pixels.
 //!
 //! Cost: each tile is correlated over its own sub-window (the tile plus the search span), so
-//! the FFTs are small; 6 × 6 tiles cost about 2.5× one whole-frame correlation (1.5 ms per
+//! the FFTs are small; 6 × 6 tiles cost about 2.3× one whole-frame correlation (1.4 ms per
 //! frame at 600 m for the whole pipeline).
 
 use super::{GoMatcher, MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
