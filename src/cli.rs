@@ -139,9 +139,8 @@ pub struct MatchArgs {
     /// Batch of queries (CSV: id,file,agl,roll_deg,pitch_deg,yaw_deg,prior_east,prior_north[,radius_m]).
     #[arg(long)]
     pub queries: Option<PathBuf>,
-    /// The matcher, to compare with the default (`go-tiles6`): go, go-tilesN (N = 1–8 tiles per
-    /// side), ncc, ncc-grad, chamfer, hausdorff, hausdorff-directed, hausdorff-0.75,
-    /// hausdorff-0.5, hausdorff-modified, search-count.
+    /// The matcher, to compare with the default (`go-tiles6`), e.g. `go`, `ncc` or `go-tilesN`
+    /// (N = 1–8 tiles per side); an unknown name is refused with the list of known ones.
     #[arg(long)]
     pub matcher: Option<String>,
     /// One JSON object per line.

@@ -3,7 +3,7 @@
 use crate::cli::MatchArgs;
 use crate::error::{Result, ServiceError};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use orthonav_vision::locate::{LocateConfig, Locator, SearchWindow};
+use orthonav_vision::locate::{LocateConfig, Locator, LocatorError, SearchWindow};
 use orthonav_vision::map::GeoMap;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -221,15 +221,15 @@ pub fn run(a: &MatchArgs) -> Result<()> {
     let map = Arc::new(GeoMap::open(&a.map, None).map_err(|e| ServiceError::input(&a.map, e))?);
     let mut cfg = LocateConfig::default();
     if let Some(name) = &a.matcher {
-        if orthonav_vision::matcher::matcher_by_name(name).is_none() {
-            return Err(ServiceError::Usage(format!(
-                "--matcher {name}: unknown; one of {}",
-                orthonav_vision::matcher::MATCHER_NAMES.join(", ")
-            )));
-        }
         cfg.matcher = name.clone();
     }
-    let locator = Locator::new(map, cfg).map_err(|e| ServiceError::input(&a.map, e))?;
+    let locator = Locator::new(map, cfg).map_err(|e| match e {
+        LocatorError::UnknownMatcher(name) => ServiceError::Usage(format!(
+            "--matcher {name}: unknown; one of {}",
+            orthonav_vision::matcher::MATCHER_NAMES.join(", ")
+        )),
+        e => ServiceError::input(&a.map, e),
+    })?;
     let queries = match (&a.queries, &a.frame) {
         (Some(q), _) => {
             let text = std::fs::read_to_string(q)
