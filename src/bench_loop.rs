@@ -400,18 +400,22 @@ fn trial(
         let stop = &stop;
         let reader = s.spawn(move || {
             let pinned = realtime::pin(ins_core);
-            let rt = match release_wait {
-                ReleaseWait::Spin => realtime::try_nice(realtime::SPINNING_READER_NICE),
-                ReleaseWait::Sleep => realtime::try_fifo(realtime::READER_PRIORITY),
-            };
-            // How long before each release the reader stops sleeping: always, when it spins.
-            let spin = match release_wait {
-                ReleaseWait::Spin => Duration::MAX,
-                ReleaseWait::Sleep => spin.unwrap_or(if rt {
-                    crate::pacing::SPIN_BEFORE_REALTIME
-                } else {
-                    crate::pacing::SPIN_BEFORE
-                }),
+            // `spin`: how long before each release the reader stops sleeping (always, when it
+            // spins).
+            let (rt, spin) = match release_wait {
+                ReleaseWait::Spin => (
+                    realtime::try_nice(realtime::SPINNING_READER_NICE),
+                    Duration::MAX,
+                ),
+                ReleaseWait::Sleep => {
+                    let rt = realtime::try_fifo(realtime::READER_PRIORITY);
+                    let default = if rt {
+                        crate::pacing::SPIN_BEFORE_REALTIME
+                    } else {
+                        crate::pacing::SPIN_BEFORE
+                    };
+                    (rt, spin.unwrap_or(default))
+                }
             };
             let c0 = realtime::thread_cpu_s();
             let start = Instant::now();
