@@ -23,6 +23,28 @@ fn orthonav(args: &[&str]) -> Output {
         .unwrap()
 }
 
+/// `orthonav match` of one frame seen from 600 m above ground with the prior `(east, north)`,
+/// plus `extra` arguments.
+fn match_one(map: &str, cam: &str, frame: &str, prior: (&str, &str), extra: &[&str]) -> Output {
+    let mut args = vec![
+        "match",
+        "--map",
+        map,
+        "--camera",
+        cam,
+        "--frame",
+        frame,
+        "--prior-east",
+        prior.0,
+        "--prior-north",
+        prior.1,
+        "--agl",
+        "600",
+    ];
+    args.extend_from_slice(extra);
+    orthonav(&args)
+}
+
 /// Exit code 2, no panic, and stderr mentions every `needles`.
 fn assert_refused(out: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);
@@ -196,21 +218,13 @@ fn a_map_without_georeference_is_refused() {
     let map = d.join("plain.png");
     img.save(&map).unwrap();
     let cam = thesis_camera(&d);
-    let out = orthonav(&[
-        "match",
-        "--map",
+    let out = match_one(
         &map.display().to_string(),
-        "--camera",
         &cam,
-        "--frame",
         &map.display().to_string(),
-        "--prior-east",
-        "0",
-        "--prior-north",
-        "0",
-        "--agl",
-        "600",
-    ]);
+        ("0", "0"),
+        &[],
+    );
     assert_refused(&out, &["plain.png"]);
 }
 
@@ -218,21 +232,7 @@ fn a_map_without_georeference_is_refused() {
 fn a_camera_file_missing_fields_is_refused() {
     let d = scratch("cam_fields");
     let cam = write(&d, "cam.toml", b"width = 360\nheight = 288\nfx = 472.8\n");
-    let out = orthonav(&[
-        "match",
-        "--map",
-        "data/naip_2018.tif",
-        "--camera",
-        &cam,
-        "--frame",
-        "x.png",
-        "--prior-east",
-        "0",
-        "--prior-north",
-        "0",
-        "--agl",
-        "600",
-    ]);
+    let out = match_one("data/naip_2018.tif", &cam, "x.png", ("0", "0"), &[]);
     assert_refused(&out, &["cam.toml"]);
 }
 
@@ -244,21 +244,13 @@ fn a_frame_of_the_wrong_size_is_refused() {
         .save(&frame)
         .unwrap();
     let cam = thesis_camera(&d);
-    let out = orthonav(&[
-        "match",
-        "--map",
+    let out = match_one(
         "data/naip_2018.tif",
-        "--camera",
         &cam,
-        "--frame",
         &frame.display().to_string(),
-        "--prior-east",
-        "488000",
-        "--prior-north",
-        "5207500",
-        "--agl",
-        "600",
-    ]);
+        ("488000", "5207500"),
+        &[],
+    );
     assert_refused(&out, &["small.png", "360"]);
 }
 
@@ -266,23 +258,13 @@ fn a_frame_of_the_wrong_size_is_refused() {
 fn an_unknown_matcher_is_a_usage_error_that_lists_the_known_ones() {
     let d = scratch("matcher_name");
     let cam = thesis_camera(&d);
-    let out = orthonav(&[
-        "match",
-        "--map",
+    let out = match_one(
         "data/naip_2018.tif",
-        "--camera",
         &cam,
-        "--frame",
         "x.png",
-        "--prior-east",
-        "488000",
-        "--prior-north",
-        "5207500",
-        "--agl",
-        "600",
-        "--matcher",
-        "go-tiles99",
-    ]);
+        ("488000", "5207500"),
+        &["--matcher", "go-tiles99"],
+    );
     assert_refused(&out, &["--matcher go-tiles99", "go-tiles6"]);
 }
 
@@ -364,21 +346,7 @@ fn a_truncated_map_is_refused() {
     let full = std::fs::read(root().join("data/naip_2018.tif")).unwrap();
     let map = write(&d, "cut.tif", &full[..full.len() / 3]);
     let cam = thesis_camera(&d);
-    let out = orthonav(&[
-        "match",
-        "--map",
-        &map,
-        "--camera",
-        &cam,
-        "--frame",
-        "x.png",
-        "--prior-east",
-        "0",
-        "--prior-north",
-        "0",
-        "--agl",
-        "600",
-    ]);
+    let out = match_one(&map, &cam, "x.png", ("0", "0"), &[]);
     assert_refused(&out, &["cut.tif"]);
 }
 
