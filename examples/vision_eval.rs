@@ -11,7 +11,7 @@
 //!     [--max-peak-ratio 0.8] [--min-peak-z 4.5] [--plot PREFIX]
 //!     [--attitude-error uniform|gauss] [--no-pose-error]
 //!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
-//!     [--exclusion-m 15] [--orient-eps 1] [--pairs] [--dump-dir DIR]
+//!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs] [--dump-dir DIR]
 //! ```
 //!
 //! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
@@ -282,7 +282,7 @@ fn main() -> Result<(), String> {
     };
     let mut rows = Vec::new();
     let mut csv = String::from(
-        "matcher,frame,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,tiles,tiles_agree,tile_z_min,tile_z_med,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m,texture,clipped\n",
+        "matcher,frame,truth_e_m,truth_n_m,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,tiles,tiles_agree,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m,texture,clipped,on_edge\n",
     );
     for name in &names {
         let mut cfg = LocateConfig {
@@ -299,6 +299,14 @@ fn main() -> Result<(), String> {
         }
         if let Some(e) = arg(&args, "--exclusion-m") {
             cfg.exclusion_m = e.parse().map_err(|e| format!("--exclusion-m: {e}"))?;
+        }
+        match arg(&args, "--orient-weight").as_deref() {
+            None | Some("saturating") => {}
+            Some("magnitude") => {
+                cfg.features.orientation_weight =
+                    orthonav_vision::matcher::features::OrientationWeight::Magnitude
+            }
+            Some(o) => return Err(format!("--orient-weight {o}: magnitude or saturating")),
         }
         if let Some(e) = arg(&args, "--orient-eps") {
             cfg.features.orientation_eps_rel =
@@ -357,35 +365,32 @@ fn main() -> Result<(), String> {
                             None => diag.push_str(",,,"),
                         }
                     }
-                    // Tile agreement (3×3 tiles of gradient orientation): how many tiles peak
-                    // within 1.5 px of this peak, and their standardised score at it.
-                    let tiles = TileGoMatcher::new(3)
+                    // Tile agreement (the default's 6 × 6 tiles): how many tiles peak within
+                    // 1.5 px of this peak.
+                    let tiles = TileGoMatcher::new(6)
                         .tile_surfaces(&p.template, loc.index(), p.window)
                         .unwrap_or_default();
-                    let (mut agree, mut at) = (0usize, Vec::new());
+                    let mut agree = 0usize;
                     for t in tiles.iter().map(|t| &t.surface) {
                         if let Some(q) = trust::analyse(t, ex) {
                             agree += ((q.x as f64 - pa.x as f64).hypot(q.y as f64 - pa.y as f64)
                                 <= 1.5) as usize;
                         }
-                        at.push(t.get(pa.x, pa.y).unwrap_or(f32::NAN) as f64);
                     }
-                    at.sort_by(|a, b| a.total_cmp(b));
-                    diag.push_str(&format!(
-                        ",{},{agree},{:.3},{:.3}",
-                        tiles.len(),
-                        at.first().copied().unwrap_or(f64::NAN),
-                        at.get(at.len() / 2).copied().unwrap_or(f64::NAN)
-                    ));
+                    diag.push_str(&format!(",{},{agree}", tiles.len()));
                 } else {
-                    diag.push_str(",,,,");
+                    diag.push_str(",,");
                 }
             } else {
-                diag.push_str(",,,,");
+                diag.push_str(",,");
             }
+            let mut on_edge = false;
             let (fix, accepted) = match &res {
                 Ok(fx) => (Some(fx.clone()), true),
-                Err(Refusal::Rejected { fix, .. }) => (Some((**fix).clone()), false),
+                Err(Refusal::Rejected { fix, reason }) => {
+                    on_edge = *reason == orthonav_vision::locate::RejectReason::PeakOnWindowEdge;
+                    (Some((**fix).clone()), false)
+                }
                 Err(_) => {
                     before += 1;
                     (None, false)
@@ -419,12 +424,15 @@ fn main() -> Result<(), String> {
                     }
                 }
                 csv.push_str(&format!(
-                    "{name},{k},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2},{diag}{told_cols},{:.3},{}\n",
-                    fx.score, fx.peak_ratio, fx.scale, fx.cov_en_m2[0][0].sqrt(), fx.cov_en_m2[1][1].sqrt(),
+                    "{name},{k},{:.1},{:.1},{err:.2},{de:.2},{dn:.2},{accepted},{:.4},{:.4},{:.3},{:.2},{:.2},{diag}{told_cols},{:.3},{},{on_edge}\n",
+                    f.truth.east_m, f.truth.north_m, fx.score, fx.peak_ratio, fx.scale, fx.cov_en_m2[0][0].sqrt(), fx.cov_en_m2[1][1].sqrt(),
                     fx.texture, fx.window_clipped
                 ));
             } else {
-                csv.push_str(&format!("{name},{k},,,,false,,,,,,{diag}{told_cols},,\n"));
+                csv.push_str(&format!(
+                    "{name},{k},{:.1},{:.1},,,,false,,,,,,{diag}{told_cols},,,\n",
+                    f.truth.east_m, f.truth.north_m
+                ));
             }
         }
         let nf = frames.len() as f64;

@@ -32,10 +32,10 @@ pub struct SearchWindow {
     pub radius_m: f64,
 }
 
-/// Configuration of the pipeline. The default matcher (gradient orientation voted over 3 × 3
-/// tiles, [`crate::matcher::TileGoMatcher`]), `max_peak_ratio` and `min_peak_z` were chosen on
-/// 2016 frames against the 2018 map (see the evaluation example) and checked on 2020 frames and
-/// fresh seeds.
+/// Configuration of the pipeline. The default matcher (gradient orientation voted over 6 × 6
+/// tiles, [`crate::matcher::TileGoMatcher`]), its features, `max_peak_ratio` and `min_peak_z`
+/// were chosen on 2016 frames against the 2018 map (see the evaluation example and
+/// `scripts/vision_acceptance.sh`) and checked on 2020 frames.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LocateConfig {
     /// Matcher name (see [`crate::matcher::MATCHER_NAMES`]).
@@ -61,8 +61,9 @@ pub struct LocateConfig {
     /// peak's height above the mean of the surface outside its neighbourhood, in standard
     /// deviations of that surface. `peak_ratio` compares the peak with its single best rival;
     /// this asks whether it stands out of the whole population of non-matching offsets, which
-    /// catches low, broad peaks over a busy surface. Chosen with `max_peak_ratio` on 2016 frames
-    /// against the 2018 map. Not applied when the surface is too small to have a spread
+    /// catches low, broad peaks over a busy surface. 4.0 is the smallest value, in steps of 0.5,
+    /// that keeps the pooled precision of accepted fixes on 2016 frames against the 2018 map at
+    /// 0.99 or more at both 600 m and 300 m (12 × 100 frames each). Not applied when the surface is too small to have a spread
     /// (fewer than [`trust::MIN_Z_SAMPLES`] scores outside the peak's neighbourhood).
     pub min_peak_z: f64,
     /// Smallest accepted best score (in the matcher's own units).
@@ -87,7 +88,7 @@ impl Default for LocateConfig {
             tilt_sigma_rad: 0.3f64.to_radians(),
             exclusion_m: 15.0,
             max_peak_ratio: 0.8,
-            min_peak_z: 4.5,
+            min_peak_z: 4.0,
             min_score: 0.0,
             min_texture: 0.5,
             min_on_map: 0.9,

@@ -155,19 +155,43 @@ fn edt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
     }
 }
 
-/// Doubled-angle gradient-orientation image: `(gx + i·gy)² / (|g| + eps)`.
+/// How much a pixel's orientation weighs, as a function of its gradient magnitude `m`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OrientationWeight {
+    /// `m² / (m + eps)`: grows linearly with `m`, so the strongest edges dominate.
+    Magnitude,
+    /// `m / (m + eps)`: linear in `m` below `eps`, saturating at 1 above it.
+    #[default]
+    Saturating,
+}
+
+/// Doubled-angle gradient-orientation image: `(gx + i·gy)² / |g|²` times the weight of
+/// [`OrientationWeight`].
 ///
 /// Squaring the complex gradient doubles its angle, so an edge whose contrast flips between two
 /// years (a field that was darker than the road and is now brighter) still correlates positively;
-/// dividing by `|g| + eps` keeps the magnitude linear in `|g|` (strong edges weigh more) while
 /// `eps` suppresses the orientation noise of flat areas.
-pub fn orientation_image(gx: &[f32], gy: &[f32], eps: f32) -> Vec<Complex32> {
+///
+/// Why saturate: the highest-contrast edges of a map are often the least lasting ones. A
+/// shoreline against dark water outweighs a field boundary several times in `Magnitude`, yet
+/// it moves by tens of metres between a wet and a dry year and pulls the peak with it; with a
+/// saturating weight every clear edge counts about the same.
+pub fn orientation_image(
+    gx: &[f32],
+    gy: &[f32],
+    eps: f32,
+    weight: OrientationWeight,
+) -> Vec<Complex32> {
     gx.iter()
         .zip(gy)
         .map(|(a, b)| {
             let m = (a * a + b * b).sqrt();
             let c = Complex32::new(a * a - b * b, 2.0 * a * b);
-            c / (m + eps)
+            match weight {
+                OrientationWeight::Magnitude => c / (m + eps),
+                OrientationWeight::Saturating if m > 0.0 => c / (m * (m + eps)),
+                OrientationWeight::Saturating => Complex32::new(0.0, 0.0),
+            }
         })
         .collect()
 }
@@ -218,5 +242,39 @@ mod tests {
         let (gx, gy) = sobel(&data, w, h);
         assert!((gx[2 * w + 2] - 16.0).abs() < 1e-6, "gx {}", gx[2 * w + 2]);
         assert!(gy[2 * w + 2].abs() < 1e-6);
+    }
+
+    #[test]
+    fn orientation_doubles_the_angle_and_saturates() {
+        let eps = 2.0;
+        // One gradient at 30°, at magnitudes from far below to far above eps.
+        let (c, s) = (30f32.to_radians().cos(), 30f32.to_radians().sin());
+        let mags = [0.1f32, 1.0, 2.0, 10.0, 1000.0];
+        let gx: Vec<f32> = mags.iter().map(|m| m * c).collect();
+        let gy: Vec<f32> = mags.iter().map(|m| m * s).collect();
+        let sat = orientation_image(&gx, &gy, eps, OrientationWeight::Saturating);
+        let lin = orientation_image(&gx, &gy, eps, OrientationWeight::Magnitude);
+        for ((m, o), l) in mags.iter().zip(&sat).zip(&lin) {
+            assert!(
+                (o.arg() - 60f32.to_radians()).abs() < 1e-4,
+                "angle {}",
+                o.arg()
+            );
+            assert!((l.arg() - 60f32.to_radians()).abs() < 1e-4);
+            assert!(
+                (o.norm() - m / (m + eps)).abs() < 1e-4,
+                "|o| {} at m {m}",
+                o.norm()
+            );
+            assert!((l.norm() - m * m / (m + eps)).abs() < 1e-2 * l.norm().max(1.0));
+        }
+        // A contrast flip (the gradient reversed) gives the same orientation.
+        let flip = orientation_image(&[-c], &[-s], eps, OrientationWeight::Saturating);
+        assert!((flip[0] - sat[1]).norm() < 1e-6);
+        // A flat pixel has no orientation.
+        assert_eq!(
+            orientation_image(&[0.0], &[0.0], eps, OrientationWeight::Saturating)[0].norm(),
+            0.0
+        );
     }
 }

@@ -80,15 +80,20 @@ pub struct FeatureConfig {
     /// Fraction of pixels below the edge threshold (0.85: the strongest 15 % of Sobel magnitudes
     /// are edges); adaptive so that the edge density does not depend on the year's contrast.
     pub edge_quantile: f64,
-    /// `eps` of the orientation image, as a fraction of the median gradient magnitude.
+    /// `eps` of the orientation image, as a multiple of the median gradient magnitude (with
+    /// the saturating weight: where the weight reaches one half). 4 was chosen with the weight
+    /// on 2016 frames against the 2018 map, among 1, 2, 4, 8 and 16.
     pub orientation_eps_rel: f32,
+    /// How a pixel's orientation is weighed by its gradient magnitude.
+    pub orientation_weight: features::OrientationWeight,
 }
 
 impl Default for FeatureConfig {
     fn default() -> Self {
         Self {
             edge_quantile: 0.85,
-            orientation_eps_rel: 1.0,
+            orientation_eps_rel: 4.0,
+            orientation_weight: features::OrientationWeight::Saturating,
         }
     }
 }
@@ -172,7 +177,12 @@ impl MapIndex {
         let med = features::masked_quantile(&grad_mag, None, 0.5)
             .unwrap_or(1.0)
             .max(1e-6);
-        let orient = features::orientation_image(&gx, &gy, med * cfg.orientation_eps_rel);
+        let orient = features::orientation_image(
+            &gx,
+            &gy,
+            med * cfg.orientation_eps_rel,
+            cfg.orientation_weight,
+        );
         let orient_energy = orient.iter().map(|c| c.norm_sqr()).collect();
         Ok(Self {
             width,
@@ -323,8 +333,12 @@ impl Template {
             (Vec::new(), Vec::new(), Vec::new())
         };
         let med = features::masked_quantile(&grad_mag, Some(&inner_mask), 0.5).unwrap_or(1.0);
-        let orient =
-            features::orientation_image(&gx, &gy, (med * cfg.orientation_eps_rel).max(1e-6));
+        let orient = features::orientation_image(
+            &gx,
+            &gy,
+            (med * cfg.orientation_eps_rel).max(1e-6),
+            cfg.orientation_weight,
+        );
         Ok(Self {
             width,
             height,

@@ -1,15 +1,17 @@
 //! Gradient orientation per tile: the template's bounding box is cut into `n × n` tiles, each
 //! tile is correlated with the map on its own ([`GoMatcher`]), its surface standardised (mean 0,
-//! standard deviation 1 over the surface), and the tiles' surfaces are averaged.
+//! standard deviation 1 over the surface), and the tiles' surfaces are averaged, each weighted
+//! by how much structure it holds, up to a full vote ([`vote_weights`]).
 //!
 //! Why: across years a few strong structures change (a shoreline after a wet year, a new field
 //! boundary) while the rest of the frame still fits. In one correlation over the whole frame the
 //! changed structure can outweigh the rest and pull the peak tens of metres off; here every tile
 //! with structure gets one vote of the same weight, so the tiles that still fit outvote it.
 //! Smaller tiles vote more often and each changed structure spoils fewer votes: over 1200
-//! frames per year and height (`scripts/vision_acceptance.sh`), 6 × 6 tiles against 3 × 3 raised
-//! the pooled precision of accepted fixes on 2016 frames from 0.992 to 0.995 at 600 m and from
-//! 0.979 to 0.993 at 300 m, and on 2020 frames from 0.974 to 0.990 and 0.940 to 0.980.
+//! frames per year and height (`scripts/vision_acceptance.sh`, with the orientation weighed by
+//! magnitude as it then was, and equal votes), 6 × 6 tiles against 3 × 3 raised the pooled
+//! precision of accepted fixes on 2016 frames from 0.992 to 0.995 at 600 m and from 0.979 to
+//! 0.993 at 300 m, and on 2020 frames from 0.974 to 0.990 and 0.940 to 0.980.
 //! Tiles need pixels to vote with, though: in the setting of the changed-ninth test below
 //! (heavy noise), 6 × 6 tiles of a 36 × 30 template (6 × 5 pixels each) were pulled to the
 //! changed part, while 3 × 3 tiles of the same template (12 × 10 pixels) were not. At 300 m the
@@ -41,6 +43,9 @@ pub struct TileSurface {
     pub height: usize,
     /// `(s − mean) / std` of the tile's gradient-orientation correlation.
     pub surface: ScoreSurface,
+    /// Orientation energy of the tile's template pixels (Σ |orientation|²): how much
+    /// structure it has to vote with.
+    pub energy: f64,
 }
 
 /// The `n × n` tile rectangles `(x0, y0, width, height)` of a `tw × th` template (`n` clamped
@@ -123,16 +128,47 @@ impl TileGoMatcher {
             for v in &mut s.data {
                 *v = ((*v as f64 - mean) / sd) as f32;
             }
+            let energy = tile.orient.iter().map(|c| c.norm_sqr() as f64).sum();
             out.push(TileSurface {
                 x0,
                 y0,
                 width: w,
                 height: h,
                 surface: s,
+                energy,
             });
         }
         Ok(out)
     }
+}
+
+/// A tile's vote reaches full weight at this fraction of the median tile's orientation energy.
+pub const FULL_VOTE_ENERGY: f64 = 0.5;
+
+/// Each tile's weight in the vote: `min(1, energy / (FULL_VOTE_ENERGY · median energy))`.
+///
+/// Why: a standardised surface looks the same whether the tile holds a road crossing or an
+/// empty field, so with equal votes the tiles with nothing to match add only noise (at 300 m
+/// most tiles are a few pixels of one field). Capping the weight at one keeps the point of the
+/// vote: a tile with a strong, changed structure still counts no more than any tile with
+/// structure. 0.5 was chosen on 2016 frames against the 2018 map among 0.25, 0.5 and 1.
+pub fn vote_weights(tiles: &[TileSurface]) -> Vec<f64> {
+    let mut e: Vec<f64> = tiles.iter().map(|t| t.energy).collect();
+    if e.is_empty() {
+        return e;
+    }
+    e.sort_by(|a, b| a.total_cmp(b));
+    let full = FULL_VOTE_ENERGY * e[e.len() / 2];
+    tiles
+        .iter()
+        .map(|t| {
+            if full > 0.0 {
+                (t.energy / full).min(1.0)
+            } else {
+                1.0
+            }
+        })
+        .collect()
 }
 
 impl Matcher for TileGoMatcher {
@@ -140,7 +176,8 @@ impl Matcher for TileGoMatcher {
         &self.name
     }
 
-    /// The mean of the tiles' standardised surfaces (in standard deviations); the whole
+    /// The weighted mean ([`vote_weights`]) of the tiles' standardised surfaces (in standard
+    /// deviations); the whole
     /// template's correlation when no tile votes.
     fn score_surface(
         &self,
@@ -152,13 +189,14 @@ impl Matcher for TileGoMatcher {
         let Some(first) = tiles.first() else {
             return GoMatcher.score_surface(template, map, window);
         };
+        let weights = vote_weights(&tiles);
         let mut acc = vec![0.0f64; first.surface.data.len()];
-        for t in &tiles {
+        for (t, w) in tiles.iter().zip(&weights) {
             for (a, v) in acc.iter_mut().zip(&t.surface.data) {
-                *a += *v as f64;
+                *a += w * *v as f64;
             }
         }
-        let k = tiles.len() as f64;
+        let k: f64 = weights.iter().sum();
         Ok(ScoreSurface {
             width: first.surface.width,
             height: first.surface.height,
@@ -324,5 +362,38 @@ mod tests {
     #[test]
     fn one_changed_ninth_does_not_move_the_peak_of_6_by_6_tiles() {
         changed_ninth_with_tiles(6);
+    }
+
+    fn tile_with_energy(energy: f64) -> TileSurface {
+        TileSurface {
+            x0: 0,
+            y0: 0,
+            width: 1,
+            height: 1,
+            surface: ScoreSurface {
+                width: 1,
+                height: 1,
+                data: vec![0.0],
+            },
+            energy,
+        }
+    }
+
+    #[test]
+    fn vote_weights_fall_with_energy_below_half_the_median_and_cap_at_one() {
+        let tiles: Vec<TileSurface> = [0.0, 1.0, 4.0, 10.0, 12.0, 100.0]
+            .into_iter()
+            .map(tile_with_energy)
+            .collect();
+        // Median (the upper middle of six) 10: full weight from 5 on.
+        let w = vote_weights(&tiles);
+        let want = [0.0, 0.2, 0.8, 1.0, 1.0, 1.0];
+        for (a, b) in w.iter().zip(want) {
+            assert!((a - b).abs() < 1e-12, "{w:?}");
+        }
+        // All flat: every tile keeps a full vote rather than none.
+        let flat: Vec<TileSurface> = (0..4).map(|_| tile_with_energy(0.0)).collect();
+        assert_eq!(vote_weights(&flat), vec![1.0; 4]);
+        assert!(vote_weights(&[]).is_empty());
     }
 }
