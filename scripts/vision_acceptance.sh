@@ -10,7 +10,9 @@
 #   MATCHERS  default go-tiles6, the default matcher (comma separated, as --matchers)
 #   e.g. scripts/vision_acceptance.sh "1 2 3" go,go-tiles6 -- --attitude-error gauss
 #
-# Raw JSON rows go to OUT (default out/vision_acceptance).
+# Raw JSON rows go to OUT (default out/vision_acceptance). Last, each matcher's cells are held
+# against the acceptance of the vision issue (pooled over the seeds): success >= 0.80 at 600 m
+# and >= 0.45 at 300 m, precision of accepted fixes >= 0.99, recall >= 0.70 at 600 m.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SEEDS=${1:-1 2 3 4 5 6}
@@ -45,4 +47,16 @@ jq -rs '
   "\n\(.[0].matcher)\n\n| frames | AGL | seeds | success | precision | pooled precision | recall | pipeline ms |\n|---|---|---|---|---|---|---|---|",
   (group_by([.year, -.agl_m])[] |
     "| \(.[0].year) | \(.[0].agl_m) m | \(length) | \(cell(.success)) | \(cell(.precision)) | \((map(.precision * .accepted | round) | add) as $ok | (map(.accepted) | add) as $acc | "\($ok / $acc * 1000 | round / 1000) (\($acc - $ok) of \($acc) wrong)") | \(cell(.recall)) | \(map(.median_pipeline_ms) | med * 100 | round / 100) |")
+' "$OUT/rows.jsonl"
+jq -rs '
+  def r3: . * 1000 | round / 1000;
+  def mark(ok): if ok then "ok" else "SHORT" end;
+  "\nAgainst the acceptance (pooled over seeds):",
+  (group_by(.matcher)[] | .[0].matcher as $m | group_by([.year, -.agl_m])[] |
+    ((map(.success) | add / length)) as $s |
+    ((map(.recall) | add / length)) as $r |
+    ((map(.precision * .accepted | round) | add) / (map(.accepted) | add)) as $p |
+    (if .[0].agl_m >= 600 then 0.80 else 0.45 end) as $smin |
+    "\($m) \(.[0].year) \(.[0].agl_m) m: success \($s | r3) \(mark($s >= $smin)), precision \($p | r3) \(mark($p >= 0.99))" +
+    (if .[0].agl_m >= 600 then ", recall \($r | r3) \(mark($r >= 0.70))" else "" end))
 ' "$OUT/rows.jsonl"
