@@ -83,20 +83,24 @@ fn run(agl: f64, n: usize) -> Tally {
     t
 }
 
+/// Runs 60 frames at `agl` and holds them to floors (percent of frames found within 10 m and
+/// accepted) and a ceiling on the accepted wrong ones. The floors sit below what was measured
+/// (600 m: 57 found, 47 accepted, 0 wrong; 300 m: 44, 27, 1), which the trust test alone keeps:
+/// with it switched off, 3 and 16 wrong fixes pass.
+fn check(agl: f64, found_pct: usize, accepted_pct: usize, max_wrong: usize) {
+    let t = run(agl, 60);
+    println!("{agl} m: {t:?}");
+    assert!(t.found * 100 >= found_pct * t.frames, "{t:?}");
+    assert!(t.accepted * 100 >= accepted_pct * t.frames, "{t:?}");
+    assert!(t.accepted_wrong <= max_wrong, "{t:?}");
+}
+
 #[test]
 fn frames_of_2020_are_found_on_the_2018_map_at_600_m_and_wrong_ones_refused() {
-    let t = run(600.0, 60);
-    println!("600 m: {t:?}");
-    assert!(t.found * 100 >= 85 * t.frames, "{t:?}");
-    assert!(t.accepted * 100 >= 65 * t.frames, "{t:?}");
-    assert!(t.accepted_wrong <= 1, "{t:?}");
+    check(600.0, 85, 65, 1);
 }
 
 #[test]
 fn frames_of_2020_are_found_on_the_2018_map_at_300_m_and_wrong_ones_refused() {
-    let t = run(300.0, 60);
-    println!("300 m: {t:?}");
-    assert!(t.found * 100 >= 55 * t.frames, "{t:?}");
-    assert!(t.accepted * 100 >= 30 * t.frames, "{t:?}");
-    assert!(t.accepted_wrong <= 2, "{t:?}");
+    check(300.0, 55, 30, 2);
 }
