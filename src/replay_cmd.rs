@@ -359,7 +359,10 @@ fn open_vision(cfg: &ServiceConfig, has_frames: bool) -> Result<Option<(Arc<GeoM
 /// The matcher's configuration inside the service: the filter models how an attitude error moves
 /// a fix (`camera_fix_attitude_jacobian`), so the matcher must not add it to the fix covariance too.
 pub fn service_locate_config() -> LocateConfig {
-    LocateConfig::default()
+    LocateConfig {
+        tilt_sigma_rad: 0.0,
+        ..LocateConfig::default()
+    }
 }
 
 /// Runs the service over a log and writes the outputs; the report says how it went.
