@@ -355,6 +355,44 @@ mod tests {
     }
 
     #[test]
+    fn vote_is_the_structure_weighted_mean_of_the_tile_surfaces() {
+        let (tw, th) = (36, 30);
+        let (map, mut tg, mask) = setup(11, (60, 50), (tw, th), (8, 6), 0.5, false);
+        // A flat band over the left third: its tiles hold (almost) nothing to vote with.
+        for y in 0..th {
+            for x in 0..tw / 3 {
+                tg[y * tw + x] = 0.5;
+            }
+        }
+        let t = Template::new(tg, mask, tw, th, &FeatureConfig::default()).unwrap();
+        let win = WindowRect {
+            x0: 0,
+            y0: 0,
+            width: 60,
+            height: 50,
+        };
+        let m = TileGoMatcher::new(3);
+        let tiles = m.tile_surfaces(&t, &map, win).unwrap();
+        let w = vote_weights(&tiles);
+        assert!(
+            w.iter().any(|x| *x < 0.5) && w.contains(&1.0),
+            "premise: flat tiles weigh less, {w:?}"
+        );
+        let vote = m.score_surface(&t, &map, win).unwrap();
+        let total: f64 = w.iter().sum();
+        for (i, v) in vote.data.iter().enumerate() {
+            let want: f64 = tiles
+                .iter()
+                .zip(&w)
+                .map(|(t, w)| w * t.surface.data[i] as f64)
+                .sum::<f64>()
+                / total;
+            assert!((*v as f64 - want).abs() < 1e-5, "offset {i}: {v} vs {want}");
+        }
+        assert_eq!(argmax(&vote), (8, 6));
+    }
+
+    #[test]
     fn one_changed_ninth_does_not_move_the_peak_of_3_by_3_tiles() {
         changed_ninth_with_tiles(3);
     }
