@@ -41,21 +41,21 @@ for frames in "$DATA"/m_*.tif; do
     done
 done
 jq -rs '
-  def med: sort | .[(length / 2 | floor)];
-  def cell(f): (map(f) | "\(med * 1000 | round / 1000) [\(min * 1000 | round / 1000)–\(max * 1000 | round / 1000)]");
-  group_by(.matcher)[] |
-  "\n\(.[0].matcher)\n\n| frames | AGL | seeds | success | precision | pooled precision | recall | pipeline ms |\n|---|---|---|---|---|---|---|---|",
-  (group_by([.year, -.agl_m])[] |
-    "| \(.[0].year) | \(.[0].agl_m) m | \(length) | \(cell(.success)) | \(cell(.precision)) | \((map(.precision * .accepted | round) | add) as $ok | (map(.accepted) | add) as $acc | "\($ok / $acc * 1000 | round / 1000) (\($acc - $ok) of \($acc) wrong)") | \(cell(.recall)) | \(map(.median_pipeline_ms) | med * 100 | round / 100) |")
-' "$OUT/rows.jsonl"
-jq -rs '
   def r3: . * 1000 | round / 1000;
-  def mark(ok): if ok then "ok" else "SHORT" end;
+  def med: sort | .[(length / 2 | floor)];
+  def cell(f): (map(f) | "\(med | r3) [\(min | r3)–\(max | r3)]");
+  def ok: map(.precision * .accepted | round) | add;
+  def acc: map(.accepted) | add;
+  def mark(pass): if pass then "ok" else "SHORT" end;
+  (group_by(.matcher)[] |
+    "\n\(.[0].matcher)\n\n| frames | AGL | seeds | success | precision | pooled precision | recall | pipeline ms |\n|---|---|---|---|---|---|---|---|",
+    (group_by([.year, -.agl_m])[] |
+      "| \(.[0].year) | \(.[0].agl_m) m | \(length) | \(cell(.success)) | \(cell(.precision)) | \(ok / acc | r3) (\(acc - ok) of \(acc) wrong) | \(cell(.recall)) | \(map(.median_pipeline_ms) | med * 100 | round / 100) |")),
   "\nAgainst the acceptance (pooled over seeds):",
   (group_by(.matcher)[] | .[0].matcher as $m | group_by([.year, -.agl_m])[] |
-    ((map(.success) | add / length)) as $s |
-    ((map(.recall) | add / length)) as $r |
-    ((map(.precision * .accepted | round) | add) / (map(.accepted) | add)) as $p |
+    (map(.success) | add / length) as $s |
+    (map(.recall) | add / length) as $r |
+    (ok / acc) as $p |
     (if .[0].agl_m >= 600 then 0.80 else 0.45 end) as $smin |
     "\($m) \(.[0].year) \(.[0].agl_m) m: success \($s | r3) \(mark($s >= $smin)), precision \($p | r3) \(mark($p >= 0.99))" +
     (if .[0].agl_m >= 600 then ", recall \($r | r3) \(mark($r >= 0.70))" else "" end))

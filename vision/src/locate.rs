@@ -63,8 +63,9 @@ pub struct LocateConfig {
     /// this asks whether it stands out of the whole population of non-matching offsets, which
     /// catches low, broad peaks over a busy surface. 4.0 is the smallest value, in steps of 0.5,
     /// that keeps the pooled precision of accepted fixes on 2016 frames against the 2018 map at
-    /// 0.99 or more at both 600 m and 300 m (12 × 100 frames each). Not applied when the surface is too small to have a spread
-    /// (fewer than [`trust::MIN_Z_SAMPLES`] scores outside the peak's neighbourhood).
+    /// 0.99 or more at both 600 m and 300 m (12 × 100 frames each). Not applied when the
+    /// surface is too small to have a spread (fewer than [`trust::MIN_Z_SAMPLES`] scores outside
+    /// the peak's neighbourhood).
     pub min_peak_z: f64,
     /// Smallest accepted best score (in the matcher's own units).
     pub min_score: f64,

@@ -177,8 +177,7 @@ impl Matcher for TileGoMatcher {
     }
 
     /// The weighted mean ([`vote_weights`]) of the tiles' standardised surfaces (in standard
-    /// deviations); the whole
-    /// template's correlation when no tile votes.
+    /// deviations); the whole template's correlation when no tile votes.
     fn score_surface(
         &self,
         template: &Template,
