@@ -12,6 +12,7 @@
 //!     [--attitude-error uniform|gauss] [--no-pose-error]
 //!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
 //!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs] [--dump-dir DIR]
+//!     [--gray luma|nir|bandN]
 //! ```
 //!
 //! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
@@ -38,7 +39,7 @@ use std::time::Instant;
 
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{Fix, LocateConfig, Locator, Refusal, SearchWindow};
-use orthonav_vision::map::GeoMap;
+use orthonav_vision::map::{GeoMap, GrayConversion, MapOptions};
 use orthonav_vision::matcher::{MATCHER_NAMES, TileGoMatcher, trust};
 use orthonav_vision::render::render_view;
 use rand::{Rng, SeedableRng};
@@ -196,8 +197,17 @@ fn main() -> Result<(), String> {
     };
     let max_ratio: Option<f64> = arg(&args, "--max-peak-ratio").map(|s| s.parse().unwrap_or(1.0));
     let min_z: Option<f64> = arg(&args, "--min-peak-z").map(|s| s.parse().unwrap_or(0.0));
-    let map = Arc::new(GeoMap::open(Path::new(&map_path), None).map_err(|e| e.to_string())?);
-    let other = GeoMap::open(Path::new(&frames_path), None).map_err(|e| e.to_string())?;
+    let gray: GrayConversion = match arg(&args, "--gray") {
+        Some(g) => g.parse().map_err(|e| format!("--gray {e}"))?,
+        None => GrayConversion::Luma,
+    };
+    let options = MapOptions {
+        crs_override: None,
+        gray,
+    };
+    let map =
+        Arc::new(GeoMap::open_with(Path::new(&map_path), &options).map_err(|e| e.to_string())?);
+    let other = GeoMap::open_with(Path::new(&frames_path), &options).map_err(|e| e.to_string())?;
     let cam = Intrinsics::thesis_360x288();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // Frames whose footprint plus search radius stays on both maps.

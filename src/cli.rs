@@ -1,6 +1,7 @@
 //! The command line: one subcommand per use (see `orthonav --help`).
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use orthonav_vision::map::GrayConversion;
 use std::path::PathBuf;
 
 /// GPS-denied UAV navigation: strapdown INS fused with orthophoto-matching position fixes in a
@@ -109,6 +110,10 @@ pub struct MatchArgs {
     /// The geo-referenced map (GeoTIFF).
     #[arg(long)]
     pub map: PathBuf,
+    /// The map's bands as the gray the camera records: `luma` (R, G, B; a visible-light camera),
+    /// `nir` (band 4; behind a near-infrared long-pass filter) or `bandN`.
+    #[arg(long, default_value = "luma")]
+    pub gray: GrayConversion,
     /// Camera intrinsics (TOML: width, height, fx, fy, cx, cy; optional k1, k2).
     #[arg(long)]
     pub camera: PathBuf,

@@ -2,6 +2,7 @@
 
 use crate::error::{Result, ServiceError};
 use orthonav_filter::config::FilterConfig;
+use orthonav_vision::map::GrayConversion;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -85,9 +86,13 @@ impl Default for AidingConfig {
 pub struct VisionConfig {
     /// Use camera frames at all.
     pub enabled: bool,
-    /// Navigation map (GeoTIFF). Relative paths are relative to the config file; default: the one
-    /// named by the log's scenario, else `data/naip_2018.tif`.
+    /// Navigation map (GeoTIFF). Relative paths are relative to the config file; default
+    /// `data/naip_2018.tif`.
     pub map: Option<PathBuf>,
+    /// How the map's bands become the gray the matcher compares with the frames: the band the
+    /// camera records. `"luma"` (Rec. 601 of R, G, B; a visible-light camera) or `"nir"` (band
+    /// 4; a camera behind a near-infrared long-pass filter), or `{ band = N }`.
+    pub map_gray: GrayConversion,
     /// Ground elevation above the ellipsoid (m), when the log does not carry it.
     pub ground_alt_m: Option<f64>,
     /// Search window half-size as a multiple of the predicted horizontal 1σ.
@@ -115,6 +120,7 @@ impl Default for VisionConfig {
         VisionConfig {
             enabled: true,
             map: None,
+            map_gray: GrayConversion::Luma,
             ground_alt_m: None,
             search_k_sigma: 4.0,
             min_radius_m: 40.0,

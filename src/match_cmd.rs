@@ -4,7 +4,7 @@ use crate::cli::MatchArgs;
 use crate::error::{Result, ServiceError};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{LocateConfig, Locator, LocatorError, SearchWindow};
-use orthonav_vision::map::GeoMap;
+use orthonav_vision::map::{GeoMap, MapOptions};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -218,7 +218,12 @@ pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<Matc
 /// `orthonav match`.
 pub fn run(a: &MatchArgs) -> Result<()> {
     let intr = read_camera(&a.camera)?;
-    let map = Arc::new(GeoMap::open(&a.map, None).map_err(|e| ServiceError::input(&a.map, e))?);
+    let options = MapOptions {
+        crs_override: None,
+        gray: a.gray,
+    };
+    let map = GeoMap::open_with(&a.map, &options).map_err(|e| ServiceError::input(&a.map, e))?;
+    let map = Arc::new(map);
     let mut cfg = LocateConfig::default();
     if let Some(name) = &a.matcher {
         cfg.matcher = name.clone();

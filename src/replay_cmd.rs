@@ -14,7 +14,7 @@ use orthonav_filter::earth::Geodetic;
 use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter, Messages, schema_text, topics};
 use orthonav_replay::{FixEvent, GpsFix, NavState, Stamped};
 use orthonav_vision::locate::{LocateConfig, Locator};
-use orthonav_vision::map::GeoMap;
+use orthonav_vision::map::{GeoMap, MapOptions};
 use plotters::style::RGBColor;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -350,7 +350,12 @@ fn open_vision(cfg: &ServiceConfig, has_frames: bool) -> Result<Option<(Arc<GeoM
         .map
         .clone()
         .unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
-    let map = Arc::new(GeoMap::open(&path, None).map_err(|e| ServiceError::input(&path, e))?);
+    let options = MapOptions {
+        crs_override: None,
+        gray: cfg.vision.map_gray,
+    };
+    let map = GeoMap::open_with(&path, &options).map_err(|e| ServiceError::input(&path, e))?;
+    let map = Arc::new(map);
     let locator = Locator::new(map.clone(), service_locate_config())
         .map_err(|e| ServiceError::input(&path, e))?;
     Ok(Some((map, locator)))

@@ -50,6 +50,27 @@ fn the_seed_files_are_what_they_claim() {
     assert!(ServiceConfig::from_toml_str(SEEDS[3], Path::new("x.toml")).is_err());
 }
 
+#[test]
+fn the_gray_of_the_map_and_the_band_of_the_camera_are_read_or_refused() {
+    use orthonav_vision::map::GrayConversion;
+    let cfg = |text: &str| ServiceConfig::from_toml_str(text, Path::new("x.toml"));
+    assert_eq!(cfg("").unwrap().vision.map_gray, GrayConversion::Luma);
+    let nir = cfg("[vision]\nmap_gray = \"nir\"").unwrap();
+    assert_eq!(nir.vision.map_gray, GrayConversion::Nir);
+    let band = cfg("[vision]\nmap_gray = { band = 2 }").unwrap();
+    assert_eq!(band.vision.map_gray, GrayConversion::Band(2));
+    let err = cfg("[vision]\nmap_gray = \"infrared\"")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("x.toml") && err.contains("infrared"), "{err}");
+
+    let with_band = SEEDS[0].replace("jpeg_quality = 80", "jpeg_quality = 80\nband = \"nir\"");
+    let s = Scenario::from_toml_str(&with_band, Path::new("s.toml")).unwrap();
+    assert_eq!(s.camera.band, GrayConversion::Nir);
+    let default = Scenario::from_toml_str(SEEDS[0], Path::new("s.toml")).unwrap();
+    assert_eq!(default.camera.band, GrayConversion::Luma);
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 512, .. ProptestConfig::default() })]
 

@@ -3,6 +3,7 @@
 //! Every field carries its unit in its name or doc. Paths are relative to the scenario file's
 //! directory. Sensor defaults follow the datasheets cited at each default.
 
+use orthonav_vision::map::GrayConversion;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -259,6 +260,10 @@ pub struct CameraModel {
     pub gain_jitter: f64,
     /// JPEG quality (1–100).
     pub jpeg_quality: u8,
+    /// The band the camera records, as a gray of the camera map's bands: `"luma"` (a
+    /// visible-light camera, the default) or `"nir"` (behind a near-infrared long-pass filter;
+    /// NAIP band 4). The navigation map must be opened with the same (`vision.map_gray`).
+    pub band: GrayConversion,
 }
 
 impl Default for CameraModel {
@@ -280,6 +285,7 @@ impl Default for CameraModel {
             vignetting: 0.2,
             gain_jitter: 0.03,
             jpeg_quality: 80,
+            band: GrayConversion::Luma,
         }
     }
 }

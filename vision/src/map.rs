@@ -160,6 +160,24 @@ pub enum GrayConversion {
     Band(u16),
 }
 
+impl std::str::FromStr for GrayConversion {
+    type Err = String;
+
+    /// `luma`, `nir` or `bandN` (N from 1), as the command lines take it.
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "luma" => Ok(GrayConversion::Luma),
+            "nir" => Ok(GrayConversion::Nir),
+            _ => s
+                .strip_prefix("band")
+                .and_then(|n| n.parse().ok())
+                .filter(|&n: &u16| n >= 1)
+                .map(GrayConversion::Band)
+                .ok_or_else(|| format!("{s:?}: expected luma, nir or bandN (N from 1)")),
+        }
+    }
+}
+
 /// Options for [`GeoMap::open_with`].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct MapOptions {
@@ -1040,6 +1058,18 @@ mod tests {
         );
         assert!(nir.unwrap_err().to_string().contains("band 4"));
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn gray_conversions_parse_from_their_command_line_names() {
+        let parse = |s: &str| s.parse::<GrayConversion>();
+        assert_eq!(parse("luma"), Ok(GrayConversion::Luma));
+        assert_eq!(parse("nir"), Ok(GrayConversion::Nir));
+        assert_eq!(parse("band3"), Ok(GrayConversion::Band(3)));
+        for bad in ["band0", "band", "NIR", "band-1", "red"] {
+            let e = parse(bad).unwrap_err();
+            assert!(e.contains(bad) && e.contains("luma, nir or bandN"), "{e}");
+        }
     }
 
     #[test]

@@ -9,14 +9,18 @@ use std::sync::Arc;
 
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{LocateConfig, Locator, Refusal, SearchWindow};
-use orthonav_vision::map::GeoMap;
+use orthonav_vision::map::{GeoMap, GrayConversion, MapOptions};
 use orthonav_vision::render::render_view;
 
-fn open(file: &str) -> GeoMap {
+fn open(file: &str, gray: GrayConversion) -> GeoMap {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../data")
         .join(file);
-    GeoMap::open(&p, None).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    let options = MapOptions {
+        crs_override: None,
+        gray,
+    };
+    GeoMap::open_with(&p, &options).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 /// Counts over a sample: frames found within 10 m, fixes accepted, accepted and wrong.
@@ -31,10 +35,10 @@ struct Tally {
 /// `n` places on a golden-angle spiral over the part of the map where the footprint and the
 /// search window stay on both maps; yaw, tilt and the told-pose errors vary from frame to frame
 /// within the evaluation's bounds (height ±2 %, roll and pitch ±0.3°, yaw ±1°, prior position
-/// 20 m off).
-fn run(agl: f64, n: usize) -> Tally {
-    let map = Arc::new(open("naip_2018.tif"));
-    let other = open("naip_2020.tif");
+/// 20 m off). Both maps are opened with `gray`: the band the camera records.
+fn run(agl: f64, n: usize, gray: GrayConversion) -> Tally {
+    let map = Arc::new(open("naip_2018.tif", gray));
+    let other = open("naip_2020.tif", gray);
     let cam = Intrinsics::thesis_360x288();
     let loc = Locator::new(map.clone(), LocateConfig::default()).unwrap();
     let window = SearchWindow {
@@ -83,13 +87,13 @@ fn run(agl: f64, n: usize) -> Tally {
     t
 }
 
-/// Runs 60 frames at `agl` and holds them to floors (percent of frames found within 10 m and
+/// Runs 60 frames at `agl` in band `gray` and holds them to floors (percent of frames found within 10 m and
 /// accepted) and a ceiling on the accepted wrong ones. The floors sit below what was measured
-/// (600 m: 57 found, 47 accepted, 0 wrong; 300 m: 44, 27, 1), which the trust test alone keeps:
-/// with it switched off, 3 and 16 wrong fixes pass.
-fn check(agl: f64, found_pct: usize, accepted_pct: usize, max_wrong: usize) {
-    let t = run(agl, 60);
-    println!("{agl} m: {t:?}");
+/// (luma, 600 m: 57 found, 47 accepted, 0 wrong; 300 m: 44, 27, 1), which the trust test alone
+/// keeps: with it switched off, 3 and 16 wrong fixes pass.
+fn check(agl: f64, gray: GrayConversion, found_pct: usize, accepted_pct: usize, max_wrong: usize) {
+    let t = run(agl, 60, gray);
+    println!("{agl} m, {gray:?}: {t:?}");
     assert!(t.found * 100 >= found_pct * t.frames, "{t:?}");
     assert!(t.accepted * 100 >= accepted_pct * t.frames, "{t:?}");
     assert!(t.accepted_wrong <= max_wrong, "{t:?}");
@@ -97,10 +101,22 @@ fn check(agl: f64, found_pct: usize, accepted_pct: usize, max_wrong: usize) {
 
 #[test]
 fn frames_of_2020_are_found_on_the_2018_map_at_600_m_and_wrong_ones_refused() {
-    check(600.0, 85, 65, 1);
+    check(600.0, GrayConversion::Luma, 85, 65, 1);
 }
 
 #[test]
 fn frames_of_2020_are_found_on_the_2018_map_at_300_m_and_wrong_ones_refused() {
-    check(300.0, 55, 30, 2);
+    check(300.0, GrayConversion::Luma, 55, 30, 2);
+}
+
+/// The same frames in the near-infrared band (NAIP band 4) on both sides, as a camera behind a
+/// long-pass filter sees them. Measured: 600 m 58 found, 50 accepted, 0 wrong; 300 m 46, 34, 2.
+#[test]
+fn near_infrared_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
+    check(600.0, GrayConversion::Nir, 85, 70, 1);
+}
+
+#[test]
+fn near_infrared_frames_of_2020_are_found_on_the_2018_map_at_300_m() {
+    check(300.0, GrayConversion::Nir, 60, 40, 3);
 }

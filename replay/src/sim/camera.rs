@@ -12,7 +12,7 @@ use crate::scenario::{CameraModel, Scenario};
 use image::{GrayImage, ImageBuffer, Luma};
 use nalgebra::{Quaternion, Rotation3, UnitQuaternion};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use orthonav_vision::map::GeoMap;
+use orthonav_vision::map::{GeoMap, MapOptions};
 use orthonav_vision::render::render_view;
 use rand_chacha::ChaCha20Rng;
 use std::path::Path;
@@ -31,7 +31,11 @@ impl CameraSim {
     /// Open the scenario's camera map (relative to `base_dir`).
     pub fn open(scenario: &Scenario, base_dir: &Path) -> Result<CameraSim, super::SimError> {
         let path = base_dir.join(&scenario.camera_map);
-        let map = GeoMap::open(&path, None).map_err(|e| super::SimError::Map {
+        let options = MapOptions {
+            crs_override: None,
+            gray: scenario.camera.band,
+        };
+        let map = GeoMap::open_with(&path, &options).map_err(|e| super::SimError::Map {
             path: path.clone(),
             reason: e.to_string(),
         })?;
