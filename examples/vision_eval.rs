@@ -12,7 +12,7 @@
 //!     [--attitude-error uniform|gauss] [--no-pose-error]
 //!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
 //!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs] [--dump-dir DIR]
-//!     [--gray luma|nir|bandN]
+//!     [--gray luma|nir|bandN] [--sensor]
 //! ```
 //!
 //! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
@@ -25,6 +25,9 @@
 //! component of the told-pose error (1 = as above, 0 = exact), for diagnosis. `--pairs` makes
 //! every odd frame look at the place of the frame before with its own pose (do two views of one
 //! place err alike?); `--dump-dir` writes each frame, its template and map window as PGM.
+//! `--gray` opens both maps with that conversion of their bands (the band the camera records);
+//! `--sensor` passes every frame through the simulator's default camera model (blur,
+//! vignetting, gain jitter, noise, gamma, JPEG at quality 80), as the flights' frames are.
 //!
 //! The per-frame CSV also carries the peak's z-score and, as diagnostics of a second cue, the
 //! distance between the go peak and the peaks of `ncc` and `ncc-grad` on the same template and
@@ -37,6 +40,8 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
+use orthonav_replay::scenario::CameraModel;
+use orthonav_replay::sim::camera::degrade;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{Fix, LocateConfig, Locator, Refusal, SearchWindow};
 use orthonav_vision::map::{GeoMap, GrayConversion, MapOptions};
@@ -121,6 +126,28 @@ fn arg(args: &[String], name: &str) -> Option<String> {
     args.iter()
         .position(|a| a == name)
         .and_then(|i| args.get(i + 1).cloned())
+}
+
+/// A clean render through the simulator's camera model (blur, vignetting, gain, noise, gamma)
+/// and its JPEG encoding, decoded again as the service would.
+fn sensor_frame(
+    clean: &image::GrayImage,
+    model: &CameraModel,
+    rng: &mut rand_chacha::ChaCha20Rng,
+) -> Result<image::GrayImage, String> {
+    let img = degrade(clean, model, rng);
+    let mut data = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut data, model.jpeg_quality)
+        .encode(
+            img.as_raw(),
+            img.width(),
+            img.height(),
+            image::ExtendedColorType::L8,
+        )
+        .map_err(|e| format!("JPEG encoding: {e}"))?;
+    image::load_from_memory(&data)
+        .map(|i| i.to_luma8())
+        .map_err(|e| format!("JPEG decoding: {e}"))
 }
 
 fn main() -> Result<(), String> {
@@ -210,6 +237,14 @@ fn main() -> Result<(), String> {
     let other = GeoMap::open_with(Path::new(&frames_path), &options).map_err(|e| e.to_string())?;
     let cam = Intrinsics::thesis_360x288();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // `--sensor`: the simulator's camera model on every frame, from its own random stream so
+    // the frames' places and poses stay those of the run without it.
+    let sensor = args.iter().any(|a| a == "--sensor").then(|| {
+        (
+            CameraModel::default(),
+            std::cell::RefCell::new(rand_chacha::ChaCha20Rng::seed_from_u64(seed)),
+        )
+    });
     // Frames whose footprint plus search radius stays on both maps.
     let margin = 0.6 * agl * (cam.width as f64 / cam.fx).hypot(cam.height as f64 / cam.fy) + 130.0;
     let mut frames = Vec::with_capacity(n);
@@ -262,6 +297,10 @@ fn main() -> Result<(), String> {
             nadir_mount(),
         );
         let img = render_view(&other, &cam, &truth).map_err(|e| e.to_string())?;
+        let img = match &sensor {
+            Some((model, rng)) => sensor_frame(&img, model, &mut rng.borrow_mut())?,
+            None => img,
+        };
         let at_truth = CameraPose {
             east_m: east,
             north_m: north,
