@@ -12,7 +12,7 @@
 //!     [--attitude-error uniform|gauss] [--no-pose-error]
 //!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
 //!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs] [--dump-dir DIR]
-//!     [--gray luma|nir|bandN] [--sensor]
+//!     [--gray luma|nir|bandN] [--sensor [--vignetting V]]
 //! ```
 //!
 //! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
@@ -27,7 +27,8 @@
 //! place err alike?); `--dump-dir` writes each frame, its template and map window as PGM.
 //! `--gray` opens both maps with that conversion of their bands (the band the camera records);
 //! `--sensor` passes every frame through the simulator's default camera model (blur,
-//! vignetting, gain jitter, noise, gamma, JPEG at quality 80), as the flights' frames are.
+//! vignetting, gain jitter, noise, gamma, JPEG at quality 80), as the flights' frames are;
+//! `--vignetting V` sets its corner brightness loss (default 0.2).
 //!
 //! The per-frame CSV also carries the peak's z-score and, as diagnostics of a second cue, the
 //! distance between the go peak and the peaks of `ncc` and `ncc-grad` on the same template and
@@ -239,9 +240,17 @@ fn main() -> Result<(), String> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // `--sensor`: the simulator's camera model on every frame, from its own random stream so
     // the frames' places and poses stay those of the run without it.
+    let vignetting: Option<f64> = match arg(&args, "--vignetting") {
+        Some(v) => Some(v.parse().map_err(|e| format!("--vignetting: {e}"))?),
+        None => None,
+    };
     let sensor = args.iter().any(|a| a == "--sensor").then(|| {
+        let default = CameraModel::default();
         (
-            CameraModel::default(),
+            CameraModel {
+                vignetting: vignetting.unwrap_or(default.vignetting),
+                ..default
+            },
             std::cell::RefCell::new(rand_chacha::ChaCha20Rng::seed_from_u64(seed)),
         )
     });
