@@ -12,7 +12,7 @@
 //!     [--attitude-error uniform|gauss] [--no-pose-error]
 //!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
 //!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs] [--dump-dir DIR]
-//!     [--gray luma|nir|bandN] [--sensor [--vignetting V]]
+//!     [--gray luma|nir|bandN] [--sensor [--vignetting V]] [--map-pixel-m M]
 //! ```
 //!
 //! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
@@ -233,8 +233,12 @@ fn main() -> Result<(), String> {
         crs_override: None,
         gray,
     };
-    let map =
-        Arc::new(GeoMap::open_with(Path::new(&map_path), &options).map_err(|e| e.to_string())?);
+    let mut map = GeoMap::open_with(Path::new(&map_path), &options).map_err(|e| e.to_string())?;
+    if let Some(m) = arg(&args, "--map-pixel-m") {
+        let m: f64 = m.parse().map_err(|e| format!("--map-pixel-m: {e}"))?;
+        map = map.coarsened(m).map_err(|e| e.to_string())?;
+    }
+    let map = Arc::new(map);
     let other = GeoMap::open_with(Path::new(&frames_path), &options).map_err(|e| e.to_string())?;
     let cam = Intrinsics::thesis_360x288();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -114,6 +114,10 @@ pub struct MatchArgs {
     /// `nir` (band 4; behind a near-infrared long-pass filter) or `bandN`.
     #[arg(long, default_value = "luma")]
     pub gray: GrayConversion,
+    /// Box-average the map to about this pixel size (m) before matching, by a whole factor of
+    /// its own: for maps much finer than the frame's ground resolution (default: as it is).
+    #[arg(long)]
+    pub map_pixel_m: Option<f64>,
     /// Camera intrinsics (TOML: width, height, fx, fy, cx, cy; optional k1, k2).
     #[arg(long)]
     pub camera: PathBuf,

@@ -5,6 +5,8 @@ use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
 use crate::replay_cmd::{self, DEFAULT_LOG, ReplayOptions};
 use crate::service::Pacing;
+use orthonav_vision::locate::Locator;
+use orthonav_vision::map::{GeoMap, GrayConversion, MapOptions};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -26,6 +28,35 @@ pub fn load_config(path: Option<&Path>) -> Result<ServiceConfig> {
         Some(p) => ServiceConfig::from_file(p),
         None => Ok(ServiceConfig::default()),
     }
+}
+
+/// Opens a navigation map with the band conversion the camera needs, coarsened to about
+/// `pixel_m` when given ([`GeoMap::coarsened`]).
+pub fn open_nav_map(path: &Path, gray: GrayConversion, pixel_m: Option<f64>) -> Result<GeoMap> {
+    let options = MapOptions {
+        crs_override: None,
+        gray,
+    };
+    let map = GeoMap::open_with(path, &options).map_err(|e| ServiceError::input(path, e))?;
+    match pixel_m {
+        Some(m) => map.coarsened(m).map_err(|e| ServiceError::input(path, e)),
+        None => Ok(map),
+    }
+}
+
+/// Logs the size of a map and the memory of its raster and of the matcher's derived rasters.
+pub fn log_map_memory(path: &Path, locator: &Locator) {
+    let map = locator.map();
+    const MB: f64 = 1024.0 * 1024.0;
+    tracing::info!(
+        "{}: {}×{} px at {:.2} m, raster {:.1} MB, derived rasters {:.1} MB",
+        path.display(),
+        map.width(),
+        map.height(),
+        map.transform.pixel_size_east,
+        map.memory_bytes() as f64 / MB,
+        locator.index().derived_bytes() as f64 / MB
+    );
 }
 
 fn parse_outage(text: &str) -> Result<(f64, f64)> {

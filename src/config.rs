@@ -93,6 +93,10 @@ pub struct VisionConfig {
     /// camera records. `"luma"` (Rec. 601 of R, G, B; a visible-light camera) or `"nir"` (band
     /// 4; a camera behind a near-infrared long-pass filter), or `{ band = N }`.
     pub map_gray: GrayConversion,
+    /// Box-average the map to about this pixel size (m) when it is opened: a whole factor of its
+    /// own (see `GeoMap::coarsened`). For maps much finer than the camera's ground resolution,
+    /// whose derived rasters would cost memory and matching time; default: the map as it is.
+    pub map_pixel_m: Option<f64>,
     /// Ground elevation above the ellipsoid (m), when the log does not carry it.
     pub ground_alt_m: Option<f64>,
     /// Search window half-size as a multiple of the predicted horizontal 1σ.
@@ -121,6 +125,7 @@ impl Default for VisionConfig {
             enabled: true,
             map: None,
             map_gray: GrayConversion::Luma,
+            map_pixel_m: None,
             ground_alt_m: None,
             search_k_sigma: 4.0,
             min_radius_m: 40.0,
@@ -197,7 +202,11 @@ impl ServiceConfig {
     pub fn validate(&self) -> std::result::Result<(), String> {
         let a = &self.aiding;
         let v = &self.vision;
-        let checks: [(bool, &str); 10] = [
+        let checks: [(bool, &str); 11] = [
+            (
+                v.map_pixel_m.is_none_or(|m| m > 0.0 && m.is_finite()),
+                "vision.map_pixel_m must be > 0",
+            ),
             (
                 a.alignment_s >= 0.0 && a.alignment_s.is_finite(),
                 "aiding.alignment_s must be ≥ 0",

@@ -1,10 +1,10 @@
 //! `orthonav match`: one frame, or a CSV batch of queries, against a geo-referenced map.
 
 use crate::cli::MatchArgs;
+use crate::commands::{log_map_memory, open_nav_map};
 use crate::error::{Result, ServiceError};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{LocateConfig, Locator, LocatorError, SearchWindow};
-use orthonav_vision::map::{GeoMap, MapOptions};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -218,12 +218,7 @@ pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<Matc
 /// `orthonav match`.
 pub fn run(a: &MatchArgs) -> Result<()> {
     let intr = read_camera(&a.camera)?;
-    let options = MapOptions {
-        crs_override: None,
-        gray: a.gray,
-    };
-    let map = GeoMap::open_with(&a.map, &options).map_err(|e| ServiceError::input(&a.map, e))?;
-    let map = Arc::new(map);
+    let map = Arc::new(open_nav_map(&a.map, a.gray, a.map_pixel_m)?);
     let mut cfg = LocateConfig::default();
     if let Some(name) = &a.matcher {
         cfg.matcher = name.clone();
@@ -235,6 +230,7 @@ pub fn run(a: &MatchArgs) -> Result<()> {
         )),
         e => ServiceError::input(&a.map, e),
     })?;
+    log_map_memory(&a.map, &locator);
     let queries = match (&a.queries, &a.frame) {
         (Some(q), _) => {
             let text = std::fs::read_to_string(q)

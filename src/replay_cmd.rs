@@ -1,5 +1,6 @@
 //! `orthonav replay`: a log through the three threads, then the report, the files and the plots.
 
+use crate::commands::{log_map_memory, open_nav_map};
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
 use crate::metrics::ErrorReport;
@@ -14,7 +15,7 @@ use orthonav_filter::earth::Geodetic;
 use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter, Messages, schema_text, topics};
 use orthonav_replay::{FixEvent, GpsFix, NavState, Stamped};
 use orthonav_vision::locate::{LocateConfig, Locator};
-use orthonav_vision::map::{GeoMap, MapOptions};
+use orthonav_vision::map::GeoMap;
 use plotters::style::RGBColor;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -350,14 +351,11 @@ fn open_vision(cfg: &ServiceConfig, has_frames: bool) -> Result<Option<(Arc<GeoM
         .map
         .clone()
         .unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
-    let options = MapOptions {
-        crs_override: None,
-        gray: cfg.vision.map_gray,
-    };
-    let map = GeoMap::open_with(&path, &options).map_err(|e| ServiceError::input(&path, e))?;
+    let map = open_nav_map(&path, cfg.vision.map_gray, cfg.vision.map_pixel_m)?;
     let map = Arc::new(map);
     let locator = Locator::new(map.clone(), service_locate_config())
         .map_err(|e| ServiceError::input(&path, e))?;
+    log_map_memory(&path, &locator);
     Ok(Some((map, locator)))
 }
 

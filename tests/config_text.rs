@@ -51,7 +51,7 @@ fn the_seed_files_are_what_they_claim() {
 }
 
 #[test]
-fn the_gray_of_the_map_and_the_band_of_the_camera_are_read_or_refused() {
+fn the_map_gray_and_pixel_size_and_the_camera_band_are_read_or_refused() {
     use orthonav_vision::map::GrayConversion;
     let cfg = |text: &str| ServiceConfig::from_toml_str(text, Path::new("x.toml"));
     assert_eq!(cfg("").unwrap().vision.map_gray, GrayConversion::Luma);
@@ -63,6 +63,18 @@ fn the_gray_of_the_map_and_the_band_of_the_camera_are_read_or_refused() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("x.toml") && err.contains("infrared"), "{err}");
+
+    let coarse = cfg("[vision]\nmap_pixel_m = 10.0").unwrap();
+    assert_eq!(coarse.vision.map_pixel_m, Some(10.0));
+    for bad in ["-5.0", "0.0", "nan"] {
+        let err = cfg(&format!("[vision]\nmap_pixel_m = {bad}"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("x.toml") && err.contains("map_pixel_m"),
+            "{err}"
+        );
+    }
 
     let with_band = SEEDS[0].replace("jpeg_quality = 80", "jpeg_quality = 80\nband = \"nir\"");
     let s = Scenario::from_toml_str(&with_band, Path::new("s.toml")).unwrap();

@@ -267,6 +267,68 @@ impl GeoMap {
         })
     }
 
+    /// The map box-averaged by the whole factor nearest to `pixel_m / its own pixel size`, so
+    /// that one pixel is about `pixel_m` metres: matching cost and the memory of the map's
+    /// derived rasters fall with the square of the factor. A block holding any no-data pixel is
+    /// no-data. The corner of the raster stays where it was; a remainder of fewer than `factor`
+    /// rows or columns at the right and bottom is dropped. A factor below 2 returns the map as
+    /// it is; `pixel_m` must be finite and positive.
+    pub fn coarsened(self, pixel_m: f64) -> Result<GeoMap, MapError> {
+        if !(pixel_m.is_finite() && pixel_m > 0.0) {
+            return Err(MapError::Invalid(format!(
+                "map pixel size {pixel_m} m (must be finite and > 0)"
+            )));
+        }
+        let own = self
+            .transform
+            .pixel_size_east
+            .max(self.transform.pixel_size_north);
+        let factor = (pixel_m / own).round();
+        let (w, h) = (self.width() as usize, self.height() as usize);
+        if factor < 2.0 {
+            return Ok(self);
+        }
+        let f = factor as usize;
+        let (cw, ch) = (w / f, h / f);
+        if cw < 2 || ch < 2 {
+            return Err(MapError::Invalid(format!(
+                "map pixel size {pixel_m} m leaves fewer than 2 × 2 pixels of a {w}×{h} map"
+            )));
+        }
+        let src = self.gray.as_raw();
+        let mut gray = vec![0f32; cw * ch];
+        let mut valid = self.valid.as_ref().map(|_| vec![true; cw * ch]);
+        let inv = 1.0 / (f * f) as f32;
+        for y in 0..ch {
+            for x in 0..cw {
+                let mut sum = 0f32;
+                for yy in y * f..(y + 1) * f {
+                    sum += src[yy * w + x * f..yy * w + (x + 1) * f]
+                        .iter()
+                        .sum::<f32>();
+                }
+                gray[y * cw + x] = sum * inv;
+                if let (Some(out), Some(v)) = (valid.as_mut(), self.valid.as_ref()) {
+                    out[y * cw + x] = (y * f..(y + 1) * f)
+                        .all(|yy| v[yy * w + x * f..yy * w + (x + 1) * f].iter().all(|b| *b));
+                }
+            }
+        }
+        let transform = GeoTransform {
+            pixel_size_east: self.transform.pixel_size_east * factor,
+            pixel_size_north: self.transform.pixel_size_north * factor,
+            ..self.transform
+        };
+        let gray = GrayF32::from_raw(cw as u32, ch as u32, gray)
+            .ok_or_else(|| MapError::Invalid("coarsened raster size".into()))?;
+        Ok(GeoMap {
+            crs: self.crs,
+            transform,
+            gray,
+            valid: valid.filter(|v| !v.iter().all(|b| *b)),
+        })
+    }
+
     /// Raster width (pixels).
     pub fn width(&self) -> u32 {
         self.gray.width()
@@ -1058,6 +1120,40 @@ mod tests {
         );
         assert!(nir.unwrap_err().to_string().contains("band 4"));
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_coarsened_map_averages_whole_blocks_and_keeps_its_corner() {
+        let t = GeoTransform {
+            origin_east: 1000.0,
+            origin_north: 2000.0,
+            pixel_size_east: 1.0,
+            pixel_size_north: 1.0,
+        };
+        // 7 × 5 pixels, value = col + 10·row.
+        let gray = GrayF32::from_fn(7, 5, |x, y| Luma([(x + 10 * y) as f32]));
+        let crs = Crs::from_epsg(26914).unwrap();
+        let map = GeoMap::from_parts(gray, t, crs).unwrap();
+        let c = map.clone().coarsened(2.2).unwrap();
+        assert_eq!((c.width(), c.height()), (3, 2));
+        assert_eq!(
+            (c.transform.origin_east, c.transform.origin_north),
+            (1000.0, 2000.0)
+        );
+        assert_eq!(
+            (c.transform.pixel_size_east, c.transform.pixel_size_north),
+            (2.0, 2.0)
+        );
+        // Block (1, 1) holds cols 2–3, rows 2–3: (22 + 23 + 32 + 33) / 4.
+        assert_eq!(c.gray.get_pixel(1, 1).0[0], 27.5);
+        // The same ground point lies in the matching pixel of both.
+        let (col, row) = c.pixel_of(1004.5, 1997.5);
+        assert_eq!((col.floor(), row.floor()), (2.0, 1.0));
+        // A factor below 2 is the map as it was; a bad size is an error.
+        assert_eq!(map.clone().coarsened(1.4).unwrap().width(), 7);
+        assert!(map.clone().coarsened(f64::NAN).is_err());
+        assert!(map.clone().coarsened(0.0).is_err());
+        assert!(map.coarsened(4.0).is_err(), "fewer than 2 × 2 pixels left");
     }
 
     #[test]
