@@ -29,6 +29,10 @@ pub struct VisionBench {
     pub match_ms: f64,
     /// Number of timed calls per figure.
     pub samples: usize,
+    /// Memory of the map raster and mask, MiB.
+    pub map_mb: f64,
+    /// Memory of the matcher's rasters derived from the map (computed once per map), MiB.
+    pub map_derived_mb: f64,
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -62,9 +66,12 @@ pub fn run(locator: &Locator, cases: &[VisionCase], repeats: usize) -> VisionBen
         }
     }
     let samples = pipe.len();
+    const MB: f64 = 1024.0 * 1024.0;
     VisionBench {
         pipeline_ms: median(&mut pipe),
         match_ms: median(&mut mat),
         samples,
+        map_mb: locator.map().memory_bytes() as f64 / MB,
+        map_derived_mb: locator.index().derived_bytes() as f64 / MB,
     }
 }

@@ -321,6 +321,10 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             "vision pipeline  {:>9.3} ms   match {:.3} ms  ({} samples)",
             v.pipeline_ms, v.match_ms, v.samples
         );
+        println!(
+            "vision map       {:>9.1} MB   derived rasters {:.1} MB",
+            v.map_mb, v.map_derived_mb
+        );
     }
     Ok(())
 }
