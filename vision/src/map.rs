@@ -1153,7 +1153,18 @@ mod tests {
         assert_eq!(map.clone().coarsened(1.4).unwrap().width(), 7);
         assert!(map.clone().coarsened(f64::NAN).is_err());
         assert!(map.clone().coarsened(0.0).is_err());
-        assert!(map.coarsened(4.0).is_err(), "fewer than 2 × 2 pixels left");
+        assert!(
+            map.clone().coarsened(4.0).is_err(),
+            "fewer than 2 × 2 pixels left"
+        );
+        // A block with one no-data pixel is no-data; the others stay valid.
+        let mut holed = map;
+        let mut valid = vec![true; 35];
+        valid[2 * 7 + 3] = false;
+        holed.valid = Some(valid);
+        let c = holed.coarsened(2.0).unwrap();
+        assert_eq!(c.nodata_count(), 1);
+        assert!(!c.is_valid_pixel(1, 1) && c.is_valid_pixel(0, 1) && c.is_valid_pixel(2, 0));
     }
 
     #[test]
