@@ -124,10 +124,11 @@ pub struct MatchArgs {
     /// One camera frame (PNG/JPEG).
     #[arg(long, conflicts_with = "queries", requires_all = ["prior_east", "prior_north", "agl"])]
     pub frame: Option<PathBuf>,
-    /// Prior east in the map CRS (m).
+    /// Prior east in the map file's CRS (m; degrees of longitude for a geographic map, which is
+    /// matched on UTM and answered in degrees).
     #[arg(long, allow_negative_numbers = true)]
     pub prior_east: Option<f64>,
-    /// Prior north in the map CRS (m).
+    /// Prior north in the map file's CRS (m; degrees of latitude for a geographic map).
     #[arg(long, allow_negative_numbers = true)]
     pub prior_north: Option<f64>,
     /// Height above ground (m).
@@ -139,7 +140,7 @@ pub struct MatchArgs {
     /// Pitch (degrees).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub pitch: f64,
-    /// Yaw from grid north, clockwise (degrees).
+    /// Yaw from the map file's grid north (true north for a geographic map), clockwise (degrees).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub yaw: f64,
     /// Search radius around the prior (m).

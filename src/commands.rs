@@ -5,6 +5,7 @@ use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
 use crate::replay_cmd::{self, DEFAULT_LOG, ReplayOptions};
 use crate::service::Pacing;
+use orthonav_vision::crs::Crs;
 use orthonav_vision::locate::Locator;
 use orthonav_vision::map::{GeoMap, GrayConversion, MapOptions};
 use std::path::{Path, PathBuf};
@@ -30,18 +31,35 @@ pub fn load_config(path: Option<&Path>) -> Result<ServiceConfig> {
     }
 }
 
-/// Opens a navigation map with the band conversion the camera needs, coarsened to about
-/// `pixel_m` when given ([`GeoMap::coarsened`]).
-pub fn open_nav_map(path: &Path, gray: GrayConversion, pixel_m: Option<f64>) -> Result<GeoMap> {
+/// Opens a navigation map with the band conversion the camera needs, on a UTM grid (a
+/// geographic map is resampled, [`GeoMap::to_utm`]) and coarsened to about `pixel_m` when given
+/// ([`GeoMap::coarsened`]). Also returns the CRS of the file, in which a user gives positions.
+pub fn open_nav_map(
+    path: &Path,
+    gray: GrayConversion,
+    pixel_m: Option<f64>,
+) -> Result<(GeoMap, Crs)> {
     let options = MapOptions {
         crs_override: None,
         gray,
     };
     let map = GeoMap::open_with(path, &options).map_err(|e| ServiceError::input(path, e))?;
-    match pixel_m {
-        Some(m) => map.coarsened(m).map_err(|e| ServiceError::input(path, e)),
-        None => Ok(map),
+    let source = map.crs;
+    let map = map.to_utm().map_err(|e| ServiceError::input(path, e))?;
+    if map.crs != source {
+        tracing::info!(
+            "{}: geographic map (EPSG:{}) resampled onto EPSG:{} at {:.2} m",
+            path.display(),
+            source.epsg(),
+            map.crs.epsg(),
+            map.transform.pixel_size_east
+        );
     }
+    let map = match pixel_m {
+        Some(m) => map.coarsened(m).map_err(|e| ServiceError::input(path, e))?,
+        None => map,
+    };
+    Ok((map, source))
 }
 
 /// Logs the size of a map and the memory of its raster and of the matcher's derived rasters.

@@ -4,6 +4,7 @@ use crate::cli::MatchArgs;
 use crate::commands::{log_map_memory, open_nav_map};
 use crate::error::{Result, ServiceError};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
+use orthonav_vision::crs::Crs;
 use orthonav_vision::locate::{LocateConfig, Locator, LocatorError, SearchWindow};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -155,6 +156,50 @@ pub fn read_camera(path: &Path) -> Result<Intrinsics> {
     Ok(intr)
 }
 
+/// Where positions are given and printed (the map file's CRS) and where they are matched (the
+/// map's grid: the same, or UTM when the file is geographic).
+struct Positions {
+    file: Crs,
+    grid: Crs,
+}
+
+impl Positions {
+    /// The query with its prior in the matching grid, its yaw from that grid's north.
+    fn to_grid(&self, q: &Query) -> Query {
+        if self.file == self.grid {
+            return q.clone();
+        }
+        let (lat, lon) = self.file.to_geodetic(q.prior_east, q.prior_north);
+        let (e, n) = self.grid.from_geodetic(lat, lon);
+        let gamma = self.grid.grid_convergence_rad(e, n)
+            - self.file.grid_convergence_rad(q.prior_east, q.prior_north);
+        Query {
+            prior_east: e,
+            prior_north: n,
+            yaw_deg: q.yaw_deg - gamma.to_degrees(),
+            ..q.clone()
+        }
+    }
+
+    /// The line with its position back in the file's CRS (a refused line keeps the prior given).
+    fn to_file(&self, line: MatchLine, q: &Query) -> MatchLine {
+        if self.file == self.grid {
+            return line;
+        }
+        let (east, north) = if line.accepted {
+            let (lat, lon) = self.grid.to_geodetic(line.east, line.north);
+            self.file.from_geodetic(lat, lon)
+        } else {
+            (q.prior_east, q.prior_north)
+        };
+        MatchLine {
+            east,
+            north,
+            ..line
+        }
+    }
+}
+
 /// Runs one query.
 pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<MatchLine> {
     let t0 = Instant::now();
@@ -218,7 +263,12 @@ pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<Matc
 /// `orthonav match`.
 pub fn run(a: &MatchArgs) -> Result<()> {
     let intr = read_camera(&a.camera)?;
-    let map = Arc::new(open_nav_map(&a.map, a.gray, a.map_pixel_m)?);
+    let (map, file_crs) = open_nav_map(&a.map, a.gray, a.map_pixel_m)?;
+    let positions = Positions {
+        file: file_crs,
+        grid: map.crs,
+    };
+    let map = Arc::new(map);
     let mut cfg = LocateConfig::default();
     if let Some(name) = &a.matcher {
         cfg.matcher = name.clone();
@@ -265,7 +315,7 @@ pub fn run(a: &MatchArgs) -> Result<()> {
         }
     };
     for q in &queries {
-        let line = run_query(&locator, &intr, q)?;
+        let line = positions.to_file(run_query(&locator, &intr, &positions.to_grid(q))?, q);
         if a.json {
             println!("{}", serde_json::to_string(&line).unwrap_or_default());
         } else if line.accepted {
@@ -289,4 +339,59 @@ pub fn run(a: &MatchArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn positions_of_a_geographic_file_go_to_utm_and_back() {
+        let p = Positions {
+            file: Crs::from_epsg(4326).unwrap(),
+            grid: Crs::from_epsg(32614).unwrap(),
+        };
+        let q = Query {
+            id: "a".into(),
+            file: PathBuf::from("f.png"),
+            agl_m: 600.0,
+            roll_deg: 0.0,
+            pitch_deg: 0.0,
+            yaw_deg: 30.0,
+            prior_east: -99.19,
+            prior_north: 47.01,
+            radius_m: 100.0,
+        };
+        let g = p.to_grid(&q);
+        let (e, n) = p
+            .grid
+            .from_geodetic(47.01f64.to_radians(), (-99.19f64).to_radians());
+        assert!((g.prior_east - e).abs() < 1e-6 && (g.prior_north - n).abs() < 1e-6);
+        // West of the zone's central meridian (99° W) the convergence is negative, and a grid
+        // heading is the true heading minus it.
+        let gamma = p.grid.grid_convergence_rad(e, n).to_degrees();
+        assert!(gamma < 0.0 && (g.yaw_deg - (30.0 - gamma)).abs() < 1e-9);
+        let line = |accepted| MatchLine {
+            id: "a".into(),
+            accepted,
+            east: e + 10.0,
+            north: n,
+            sigma_east_m: None,
+            sigma_north_m: None,
+            score: None,
+            time_ms: 0.0,
+            reason: None,
+        };
+        let back = p.to_file(line(true), &q);
+        let (m_lat, m_lon) = orthonav_vision::crs::metres_per_degree(47.01f64.to_radians());
+        // 10 m of grid east is 10 m on the ground to within UTM's scale (0.04 %) and the
+        // convergence (0.14° here: 2.5 cm of north).
+        assert!(
+            ((back.east - -99.19) * m_lon - 10.0).abs() < 0.05,
+            "{back:?}"
+        );
+        assert!(((back.north - 47.01) * m_lat).abs() < 0.05, "{back:?}");
+        let refused = p.to_file(line(false), &q);
+        assert_eq!((refused.east, refused.north), (-99.19, 47.01));
+    }
 }

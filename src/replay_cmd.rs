@@ -351,7 +351,7 @@ fn open_vision(cfg: &ServiceConfig, has_frames: bool) -> Result<Option<(Arc<GeoM
         .map
         .clone()
         .unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
-    let map = open_nav_map(&path, cfg.vision.map_gray, cfg.vision.map_pixel_m)?;
+    let (map, _) = open_nav_map(&path, cfg.vision.map_gray, cfg.vision.map_pixel_m)?;
     let map = Arc::new(map);
     let locator = Locator::new(map.clone(), service_locate_config())
         .map_err(|e| ServiceError::input(&path, e))?;

@@ -142,6 +142,16 @@ impl Crs {
     }
 }
 
+/// Metres per degree of latitude and of longitude on WGS84 at a latitude (rad): the meridian
+/// and the parallel radii of curvature, per degree.
+pub fn metres_per_degree(lat_rad: f64) -> (f64, f64) {
+    let e2 = WGS84_F * (2.0 - WGS84_F);
+    let w = (1.0 - e2 * lat_rad.sin().powi(2)).sqrt();
+    let meridian = WGS84_A_M * (1.0 - e2) / w.powi(3);
+    let parallel = WGS84_A_M / w * lat_rad.cos();
+    (meridian.to_radians(), parallel.to_radians())
+}
+
 /// The EPSG codes [`Crs::from_epsg`] accepts, for error messages.
 pub const SUPPORTED_EPSG: &str = "32601-32660, 32701-32760 (WGS 84 / UTM), 26901-26923 (NAD83 / UTM, treated as WGS84), 4326 (WGS 84), 4269 (NAD83, treated as WGS84)";
 

@@ -246,6 +246,11 @@ impl Locator {
     pub fn new(map: Arc<GeoMap>, cfg: LocateConfig) -> Result<Self, LocatorError> {
         let matcher = matcher_by_name(&cfg.matcher)
             .ok_or_else(|| LocatorError::UnknownMatcher(cfg.matcher.clone()))?;
+        if !map.crs.is_projected() {
+            return Err(LocatorError::Config(
+                "the map is geographic (degrees); matching needs metres: resample it onto UTM first (GeoMap::to_utm)",
+            ));
+        }
         let t = map.transform;
         let pixel_m = t.pixel_size_east;
         if !(pixel_m.is_finite() && pixel_m > 0.0)

@@ -329,6 +329,97 @@ impl GeoMap {
         })
     }
 
+    /// The map on a UTM grid: a projected map as it is; a geographic one (degrees) resampled,
+    /// bilinear, onto the WGS 84 UTM zone of its centre, at the metric size of its finer pixel
+    /// side there. Matching needs square pixels in metres. Output pixels whose ground falls
+    /// outside the source raster or on its no-data are no-data, their gray taken from the
+    /// nearest source pixel, so the map's border does not become an edge.
+    pub fn to_utm(self) -> Result<GeoMap, MapError> {
+        if self.crs.is_projected() {
+            return Ok(self);
+        }
+        let (e0, n0, e1, n1) = self.extent();
+        let (lon_c, lat_c) = ((e0 + e1) / 2.0, (n0 + n1) / 2.0);
+        if !(lon_c.abs() <= 180.0 && lat_c.abs() <= 84.0) {
+            return Err(MapError::Invalid(format!(
+                "geographic map centred at longitude {lon_c:.4}°, latitude {lat_c:.4}°: outside the UTM zones"
+            )));
+        }
+        let zone = (((lon_c + 180.0) / 6.0).floor() as u16).clamp(0, 59) + 1;
+        let epsg = if lat_c >= 0.0 { 32600 } else { 32700 } + zone;
+        let utm = Crs::from_epsg(epsg)?;
+        // Metric size of one source pixel at the centre: one degree of latitude and of longitude.
+        let (m_per_deg_lat, m_per_deg_lon) = crate::crs::metres_per_degree(lat_c.to_radians());
+        let pixel_m = (self.transform.pixel_size_east * m_per_deg_lon)
+            .min(self.transform.pixel_size_north * m_per_deg_lat);
+        // The UTM bounding box of the raster's border.
+        let (mut lo_e, mut lo_n, mut hi_e, mut hi_n) = (
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for k in 0..=16 {
+            let f = f64::from(k) / 16.0;
+            for (lon, lat) in [
+                (e0 + f * (e1 - e0), n0),
+                (e0 + f * (e1 - e0), n1),
+                (e0, n0 + f * (n1 - n0)),
+                (e1, n0 + f * (n1 - n0)),
+            ] {
+                let (e, n) = utm.from_geodetic(lat.to_radians(), lon.to_radians());
+                (lo_e, lo_n, hi_e, hi_n) = (lo_e.min(e), lo_n.min(n), hi_e.max(e), hi_n.max(n));
+            }
+        }
+        let origin_east = (lo_e / pixel_m).floor() * pixel_m;
+        let origin_north = (hi_n / pixel_m).ceil() * pixel_m;
+        let cols = ((hi_e - origin_east) / pixel_m).ceil();
+        let rows = ((origin_north - lo_n) / pixel_m).ceil();
+        if !(pixel_m.is_finite()
+            && pixel_m > 0.0
+            && cols >= 2.0
+            && rows >= 2.0
+            && cols <= f64::from(MAX_MAP_SIDE_PX)
+            && rows <= f64::from(MAX_MAP_SIDE_PX))
+        {
+            return Err(MapError::Invalid(format!(
+                "geographic map on UTM zone {zone}: {cols}×{rows} pixels of {pixel_m} m"
+            )));
+        }
+        let (cw, ch) = (cols as u32, rows as u32);
+        let transform = GeoTransform {
+            origin_east,
+            origin_north,
+            pixel_size_east: pixel_m,
+            pixel_size_north: pixel_m,
+        };
+        let (sw, sh) = (f64::from(self.width()), f64::from(self.height()));
+        let mut gray = Vec::with_capacity(cw as usize * ch as usize);
+        let mut valid = Vec::with_capacity(gray.capacity());
+        for r in 0..ch {
+            for c in 0..cw {
+                let (e, n) = transform.world_of(f64::from(c) + 0.5, f64::from(r) + 0.5);
+                let (lat, lon) = utm.to_geodetic(e, n);
+                let (col, row) = self.pixel_of(lon.to_degrees(), lat.to_degrees());
+                let inside = self.sample_pixel_bilinear(col, row);
+                let v = inside.or_else(|| {
+                    let (cc, rr) = (col.clamp(0.5, sw - 0.5), row.clamp(0.5, sh - 0.5));
+                    Some(self.gray.get_pixel(cc as u32, rr as u32).0[0])
+                });
+                gray.push(v.unwrap_or(0.0));
+                valid.push(inside.is_some());
+            }
+        }
+        let gray = GrayF32::from_raw(cw, ch, gray)
+            .ok_or_else(|| MapError::Invalid("resampled raster size".into()))?;
+        Ok(GeoMap {
+            crs: utm,
+            transform,
+            gray,
+            valid: Some(valid).filter(|v| !v.iter().all(|b| *b)),
+        })
+    }
+
     /// Raster width (pixels).
     pub fn width(&self) -> u32 {
         self.gray.width()

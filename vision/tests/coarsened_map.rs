@@ -1,6 +1,7 @@
 //! A map finer than needed, coarsened when it is opened, is the map it was made from: the 2018
 //! NAIP map (the project's `data/`) blown up 3 × by pixel repetition, then coarsened back to
-//! 5 m, gives the same raster, georeference and fix as the original.
+//! 5 m, gives the same raster, georeference and fix as the original; a geographic copy of it,
+//! resampled onto UTM, gives the same fix.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -78,5 +79,70 @@ fn a_map_blown_up_and_coarsened_back_matches_as_the_original() {
     assert!(
         (a.0 - east).hypot(a.1 - north) < 10.0,
         "fix {a:?}, truth ({east}, {north})"
+    );
+}
+
+/// The 2018 map resampled onto a geographic grid (degrees, as a WGS 84 GeoTIFF would hold it),
+/// then back onto UTM by [`GeoMap::to_utm`]: the same zone, the metric pixel size of the finer
+/// degree side, and a frame of 2020 found where it is found on the original.
+#[test]
+fn a_geographic_map_is_resampled_onto_utm_and_matches_as_the_original() {
+    use orthonav_vision::crs::{Crs, metres_per_degree};
+    let map = open("naip_2018.tif");
+    let (e0, n0, e1, n1) = map.extent();
+    let (lat_s, lon_w) = map.crs.to_geodetic(e0, n0);
+    let (lat_n, lon_e) = map.crs.to_geodetic(e1, n1);
+    let (lat_c, lon_c) = ((lat_s + lat_n) / 2.0, (lon_w + lon_e) / 2.0);
+    // 5 m pixels in degrees at the centre; an inner box so every geographic pixel has data.
+    let (m_lat, m_lon) = metres_per_degree(lat_c);
+    let (dlat, dlon) = (5.0 / m_lat, 5.0 / m_lon);
+    let (half_w, half_h) = (300u32, 230u32);
+    let geo_t = GeoTransform {
+        origin_east: lon_c.to_degrees() - f64::from(half_w) * dlon,
+        origin_north: lat_c.to_degrees() + f64::from(half_h) * dlat,
+        pixel_size_east: dlon,
+        pixel_size_north: dlat,
+    };
+    let gray = GrayF32::from_fn(2 * half_w, 2 * half_h, |c, r| {
+        let (lon, lat) = geo_t.world_of(f64::from(c) + 0.5, f64::from(r) + 0.5);
+        let (e, n) = map.crs.from_geodetic(lat.to_radians(), lon.to_radians());
+        Luma([map.sample_bilinear(e, n).unwrap_or(0.0)])
+    });
+    let geo = GeoMap::from_parts(gray, geo_t, Crs::from_epsg(4326).unwrap()).unwrap();
+    assert!(Locator::new(Arc::new(geo.clone()), LocateConfig::default()).is_err());
+    let utm = geo.to_utm().unwrap();
+    assert_eq!(utm.crs, Crs::from_epsg(32614).unwrap());
+    assert!((utm.transform.pixel_size_east - 5.0).abs() < 0.01);
+    assert!(utm.nodata_count() > 0, "the rotated border is no-data");
+
+    let other = open("naip_2020.tif");
+    let cam = Intrinsics::thesis_360x288();
+    let (east, north) = map.crs.from_geodetic(lat_c, lon_c);
+    let truth = CameraPose::from_body(east, north, 600.0, 0.01, -0.02, 0.5, nadir_mount());
+    let frame = render_view(&other, &cam, &truth).unwrap();
+    let told = CameraPose {
+        east_m: east + 25.0,
+        north_m: north - 20.0,
+        ..truth
+    };
+    let window = SearchWindow {
+        sigma_east_m: 20.0,
+        sigma_north_m: 20.0,
+        radius_m: 100.0,
+    };
+    let fix = |m: GeoMap| {
+        let f = Locator::new(Arc::new(m), LocateConfig::default())
+            .unwrap()
+            .locate(&frame, &cam, &told, window)
+            .unwrap();
+        (f.east_m, f.north_m)
+    };
+    // NAD83 and WGS 84 UTM zone 14N are the same grid here (see `crs`).
+    let (a, b) = (fix(map), fix(utm));
+    println!("fix on the original {a:?}, on the resampled {b:?}, truth ({east}, {north})");
+    assert!((a.0 - b.0).hypot(a.1 - b.1) < 2.0, "{a:?} vs {b:?}");
+    assert!(
+        (b.0 - east).hypot(b.1 - north) < 10.0,
+        "fix {b:?}, truth ({east}, {north})"
     );
 }

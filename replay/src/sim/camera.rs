@@ -35,16 +35,12 @@ impl CameraSim {
             crs_override: None,
             gray: scenario.camera.band,
         };
-        let map = GeoMap::open_with(&path, &options).map_err(|e| super::SimError::Map {
-            path: path.clone(),
-            reason: e.to_string(),
-        })?;
-        if !map.crs.is_projected() {
-            return Err(super::SimError::Map {
-                path,
-                reason: "the camera map must be in a projected CRS (metres)".into(),
-            });
-        }
+        let map = GeoMap::open_with(&path, &options)
+            .and_then(GeoMap::to_utm)
+            .map_err(|e| super::SimError::Map {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
         let c = &scenario.camera;
         let intr = Intrinsics {
             width: c.width,
