@@ -5,7 +5,8 @@
 //! - 26901–26923 (NAD83 / UTM zone 1N–23N). NAD83 is *treated as WGS84*: the two datums differ by
 //!   about a metre in North America, far below the 5 m/px of the maps and the accuracy of a fix,
 //!   and the map and the flight share the same datum assumption, so the difference cancels;
-//! - 4326 (WGS 84 geographic, degrees) and 4269 (NAD83 geographic, treated as WGS84 as above).
+//! - 4326 (WGS 84 geographic, degrees) and 4269 (NAD83 geographic, treated as WGS84 as above);
+//!   matching needs metres, so such a map is resampled onto its UTM zone ([`crate::map::GeoMap::to_utm`]).
 //!
 //! The transverse Mercator projection is Krüger's series to sixth order in the third flattening
 //! (Karney 2011, "Transverse Mercator with an accuracy of a few nanometers"): well under a
