@@ -94,3 +94,115 @@ fn match_finds_a_rendered_frame_with_the_default_and_a_named_matcher() {
     // surfaces (standard deviations), `go`'s a correlation in [-1, 1].
     assert!(scores[0] > 1.0 && scores[1] <= 1.0, "scores {scores:?}");
 }
+
+/// A geographic map file (WGS 84 degrees, the 2018 map resampled onto latitude and longitude and
+/// written as a GeoTIFF): `match` takes the prior in degrees and the yaw from true north, and
+/// answers in degrees, within 10 m of the truth.
+#[test]
+fn match_on_a_geographic_map_file_answers_in_its_degrees() {
+    use orthonav_vision::crs::metres_per_degree;
+    let dir = root().join("target/test-output/match_cli_geographic");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let map = GeoMap::open(&root().join("data/naip_2018.tif"), None).unwrap();
+    let (e0, n0, e1, n1) = map.extent();
+    let (east, north) = ((e0 + e1) / 2.0, (n0 + n1) / 2.0);
+    let (lat_c, lon_c) = map.crs.to_geodetic(east, north);
+    let (m_lat, m_lon) = metres_per_degree(lat_c);
+    let (dlat, dlon) = (5.0 / m_lat, 5.0 / m_lon);
+    let (w, h) = (600u32, 460u32);
+    let (lon0, lat0) = (
+        lon_c.to_degrees() - f64::from(w / 2) * dlon,
+        lat_c.to_degrees() + f64::from(h / 2) * dlat,
+    );
+    let mut pixels = Vec::with_capacity((w * h) as usize);
+    for r in 0..h {
+        for c in 0..w {
+            let lon = lon0 + (f64::from(c) + 0.5) * dlon;
+            let lat = lat0 - (f64::from(r) + 0.5) * dlat;
+            let (e, n) = map.crs.from_geodetic(lat.to_radians(), lon.to_radians());
+            let v = map.sample_bilinear(e, n).unwrap_or(0.0);
+            pixels.push((v * 255.0).round().clamp(0.0, 255.0) as u8);
+        }
+    }
+    let geo_path = dir.join("geographic.tif");
+    {
+        let file = std::fs::File::create(&geo_path).unwrap();
+        let mut tiff = tiff::encoder::TiffEncoder::new(std::io::BufWriter::new(file)).unwrap();
+        let mut image = tiff
+            .new_image::<tiff::encoder::colortype::Gray8>(w, h)
+            .unwrap();
+        let dir = image.encoder();
+        use tiff::tags::Tag;
+        dir.write_tag(Tag::Unknown(33550), &[dlon, dlat, 0.0][..])
+            .unwrap();
+        dir.write_tag(Tag::Unknown(33922), &[0.0, 0.0, 0.0, lon0, lat0, 0.0][..])
+            .unwrap();
+        // GeoKeys: geographic model, pixel-is-area, EPSG:4326.
+        let keys: [u16; 16] = [1, 1, 0, 3, 1024, 0, 1, 2, 1025, 0, 1, 1, 2048, 0, 1, 4326];
+        dir.write_tag(Tag::Unknown(34735), &keys[..]).unwrap();
+        image.write_data(&pixels).unwrap();
+    }
+
+    let other_year = GeoMap::open(&root().join("data/naip_2020.tif"), None).unwrap();
+    let cam = Intrinsics::thesis_360x288();
+    let camera = dir.join("cam.toml");
+    std::fs::write(
+        &camera,
+        "width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
+    )
+    .unwrap();
+    let yaw_grid_deg = 30.0f64;
+    let truth = CameraPose::from_body(
+        east,
+        north,
+        600.0,
+        0.0,
+        0.0,
+        yaw_grid_deg.to_radians(),
+        nadir_mount(),
+    );
+    let frame = dir.join("frame.png");
+    render_view(&other_year, &cam, &truth)
+        .unwrap()
+        .save(&frame)
+        .unwrap();
+    let yaw_true_deg = yaw_grid_deg + map.crs.grid_convergence_rad(east, north).to_degrees();
+    let out = Command::new(env!("CARGO_BIN_EXE_orthonav"))
+        .args([
+            "match",
+            "--map",
+            &geo_path.display().to_string(),
+            "--camera",
+            &camera.display().to_string(),
+            "--frame",
+            &frame.display().to_string(),
+            "--prior-east",
+            &format!("{}", lon_c.to_degrees() + 25.0 / m_lon),
+            "--prior-north",
+            &format!("{}", lat_c.to_degrees() - 20.0 / m_lat),
+            "--agl",
+            "600",
+            "--yaw",
+            &format!("{yaw_true_deg}"),
+            "--json",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(line["accepted"], true, "{line}");
+    let (lon, lat) = (
+        line["east"].as_f64().unwrap(),
+        line["north"].as_f64().unwrap(),
+    );
+    let err_m = ((lon - lon_c.to_degrees()) * m_lon).hypot((lat - lat_c.to_degrees()) * m_lat);
+    println!("fix {lon:.6}°, {lat:.6}°: {err_m:.2} m from the truth");
+    assert!(err_m < 10.0, "fix {err_m:.1} m off: {line}");
+}
