@@ -290,8 +290,9 @@ impl Locator {
             ));
         }
         let (w, h) = map.gray.dimensions();
-        let index = MapIndex::new(
-            map.gray.as_raw().clone(),
+        let index = MapIndex::new_masked(
+            map.gray_filled(),
+            map.valid_mask(),
             w as usize,
             h as usize,
             &cfg.features,
@@ -475,11 +476,19 @@ impl Locator {
             return Err(Refusal::BadGeometry);
         }
         let (tx0, ty0) = (tx0 as isize, ty0 as isize);
-        // On-map fraction of the footprint's bounding box.
+        // On-map fraction of the footprint's bounding box: inside the raster, and on data.
         let (mw, mh) = (self.index.width as isize, self.index.height as isize);
-        let ox = (tx0.max(0).min(mw) - (tx0 + tw as isize).max(0).min(mw)).abs();
-        let oy = (ty0.max(0).min(mh) - (ty0 + th as isize).max(0).min(mh)).abs();
-        let on_map = (ox * oy) as f64 / (tw * th) as f64;
+        let (cx0, cx1) = (tx0.max(0).min(mw), (tx0 + tw as isize).max(0).min(mw));
+        let (cy0, cy1) = (ty0.max(0).min(mh), (ty0 + th as isize).max(0).min(mh));
+        let on_data = if !self.map.has_nodata() {
+            ((cx1 - cx0) * (cy1 - cy0)) as usize
+        } else {
+            (cy0..cy1)
+                .flat_map(|y| (cx0..cx1).map(move |x| (x, y)))
+                .filter(|&(x, y)| self.map.is_valid_pixel(x as u32, y as u32))
+                .count()
+        };
+        let on_map = on_data as f64 / (tw * th) as f64;
         if on_map < self.cfg.min_on_map {
             return Err(Refusal::OffMap {
                 on_map_fraction: on_map,

@@ -420,6 +420,50 @@ impl GeoMap {
         })
     }
 
+    /// The map with a validity mask (false = no-data), row-major, one per pixel.
+    pub fn with_valid_mask(self, valid: Vec<bool>) -> Result<GeoMap, MapError> {
+        let n = self.width() as usize * self.height() as usize;
+        if valid.len() != n {
+            return Err(MapError::Invalid(format!(
+                "validity mask of {} for {n} pixels",
+                valid.len()
+            )));
+        }
+        let valid = Some(valid).filter(|v| !v.iter().all(|b| *b));
+        Ok(GeoMap { valid, ..self })
+    }
+
+    /// The gray raster with every no-data pixel given the value of its nearest valid pixel (by
+    /// 4-neighbour steps): what the matcher indexes, so that the border of the data is not an
+    /// edge to match. All no-data stays as it is.
+    pub fn gray_filled(&self) -> Vec<f32> {
+        let mut gray = self.gray.as_raw().clone();
+        let Some(valid) = &self.valid else {
+            return gray;
+        };
+        let (w, h) = (self.width() as usize, self.height() as usize);
+        let mut done = valid.clone();
+        let mut queue: std::collections::VecDeque<usize> =
+            (0..w * h).filter(|&i| done[i]).collect();
+        while let Some(i) = queue.pop_front() {
+            let (x, y) = (i % w, i / w);
+            let around = [
+                (x > 0).then(|| i - 1),
+                (x + 1 < w).then(|| i + 1),
+                (y > 0).then(|| i - w),
+                (y + 1 < h).then(|| i + w),
+            ];
+            for j in around.into_iter().flatten() {
+                if !done[j] {
+                    done[j] = true;
+                    gray[j] = gray[i];
+                    queue.push_back(j);
+                }
+            }
+        }
+        gray
+    }
+
     /// Raster width (pixels).
     pub fn width(&self) -> u32 {
         self.gray.width()
@@ -459,6 +503,16 @@ impl GeoMap {
                 .copied()
                 .unwrap_or(false),
         }
+    }
+
+    /// The validity mask (false = no-data), row-major; `None` when every pixel is valid.
+    pub fn valid_mask(&self) -> Option<&[bool]> {
+        self.valid.as_deref()
+    }
+
+    /// Whether any pixel is no-data (every constructor drops an all-valid mask).
+    pub fn has_nodata(&self) -> bool {
+        self.valid.is_some()
     }
 
     /// Number of no-data pixels.

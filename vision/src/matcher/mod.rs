@@ -163,18 +163,61 @@ impl MapIndex {
         height: usize,
         cfg: &FeatureConfig,
     ) -> Result<Self, MatchError> {
-        if width == 0 || height == 0 || gray.len() != width * height {
+        Self::new_masked(gray, None, width, height, cfg)
+    }
+
+    /// Builds the index of a raster with no-data pixels (`valid[i]` false): the gradient is
+    /// zero wherever its 3 × 3 stencil touches no-data, so the border of the data has no edges
+    /// and no orientation to match, and the adaptive thresholds are taken over valid pixels.
+    pub fn new_masked(
+        gray: Vec<f32>,
+        valid: Option<&[bool]>,
+        width: usize,
+        height: usize,
+        cfg: &FeatureConfig,
+    ) -> Result<Self, MatchError> {
+        if width == 0
+            || height == 0
+            || gray.len() != width * height
+            || valid.is_some_and(|v| v.len() != gray.len())
+        {
             return Err(MatchError::BadRaster {
                 width,
                 height,
                 len: gray.len(),
             });
         }
-        let (gx, gy) = features::sobel(&gray, width, height);
+        let (mut gx, mut gy) = features::sobel(&gray, width, height);
+        let usable: Option<Vec<bool>> = valid.map(|v| {
+            (0..width * height)
+                .map(|i| {
+                    let (x, y) = ((i % width) as isize, (i / width) as isize);
+                    (-1..=1).all(|dy| {
+                        (-1..=1).all(|dx| {
+                            let (xx, yy) = (x + dx, y + dy);
+                            xx < 0
+                                || yy < 0
+                                || xx >= width as isize
+                                || yy >= height as isize
+                                || v[yy as usize * width + xx as usize]
+                        })
+                    })
+                })
+                .collect()
+        });
+        if let Some(u) = &usable {
+            for (i, ok) in u.iter().enumerate() {
+                if !ok {
+                    gx[i] = 0.0;
+                    gy[i] = 0.0;
+                }
+            }
+        }
+        let mask = usable.as_deref();
         let grad_mag = features::magnitude(&gx, &gy);
-        let edges = features::edges(&grad_mag, None, cfg.edge_quantile, 1e-6);
+        let edges = features::edges(&grad_mag, mask, cfg.edge_quantile, 1e-6);
         let dist = features::distance_transform(&edges, width, height);
-        let med = features::masked_quantile(&grad_mag, None, 0.5)
+        let med = features::masked_quantile(&grad_mag, mask, 0.5)
             .unwrap_or(1.0)
             .max(1e-6);
         let orient = features::orientation_image(
