@@ -435,7 +435,7 @@ impl GeoMap {
 
     /// The gray raster with every no-data pixel given the value of its nearest valid pixel (by
     /// 4-neighbour steps): what the matcher indexes, so that the border of the data is not an
-    /// edge to match. All no-data stays as it is.
+    /// edge to match. A raster with no valid pixel is returned as it is.
     pub fn gray_filled(&self) -> Vec<f32> {
         let mut gray = self.gray.as_raw().clone();
         let Some(valid) = &self.valid else {
