@@ -233,13 +233,17 @@ fn main() -> Result<(), String> {
         crs_override: None,
         gray,
     };
-    let mut map = GeoMap::open_with(Path::new(&map_path), &options).map_err(|e| e.to_string())?;
+    let mut map = GeoMap::open_with(Path::new(&map_path), &options)
+        .and_then(GeoMap::to_utm)
+        .map_err(|e| e.to_string())?;
     if let Some(m) = arg(&args, "--map-pixel-m") {
         let m: f64 = m.parse().map_err(|e| format!("--map-pixel-m: {e}"))?;
         map = map.coarsened(m).map_err(|e| e.to_string())?;
     }
     let map = Arc::new(map);
-    let other = GeoMap::open_with(Path::new(&frames_path), &options).map_err(|e| e.to_string())?;
+    let other = GeoMap::open_with(Path::new(&frames_path), &options)
+        .and_then(GeoMap::to_utm)
+        .map_err(|e| e.to_string())?;
     let cam = Intrinsics::thesis_360x288();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // `--sensor`: the simulator's camera model on every frame, from its own random stream so
