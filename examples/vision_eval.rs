@@ -151,8 +151,32 @@ fn sensor_frame(
         .map_err(|e| format!("JPEG decoding: {e}"))
 }
 
+/// The usage (`--help`); the header of this file says more.
+const USAGE: &str =
+    "Cross-year evaluation of the matchers: render camera frames from one NAIP year (--frames),
+locate them on another year's map (--map) with INS-like errors in the told pose, and report
+success, precision, recall and time per matcher.
+
+  vision_eval --map MAP.tif --frames OTHER_YEAR.tif [--agl 600] [--n 100] [--seed 1]
+      [--matchers go-tiles6,ncc,...] [--json out.json] [--csv per_frame.csv] [--plot PREFIX]
+      [--height-offset X] [--scales 0.9,1,1.1] [--yaws-deg -1,0,1] [--step PX]
+      [--max-peak-ratio R] [--min-peak-z Z] [--exclusion-m M]
+      [--attitude-error uniform|gauss] [--no-pose-error]
+      [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
+      [--orient-eps E] [--orient-weight saturating|magnitude]
+      [--gray luma|nir|bandN] [--sensor [--vignetting V]] [--map-pixel-m M]
+      [--pairs] [--dump-dir DIR]
+
+Heights in metres above ground; the told height errs within ±2 %, roll and pitch within ±0.3°,
+yaw within ±1° and the prior position by σ 20 m per axis (see the header of
+examples/vision_eval.rs for every option).";
+
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();
+    if args.iter().any(|a| a == "--help" || a == "-h") {
+        println!("{USAGE}");
+        return Ok(());
+    }
     let map_path = arg(&args, "--map").ok_or("--map MAP.tif")?;
     let frames_path = arg(&args, "--frames").ok_or("--frames OTHER_YEAR.tif")?;
     let agl: f64 = arg(&args, "--agl")
