@@ -3,20 +3,23 @@
 //! 5 m, gives the same raster, georeference and fix as the original; a geographic copy of it,
 //! resampled onto UTM, gives the same fix.
 
-use std::path::Path;
+mod common;
+
 use std::sync::Arc;
 
 use image::Luma;
-use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use orthonav_vision::locate::{LocateConfig, Locator, SearchWindow};
-use orthonav_vision::map::{GeoMap, GeoTransform, GrayF32};
-use orthonav_vision::render::render_view;
+use orthonav_vision::camera::{CameraPose, nadir_mount};
+use orthonav_vision::locate::{LocateConfig, Locator};
+use orthonav_vision::map::{GeoMap, GeoTransform, GrayConversion, GrayF32};
 
 fn open(file: &str) -> GeoMap {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../data")
-        .join(file);
-    GeoMap::open(&p, None).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    common::open(file, GrayConversion::Luma)
+}
+
+/// The fix of the 2020 view from `truth` on `map`, from a prior 25 m east and 20 m south of it.
+fn fix_of_2020_view(map: GeoMap, truth: &CameraPose) -> (f64, f64) {
+    let f = common::locate_2020_view(map, truth, (25.0, -20.0)).unwrap();
+    (f.east_m, f.north_m)
 }
 
 #[test]
@@ -48,30 +51,13 @@ fn a_map_blown_up_and_coarsened_back_matches_as_the_original() {
     assert!(worst < 1e-5, "largest sample difference {worst}");
 
     // The same frame, located on both, gives the same fix.
-    let other = open("naip_2020.tif");
-    let cam = Intrinsics::thesis_360x288();
     let (e0, n0, e1, n1) = map.extent();
     let (east, north) = ((e0 + e1) / 2.0, (n0 + n1) / 2.0);
     let truth = CameraPose::from_body(east, north, 600.0, 0.01, -0.02, 0.5, nadir_mount());
-    let frame = render_view(&other, &cam, &truth).unwrap();
-    let told = CameraPose {
-        east_m: east + 25.0,
-        north_m: north - 20.0,
-        ..truth
-    };
-    let window = SearchWindow {
-        sigma_east_m: 20.0,
-        sigma_north_m: 20.0,
-        radius_m: 100.0,
-    };
-    let fix = |m: GeoMap| {
-        Locator::new(Arc::new(m), LocateConfig::default())
-            .unwrap()
-            .locate(&frame, &cam, &told, window)
-            .map(|f| (f.east_m, f.north_m))
-            .map_err(|r| format!("{r:?}"))
-    };
-    let (a, b) = (fix(map).unwrap(), fix(back).unwrap());
+    let (a, b) = (
+        fix_of_2020_view(map, &truth),
+        fix_of_2020_view(back, &truth),
+    );
     assert!(
         (a.0 - b.0).abs() < 1e-3 && (a.1 - b.1).abs() < 1e-3,
         "{a:?} vs {b:?}"
@@ -115,30 +101,10 @@ fn a_geographic_map_is_resampled_onto_utm_and_matches_as_the_original() {
     assert!((utm.transform.pixel_size_east - 5.0).abs() < 0.01);
     assert!(utm.nodata_count() > 0, "the rotated border is no-data");
 
-    let other = open("naip_2020.tif");
-    let cam = Intrinsics::thesis_360x288();
     let (east, north) = map.crs.from_geodetic(lat_c, lon_c);
     let truth = CameraPose::from_body(east, north, 600.0, 0.01, -0.02, 0.5, nadir_mount());
-    let frame = render_view(&other, &cam, &truth).unwrap();
-    let told = CameraPose {
-        east_m: east + 25.0,
-        north_m: north - 20.0,
-        ..truth
-    };
-    let window = SearchWindow {
-        sigma_east_m: 20.0,
-        sigma_north_m: 20.0,
-        radius_m: 100.0,
-    };
-    let fix = |m: GeoMap| {
-        let f = Locator::new(Arc::new(m), LocateConfig::default())
-            .unwrap()
-            .locate(&frame, &cam, &told, window)
-            .unwrap();
-        (f.east_m, f.north_m)
-    };
     // NAD83 and WGS 84 UTM zone 14N are the same grid here (see `crs`).
-    let (a, b) = (fix(map), fix(utm));
+    let (a, b) = (fix_of_2020_view(map, &truth), fix_of_2020_view(utm, &truth));
     println!("fix on the original {a:?}, on the resampled {b:?}, truth ({east}, {north})");
     assert!((a.0 - b.0).hypot(a.1 - b.1) < 2.0, "{a:?} vs {b:?}");
     assert!(

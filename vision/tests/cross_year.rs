@@ -4,24 +4,15 @@
 //! right. The full evaluation (1200 frames per cell, random poses) is
 //! `scripts/vision_acceptance.sh`; this is a fixed, deterministic sample of it.
 
-use std::path::Path;
+mod common;
+
 use std::sync::Arc;
 
+use common::{WINDOW, open};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use orthonav_vision::locate::{LocateConfig, Locator, Refusal, SearchWindow};
-use orthonav_vision::map::{GeoMap, GrayConversion, MapOptions};
+use orthonav_vision::locate::{LocateConfig, Locator, Refusal};
+use orthonav_vision::map::GrayConversion;
 use orthonav_vision::render::render_view;
-
-fn open(file: &str, gray: GrayConversion) -> GeoMap {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../data")
-        .join(file);
-    let options = MapOptions {
-        crs_override: None,
-        gray,
-    };
-    GeoMap::open_with(&p, &options).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
 
 /// Counts over a sample: frames found within 10 m, fixes accepted, accepted and wrong.
 #[derive(Debug, Default)]
@@ -41,11 +32,6 @@ fn run(agl: f64, n: usize, gray: GrayConversion) -> Tally {
     let other = open("naip_2020.tif", gray);
     let cam = Intrinsics::thesis_360x288();
     let loc = Locator::new(map.clone(), LocateConfig::default()).unwrap();
-    let window = SearchWindow {
-        sigma_east_m: 20.0,
-        sigma_north_m: 20.0,
-        radius_m: 100.0,
-    };
     let margin = 0.6 * agl * (cam.width as f64 / cam.fx).hypot(cam.height as f64 / cam.fy) + 130.0;
     let (a, b) = (map.extent(), other.extent());
     let (e0, n0) = (a.0.max(b.0) + margin, a.1.max(b.1) + margin);
@@ -73,7 +59,7 @@ fn run(agl: f64, n: usize, gray: GrayConversion) -> Tally {
         );
         let img = render_view(&other, &cam, &truth).unwrap();
         t.frames += 1;
-        let (fix, accepted) = match loc.locate(&img, &cam, &told, window) {
+        let (fix, accepted) = match loc.locate(&img, &cam, &told, WINDOW) {
             Ok(f) => (Some(f), true),
             Err(Refusal::Rejected { fix, .. }) => (Some(*fix), false),
             Err(_) => (None, false),

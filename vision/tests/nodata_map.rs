@@ -1,20 +1,15 @@
 //! A map with no-data (the west of the 2018 NAIP map blacked out, as the border of a mosaic):
 //! a frame beside the border is found, and one mostly over the no-data is refused as off the map.
 
-use std::path::Path;
-use std::sync::Arc;
+mod common;
 
 use image::Luma;
-use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use orthonav_vision::locate::{LocateConfig, Locator, Refusal, SearchWindow};
-use orthonav_vision::map::GeoMap;
-use orthonav_vision::render::render_view;
+use orthonav_vision::camera::{CameraPose, nadir_mount};
+use orthonav_vision::locate::Refusal;
+use orthonav_vision::map::{GeoMap, GrayConversion};
 
 fn open(file: &str) -> GeoMap {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../data")
-        .join(file);
-    GeoMap::open(&p, None).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    common::open(file, GrayConversion::Luma)
 }
 
 #[test]
@@ -33,27 +28,12 @@ fn frames_beside_no_data_are_found_and_frames_over_it_refused() {
     let masked = blacked.clone().with_valid_mask(valid).unwrap();
     assert!(masked.has_nodata());
 
-    let other = open("naip_2020.tif");
-    let cam = Intrinsics::thesis_360x288();
     let (border_e, _) = full.world_of(f64::from(border_col), 0.0);
     let (_, n0, _, n1) = full.extent();
     let north = (n0 + n1) / 2.0;
-    let window = SearchWindow {
-        sigma_east_m: 20.0,
-        sigma_north_m: 20.0,
-        radius_m: 100.0,
-    };
     let locate = |map: &GeoMap, east: f64| {
         let truth = CameraPose::from_body(east, north, 600.0, 0.0, 0.0, 0.0, nadir_mount());
-        let frame = render_view(&other, &cam, &truth).unwrap();
-        let told = CameraPose {
-            east_m: east - 25.0,
-            north_m: north + 20.0,
-            ..truth
-        };
-        Locator::new(Arc::new(map.clone()), LocateConfig::default())
-            .unwrap()
-            .locate(&frame, &cam, &told, window)
+        common::locate_2020_view(map.clone(), &truth, (-25.0, 20.0))
     };
     // The footprint is 457 m wide, and its share on data is taken at the prior (25 m west of
     // the truth): 250 m east of the border, all but a few metres of it lie on data.
