@@ -12,6 +12,22 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// Runs `orthonav` with `args` (a `match --json` of one frame), which must succeed, and parses
+/// its one answer line.
+fn match_json(args: &[String]) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_orthonav"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap()
+}
+
 #[test]
 fn match_finds_a_rendered_frame_with_the_default_and_a_named_matcher() {
     let dir = root().join("target/test-output/match_cli");
@@ -69,18 +85,7 @@ fn match_finds_a_rendered_frame_with_the_default_and_a_named_matcher() {
         if let Some(m) = matcher {
             args.extend(["--matcher".to_string(), m.to_string()]);
         }
-        let out = Command::new(env!("CARGO_BIN_EXE_orthonav"))
-            .args(&args)
-            .current_dir(root())
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(
-            out.status.success(),
-            "{matcher:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let line: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+        let line = match_json(&args);
         assert_eq!(line["accepted"], true, "{matcher:?}: {line}");
         let (fe, fn_) = (
             line["east"].as_f64().unwrap(),
@@ -168,8 +173,8 @@ fn match_on_a_geographic_map_file_answers_in_its_degrees() {
         .save(&frame)
         .unwrap();
     let yaw_true_deg = yaw_grid_deg + map.crs.grid_convergence_rad(east, north).to_degrees();
-    let out = Command::new(env!("CARGO_BIN_EXE_orthonav"))
-        .args([
+    let line = match_json(
+        &[
             "match",
             "--map",
             &geo_path.display().to_string(),
@@ -186,17 +191,9 @@ fn match_on_a_geographic_map_file_answers_in_its_degrees() {
             "--yaw",
             &format!("{yaw_true_deg}"),
             "--json",
-        ])
-        .current_dir(root())
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        ]
+        .map(String::from),
     );
-    let line: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(line["accepted"], true, "{line}");
     let (lon, lat) = (
         line["east"].as_f64().unwrap(),
