@@ -66,12 +66,12 @@ pub fn run(locator: &Locator, cases: &[VisionCase], repeats: usize) -> VisionBen
         }
     }
     let samples = pipe.len();
-    const MB: f64 = 1024.0 * 1024.0;
+    let (map_mb, map_derived_mb) = crate::commands::map_memory_mb(locator);
     VisionBench {
         pipeline_ms: median(&mut pipe),
         match_ms: median(&mut mat),
         samples,
-        map_mb: locator.map().memory_bytes() as f64 / MB,
-        map_derived_mb: locator.index().derived_bytes() as f64 / MB,
+        map_mb,
+        map_derived_mb,
     }
 }

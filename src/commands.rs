@@ -62,18 +62,26 @@ pub fn open_nav_map(
     Ok((map, source))
 }
 
+/// Memory of a locator's map raster (with its mask) and of the matcher's rasters derived from
+/// it, MiB.
+pub fn map_memory_mb(locator: &Locator) -> (f64, f64) {
+    const MB: f64 = 1024.0 * 1024.0;
+    (
+        locator.map().memory_bytes() as f64 / MB,
+        locator.index().derived_bytes() as f64 / MB,
+    )
+}
+
 /// Logs the size of a map and the memory of its raster and of the matcher's derived rasters.
 pub fn log_map_memory(path: &Path, locator: &Locator) {
     let map = locator.map();
-    const MB: f64 = 1024.0 * 1024.0;
+    let (raster_mb, derived_mb) = map_memory_mb(locator);
     tracing::info!(
-        "{}: {}×{} px at {:.2} m, raster {:.1} MB, derived rasters {:.1} MB",
+        "{}: {}×{} px at {:.2} m, raster {raster_mb:.1} MB, derived rasters {derived_mb:.1} MB",
         path.display(),
         map.width(),
         map.height(),
         map.transform.pixel_size_east,
-        map.memory_bytes() as f64 / MB,
-        locator.index().derived_bytes() as f64 / MB
     );
 }
 
