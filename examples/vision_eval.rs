@@ -12,7 +12,7 @@
 //!     [--attitude-error uniform|gauss] [--no-pose-error]
 //!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
 //!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs] [--dump-dir DIR]
-//!     [--gray luma|nir|bandN] [--sensor [--vignetting V]] [--map-pixel-m M]
+//!     [--bands luma|nir|bandN|rgb|rgbn|LIST] [--sensor [--vignetting V]] [--map-pixel-m M]
 //! ```
 //!
 //! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
@@ -25,8 +25,11 @@
 //! component of the told-pose error (1 = as above, 0 = exact), for diagnosis. `--pairs` makes
 //! every odd frame look at the place of the frame before with its own pose (do two views of one
 //! place err alike?); `--dump-dir` writes each frame, its template and map window as PGM.
-//! `--gray` opens both maps with that conversion of their bands (the band the camera records);
-//! `--sensor` passes every frame through the simulator's default camera model (blur,
+//! `--bands` names the bands the camera records (default `luma`, one gray band; `rgb` and
+//! `rgbn` for a three- or four-band camera, or a comma-separated list such as `band2,nir`;
+//! `--gray` is the same option): both maps are opened in those bands, every frame is rendered
+//! in each, and the bands are matched together through their structure tensor;
+//! `--sensor` passes every band of every frame through the simulator's default camera model (blur,
 //! vignetting, gain jitter, noise, gamma, JPEG at quality 80), as the flights' frames are;
 //! `--vignetting V` sets its corner brightness loss (default 0.2).
 //!
@@ -45,7 +48,7 @@ use orthonav_replay::scenario::CameraModel;
 use orthonav_replay::sim::camera::degrade;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{Fix, LocateConfig, Locator, Refusal, SearchWindow};
-use orthonav_vision::map::{GeoMap, GrayConversion, MapOptions};
+use orthonav_vision::map::{BandSet, GeoMap};
 use orthonav_vision::matcher::{MATCHER_NAMES, TileGoMatcher, trust};
 use orthonav_vision::render::render_view;
 use rand::{Rng, SeedableRng};
@@ -85,7 +88,8 @@ fn told_error(rng: &mut ChaCha8Rng, dist: ErrorDist) -> f64 {
 }
 
 struct Frame {
-    img: image::GrayImage,
+    /// One image per band of `--bands`.
+    imgs: Vec<image::GrayImage>,
     truth: CameraPose,
     told: CameraPose,
     /// Told height error (fraction), roll, pitch, yaw errors (degrees).
@@ -164,12 +168,14 @@ success, precision, recall and time per matcher.
       [--attitude-error uniform|gauss] [--no-pose-error]
       [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
       [--orient-eps E] [--orient-weight saturating|magnitude]
-      [--gray luma|nir|bandN] [--sensor [--vignetting V]] [--map-pixel-m M]
+      [--bands luma|nir|bandN|rgb|rgbn|band1,band4,...] [--sensor [--vignetting V]]
+      [--map-pixel-m M]
       [--pairs] [--dump-dir DIR]
 
 Heights in metres above ground; the told height errs within ±2 %, roll and pitch within ±0.3°,
-yaw within ±1° and the prior position by σ 20 m per axis (see the header of
-examples/vision_eval.rs for every option).";
+yaw within ±1° and the prior position by σ 20 m per axis. --bands: the bands the camera
+records, matched together (default luma; rgb, rgbn = NAIP bands 1-3 / 1-4). See the header of
+examples/vision_eval.rs for every option.";
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();
@@ -249,25 +255,35 @@ fn main() -> Result<(), String> {
     };
     let max_ratio: Option<f64> = arg(&args, "--max-peak-ratio").map(|s| s.parse().unwrap_or(1.0));
     let min_z: Option<f64> = arg(&args, "--min-peak-z").map(|s| s.parse().unwrap_or(0.0));
-    let gray: GrayConversion = match arg(&args, "--gray") {
-        Some(g) => g.parse().map_err(|e| format!("--gray {e}"))?,
-        None => GrayConversion::Luma,
+    let bands: BandSet = match arg(&args, "--bands").or_else(|| arg(&args, "--gray")) {
+        Some(g) => g.parse().map_err(|e| format!("--bands {e}"))?,
+        None => BandSet::default(),
     };
-    let options = MapOptions {
-        crs_override: None,
-        gray,
+    let pixel_m: Option<f64> = match arg(&args, "--map-pixel-m") {
+        Some(m) => Some(m.parse().map_err(|e| format!("--map-pixel-m: {e}"))?),
+        None => None,
     };
-    let mut map = GeoMap::open_with(Path::new(&map_path), &options)
-        .and_then(GeoMap::to_utm)
-        .map_err(|e| e.to_string())?;
-    if let Some(m) = arg(&args, "--map-pixel-m") {
-        let m: f64 = m.parse().map_err(|e| format!("--map-pixel-m: {e}"))?;
-        map = map.coarsened(m).map_err(|e| e.to_string())?;
-    }
-    let map = Arc::new(map);
-    let other = GeoMap::open_with(Path::new(&frames_path), &options)
-        .and_then(GeoMap::to_utm)
-        .map_err(|e| e.to_string())?;
+    // One map per band the camera records, on one grid.
+    let open = |path: &str, pixel_m: Option<f64>| -> Result<Vec<GeoMap>, String> {
+        GeoMap::open_bands(Path::new(path), None, &bands)
+            .map_err(|e| e.to_string())?
+            .into_iter()
+            .map(|m| {
+                let m = m.to_utm().map_err(|e| e.to_string())?;
+                match pixel_m {
+                    Some(px) => m.coarsened(px).map_err(|e| e.to_string()),
+                    None => Ok(m),
+                }
+            })
+            .collect()
+    };
+    let maps: Vec<Arc<GeoMap>> = open(&map_path, pixel_m)?
+        .into_iter()
+        .map(Arc::new)
+        .collect();
+    let map = maps[0].clone();
+    let others = open(&frames_path, None)?;
+    let other = &others[0];
     let cam = Intrinsics::thesis_360x288();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // `--sensor`: the simulator's camera model on every frame, from its own random stream so
@@ -337,11 +353,14 @@ fn main() -> Result<(), String> {
             yaw + dy * 1f64.to_radians(),
             nadir_mount(),
         );
-        let img = render_view(&other, &cam, &truth).map_err(|e| e.to_string())?;
-        let img = match &sensor {
-            Some((model, rng)) => sensor_frame(&img, model, &mut rng.borrow_mut())?,
-            None => img,
-        };
+        let mut imgs = Vec::with_capacity(others.len());
+        for band in &others {
+            let img = render_view(band, &cam, &truth).map_err(|e| e.to_string())?;
+            imgs.push(match &sensor {
+                Some((model, rng)) => sensor_frame(&img, model, &mut rng.borrow_mut())?,
+                None => img,
+            });
+        }
         let at_truth = CameraPose {
             east_m: east,
             north_m: north,
@@ -358,7 +377,7 @@ fn main() -> Result<(), String> {
         };
         let told_err = [h_err, dr * 0.3, dp * 0.3, dy];
         frames.push(Frame {
-            img,
+            imgs,
             truth,
             told,
             told_err,
@@ -403,13 +422,14 @@ fn main() -> Result<(), String> {
                 e.parse().map_err(|e| format!("--orient-eps: {e}"))?;
         }
         let stepped = step > 1;
-        let loc = Locator::new(map.clone(), cfg.clone()).map_err(|e| e.to_string())?;
+        let loc = Locator::new_bands(maps.clone(), cfg.clone()).map_err(|e| e.to_string())?;
         let (mut ok, mut acc, mut acc_ok, mut before, mut in3) =
             (0usize, 0usize, 0usize, 0usize, 0usize);
         let mut acc_ok_att = 0usize;
         let (mut errs_ok, mut t_pipe, mut t_match) = (Vec::new(), Vec::new(), Vec::new());
         let mut per_frame: Vec<FrameError> = Vec::with_capacity(frames.len());
         for (k, f) in frames.iter().enumerate() {
+            let img: Vec<&image::GrayImage> = f.imgs.iter().collect();
             let told_cols = format!(
                 ",{:.4},{:.3},{:.3},{:.3},{:.2},{:.2}",
                 f.told_err[0],
@@ -421,15 +441,15 @@ fn main() -> Result<(), String> {
             );
             let t0 = Instant::now();
             let res = if stepped {
-                strided_locate(&loc, &f.img, &cam, &f.told, window, step)
+                strided_locate(&loc, &img, &cam, &f.told, window, step)
             } else {
-                loc.locate(&f.img, &cam, &f.told, window)
+                loc.locate_bands(&img, &cam, &f.told, window)
             };
             t_pipe.push(t0.elapsed().as_secs_f64() * 1e3);
             let mut diag = String::from(",,,,,,");
-            if let Ok(p) = loc.prepare(&f.img, &cam, &f.told, window, 1.0) {
+            if let Ok(p) = loc.prepare_bands(&img, &cam, &f.told, window, 1.0) {
                 if let Some(dir) = arg(&args, "--dump-dir") {
-                    dump(Path::new(&dir), k, &p, loc.index(), &f.img)?;
+                    dump(Path::new(&dir), k, &p, loc.index(), img[0])?;
                 }
                 let t1 = Instant::now();
                 let s = loc.score(&p);
@@ -763,7 +783,7 @@ fn plot_errors(path: &Path, title: &str, n: usize, e: &[FrameError]) -> Result<(
 /// refinement), the best of them is the fix.
 fn strided_locate(
     loc: &Locator,
-    img: &image::GrayImage,
+    img: &[&image::GrayImage],
     cam: &Intrinsics,
     told: &CameraPose,
     window: SearchWindow,
@@ -771,7 +791,7 @@ fn strided_locate(
 ) -> Result<Fix, Refusal> {
     let mut best: Option<Fix> = None;
     for &scale in &loc.config().scales {
-        let p = loc.prepare(img, cam, told, window, scale)?;
+        let p = loc.prepare_bands(img, cam, told, window, scale)?;
         let s = loc.score(&p)?;
         let (cx, cy) = (
             (p.tx0 - p.window.x0 as isize) as usize,

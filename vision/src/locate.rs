@@ -148,6 +148,14 @@ pub enum Refusal {
         /// Frame height.
         height: u32,
     },
+    /// The frame has another number of bands than the map.
+    #[error("frame has {frame} band(s), the map {map}")]
+    BandCount {
+        /// Bands of the frame.
+        frame: usize,
+        /// Bands of the map.
+        map: usize,
+    },
     /// A corner ray does not reach the ground (looking at the horizon) or the height is not
     /// positive.
     #[error("the view does not intersect the ground")]
@@ -196,6 +204,7 @@ pub enum LocatorError {
 /// Finds camera frames on one map. Holds the map's derived rasters (computed once).
 pub struct Locator {
     map: Arc<GeoMap>,
+    bands: usize,
     grid: MapGridInfo,
     index: MapIndex,
     matcher: Box<dyn Matcher>,
@@ -244,6 +253,27 @@ impl Locator {
     /// Builds a locator: indexes the map (gradients, edges, distance transform, orientation).
     /// The map must have square pixels.
     pub fn new(map: Arc<GeoMap>, cfg: LocateConfig) -> Result<Self, LocatorError> {
+        Self::new_bands(vec![map], cfg)
+    }
+
+    /// Builds a locator on several bands of one map (one [`GeoMap`] per band, as
+    /// [`crate::map::GeoMap::open_bands`] opens them): the bands the camera records, which
+    /// [`Locator::locate_bands`] then takes in the same order. Their structure tensor gives the
+    /// orientation the default matcher correlates ([`crate::matcher::features::multiband_gradient`]).
+    /// All bands must share the grid of the first.
+    pub fn new_bands(maps: Vec<Arc<GeoMap>>, cfg: LocateConfig) -> Result<Self, LocatorError> {
+        let Some(map) = maps.first().cloned() else {
+            return Err(LocatorError::Config("no map band given"));
+        };
+        if maps.iter().any(|m| {
+            m.transform != map.transform
+                || m.crs != map.crs
+                || m.gray.dimensions() != map.gray.dimensions()
+        }) {
+            return Err(LocatorError::Config(
+                "the map's bands must share one grid and CRS",
+            ));
+        }
         let matcher = matcher_by_name(&cfg.matcher)
             .ok_or_else(|| LocatorError::UnknownMatcher(cfg.matcher.clone()))?;
         if !map.crs.is_projected() {
@@ -290,14 +320,15 @@ impl Locator {
             ));
         }
         let (w, h) = map.gray.dimensions();
-        let index = MapIndex::new_masked(
-            map.gray_filled(),
+        let index = MapIndex::new_bands(
+            maps.iter().map(|m| m.gray_filled()).collect(),
             map.valid_mask(),
             w as usize,
             h as usize,
             &cfg.features,
         )?;
         Ok(Self {
+            bands: maps.len(),
             grid: MapGridInfo {
                 origin_east_m: t.origin_east,
                 origin_north_m: t.origin_north,
@@ -310,9 +341,14 @@ impl Locator {
         })
     }
 
-    /// The map located on.
+    /// The map located on (its first band).
     pub fn map(&self) -> &Arc<GeoMap> {
         &self.map
+    }
+
+    /// Number of bands a frame must have ([`Locator::locate_bands`]).
+    pub fn bands(&self) -> usize {
+        self.bands
     }
 
     /// The configuration in use.
@@ -344,16 +380,19 @@ impl Locator {
         prior: &CameraPose,
         window: SearchWindow,
     ) -> Result<Fix, Refusal> {
-        if cam.validate().is_err() {
-            return Err(Refusal::BadFrame {
-                width: frame.width(),
-                height: frame.height(),
-            });
-        }
-        if prior.validate().is_err() {
-            return Err(Refusal::BadGeometry);
-        }
-        let down = Downsampled::new(frame, cam, prior.height_agl_m, self.grid.pixel_m)?;
+        self.locate_bands(&[frame], cam, prior, window)
+    }
+
+    /// Locates one frame given as its bands (one u8 image per band of the map, in the map's
+    /// order, all `intr.width × intr.height`), as [`Locator::locate`].
+    pub fn locate_bands(
+        &self,
+        frame: &[&image::GrayImage],
+        cam: &Intrinsics,
+        prior: &CameraPose,
+        window: SearchWindow,
+    ) -> Result<Fix, Refusal> {
+        let down = self.downsample(frame, cam, prior)?;
         let mut best: Option<(Fix, Option<RejectReason>)> = None;
         let mut last_err = None;
         let combos = self
@@ -396,17 +435,43 @@ impl Locator {
         window: SearchWindow,
         scale: f64,
     ) -> Result<Prepared, Refusal> {
-        if cam.validate().is_err() {
-            return Err(Refusal::BadFrame {
-                width: frame.width(),
-                height: frame.height(),
+        self.prepare_bands(&[frame], cam, prior, window, scale)
+    }
+
+    /// As [`Locator::prepare`], for a frame given as its bands.
+    pub fn prepare_bands(
+        &self,
+        frame: &[&image::GrayImage],
+        cam: &Intrinsics,
+        prior: &CameraPose,
+        window: SearchWindow,
+        scale: f64,
+    ) -> Result<Prepared, Refusal> {
+        let down = self.downsample(frame, cam, prior)?;
+        self.prepare_down(&down, cam, prior, window, scale)
+    }
+
+    /// Checks the frame, camera and pose, and box-downsamples every band.
+    fn downsample(
+        &self,
+        frame: &[&image::GrayImage],
+        cam: &Intrinsics,
+        prior: &CameraPose,
+    ) -> Result<Downsampled, Refusal> {
+        let (width, height) = frame.first().map_or((0, 0), |f| f.dimensions());
+        if frame.len() != self.bands {
+            return Err(Refusal::BandCount {
+                frame: frame.len(),
+                map: self.bands,
             });
+        }
+        if cam.validate().is_err() {
+            return Err(Refusal::BadFrame { width, height });
         }
         if prior.validate().is_err() {
             return Err(Refusal::BadGeometry);
         }
-        let down = Downsampled::new(frame, cam, prior.height_agl_m, self.grid.pixel_m)?;
-        self.prepare_down(&down, cam, prior, window, scale)
+        Downsampled::new(frame, cam, prior.height_agl_m, self.grid.pixel_m)
     }
 
     /// Scores a prepared template (public for benchmarks of the match alone).
@@ -527,7 +592,7 @@ impl Locator {
         };
         // Warp: template pixel centre → ground → camera ray → frame pixel.
         let rt = r.transpose();
-        let mut gray = vec![0.0f32; tw * th];
+        let mut bands = vec![vec![0.0f32; tw * th]; down.bands.len()];
         let mut mask = vec![false; tw * th];
         for j in 0..th {
             let n = -((ty0 + j as isize) as f64 + 0.5 - cym) * res;
@@ -538,14 +603,16 @@ impl Locator {
                     continue;
                 };
                 // Pixel-centre convention: pixel i spans [i − 0.5, i + 0.5].
-                if let Some(g) = down.sample(u + 0.5, v + 0.5) {
-                    gray[j * tw + i] = g;
+                if let Some(b) = down.at(u + 0.5, v + 0.5) {
+                    for (band, d) in bands.iter_mut().zip(&down.bands) {
+                        band[j * tw + i] = b.apply(d);
+                    }
                     mask[j * tw + i] = true;
                 }
             }
         }
-        let template = Template::with_features(
-            gray,
+        let template = Template::with_bands(
+            bands,
             mask,
             tw,
             th,
@@ -630,22 +697,52 @@ impl Locator {
     }
 }
 
-/// The frame box-averaged by integer factors so that one sample is about one map pixel.
+/// The frame's bands box-averaged by integer factors so that one sample is about one map
+/// pixel; every band on the same grid.
 struct Downsampled {
-    data: Vec<f32>,
+    bands: Vec<Vec<f32>>,
     width: usize,
     height: usize,
     fu: usize,
     fv: usize,
 }
 
+/// Where a bilinear sample of a [`Downsampled`] reads: the four indices and the two weights,
+/// computed once for all bands.
+#[derive(Clone, Copy)]
+struct Bilinear {
+    i00: usize,
+    i01: usize,
+    i10: usize,
+    i11: usize,
+    ax: f32,
+    ay: f32,
+}
+
+impl Bilinear {
+    #[inline]
+    fn apply(&self, d: &[f32]) -> f32 {
+        let top = d[self.i00] * (1.0 - self.ax) + d[self.i01] * self.ax;
+        let bot = d[self.i10] * (1.0 - self.ax) + d[self.i11] * self.ax;
+        top * (1.0 - self.ay) + bot * self.ay
+    }
+}
+
 impl Downsampled {
-    fn new(frame: &image::GrayImage, cam: &Intrinsics, h: f64, res: f64) -> Result<Self, Refusal> {
-        let (w, hgt) = frame.dimensions();
-        if w == 0 || hgt == 0 || w != cam.width || hgt != cam.height {
+    fn new(
+        frame: &[&image::GrayImage],
+        cam: &Intrinsics,
+        h: f64,
+        res: f64,
+    ) -> Result<Self, Refusal> {
+        let (w, hgt) = frame.first().map_or((0, 0), |f| f.dimensions());
+        if let Some(bad) = frame
+            .iter()
+            .find(|f| f.dimensions() != (cam.width, cam.height) || w == 0 || hgt == 0)
+        {
             return Err(Refusal::BadFrame {
-                width: w,
-                height: hgt,
+                width: bad.width(),
+                height: bad.height(),
             });
         }
         if !(h.is_finite() && h > 0.0 && cam.fx > 0.0 && cam.fy > 0.0) {
@@ -660,21 +757,30 @@ impl Downsampled {
                 height: hgt,
             });
         }
-        let raw = frame.as_raw();
-        let mut data = vec![0.0f32; dw * dh];
         let inv = 1.0 / (fu * fv) as f32;
-        for y in 0..dh {
-            for x in 0..dw {
-                let mut s = 0u32;
-                for yy in y * fv..(y + 1) * fv {
-                    let row = &raw[yy * w as usize + x * fu..yy * w as usize + (x + 1) * fu];
-                    s += row.iter().map(|v| *v as u32).sum::<u32>();
+        let bands = frame
+            .iter()
+            .map(|img| {
+                let (raw, w) = (img.as_raw(), w as usize);
+                let mut data = vec![0.0f32; dw * dh];
+                // Integer sums: first the `fv` rows of a block row, then `fu` columns.
+                let mut rows = vec![0u32; dw * fu];
+                for (y, out) in data.chunks_exact_mut(dw).enumerate() {
+                    rows.fill(0);
+                    for yy in y * fv..(y + 1) * fv {
+                        for (r, v) in rows.iter_mut().zip(&raw[yy * w..yy * w + dw * fu]) {
+                            *r += *v as u32;
+                        }
+                    }
+                    for (o, block) in out.iter_mut().zip(rows.chunks_exact(fu)) {
+                        *o = block.iter().sum::<u32>() as f32 * inv;
+                    }
                 }
-                data[y * dw + x] = s as f32 * inv;
-            }
-        }
+                data
+            })
+            .collect();
         Ok(Self {
-            data,
+            bands,
             width: dw,
             height: dh,
             fu,
@@ -682,22 +788,27 @@ impl Downsampled {
         })
     }
 
-    /// Bilinear sample at full-resolution frame pixel coordinates (pixel centres at +0.5).
+    /// Bilinear sample position at full-resolution frame pixel coordinates (pixel centres at
+    /// +0.5); `None` outside the frame.
     #[inline]
-    fn sample(&self, u: f64, v: f64) -> Option<f32> {
+    fn at(&self, u: f64, v: f64) -> Option<Bilinear> {
         let x = u / self.fu as f64 - 0.5;
         let y = v / self.fv as f64 - 0.5;
         if !(x >= 0.0 && y >= 0.0 && x <= (self.width - 1) as f64 && y <= (self.height - 1) as f64)
         {
             return None;
         }
-        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        // Non-negative here, so truncation is the floor.
+        let (x0, y0) = (x as usize, y as usize);
         let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
-        let (ax, ay) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
-        let d = &self.data;
         let w = self.width;
-        let top = d[y0 * w + x0] * (1.0 - ax) + d[y0 * w + x1] * ax;
-        let bot = d[y1 * w + x0] * (1.0 - ax) + d[y1 * w + x1] * ax;
-        Some(top * (1.0 - ay) + bot * ay)
+        Some(Bilinear {
+            i00: y0 * w + x0,
+            i01: y0 * w + x1,
+            i10: y1 * w + x0,
+            i11: y1 * w + x1,
+            ax: (x - x0 as f64) as f32,
+            ay: (y - y0 as f64) as f32,
+        })
     }
 }

@@ -178,6 +178,39 @@ impl std::str::FromStr for GrayConversion {
     }
 }
 
+/// The bands a camera records, each as a conversion of the map's bands: one for a gray
+/// camera, three for an RGB one (`rgb` = bands 1, 2, 3), four for RGB plus near-infrared
+/// (`rgbn` = bands 1–4, NAIP's own). The frame must carry the same bands in the same order.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BandSet(pub Vec<GrayConversion>);
+
+impl Default for BandSet {
+    /// One band, luma.
+    fn default() -> Self {
+        BandSet(vec![GrayConversion::Luma])
+    }
+}
+
+impl std::str::FromStr for BandSet {
+    type Err = String;
+
+    /// `rgb`, `rgbn`, or a comma-separated list of [`GrayConversion`] names (`luma`,
+    /// `band2,nir`, …).
+    fn from_str(s: &str) -> Result<Self, String> {
+        let band = GrayConversion::Band;
+        match s {
+            "rgb" => Ok(BandSet(vec![band(1), band(2), band(3)])),
+            "rgbn" => Ok(BandSet(vec![band(1), band(2), band(3), band(4)])),
+            _ => s
+                .split(',')
+                .map(|b| b.trim().parse())
+                .collect::<Result<Vec<_>, _>>()
+                .map(BandSet)
+                .map_err(|e| format!("{e}; or rgb, rgbn, or a comma-separated list")),
+        }
+    }
+}
+
 /// Options for [`GeoMap::open_with`].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct MapOptions {
@@ -211,6 +244,28 @@ impl GeoMap {
                 gray: GrayConversion::Luma,
             },
         )
+    }
+
+    /// Opens every band of `bands` as its own map on the file's grid (the input of
+    /// [`crate::locate::Locator::new_bands`]).
+    pub fn open_bands(
+        path: &Path,
+        crs_override: Option<Crs>,
+        bands: &BandSet,
+    ) -> Result<Vec<GeoMap>, MapError> {
+        bands
+            .0
+            .iter()
+            .map(|gray| {
+                GeoMap::open_with(
+                    path,
+                    &MapOptions {
+                        crs_override,
+                        gray: *gray,
+                    },
+                )
+            })
+            .collect()
     }
 
     /// Opens a map with options.
@@ -1321,6 +1376,21 @@ mod tests {
         for bad in ["band0", "band", "NIR", "band-1", "red"] {
             let e = parse(bad).unwrap_err();
             assert!(e.contains(bad) && e.contains("luma, nir or bandN"), "{e}");
+        }
+    }
+
+    #[test]
+    fn band_sets_parse_from_their_command_line_names() {
+        let parse = |s: &str| s.parse::<BandSet>().map(|b| b.0);
+        let b = GrayConversion::Band;
+        assert_eq!(parse("luma"), Ok(vec![GrayConversion::Luma]));
+        assert_eq!(parse("rgb"), Ok(vec![b(1), b(2), b(3)]));
+        assert_eq!(parse("rgbn"), Ok(vec![b(1), b(2), b(3), b(4)]));
+        assert_eq!(parse("band2, nir"), Ok(vec![b(2), GrayConversion::Nir]));
+        assert_eq!(BandSet::default().0, vec![GrayConversion::Luma]);
+        for bad in ["", "rgb,", "red,nir"] {
+            let e = parse(bad).unwrap_err();
+            assert!(e.contains("rgbn"), "{e}");
         }
     }
 

@@ -11,7 +11,7 @@ use std::sync::Arc;
 use common::{WINDOW, open};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{LocateConfig, Locator, Refusal};
-use orthonav_vision::map::GrayConversion;
+use orthonav_vision::map::{BandSet, GeoMap};
 use orthonav_vision::render::render_view;
 
 /// Counts over a sample: frames found within 10 m, fixes accepted, accepted and wrong.
@@ -26,12 +26,17 @@ struct Tally {
 /// `n` places on a golden-angle spiral over the part of the map where the footprint and the
 /// search window stay on both maps; yaw, tilt and the told-pose errors vary from frame to frame
 /// within the evaluation's bounds (height ±2 %, roll and pitch ±0.3°, yaw ±1°, prior position
-/// 20 m off). Both maps are opened with `gray`: the band the camera records.
-fn run(agl: f64, n: usize, gray: GrayConversion) -> Tally {
-    let map = Arc::new(open("naip_2018.tif", gray));
-    let other = open("naip_2020.tif", gray);
+/// 20 m off). Both maps are opened in `bands`: the bands the camera records.
+fn run(agl: f64, n: usize, bands: &BandSet) -> Tally {
+    let maps: Vec<Arc<GeoMap>> = bands
+        .0
+        .iter()
+        .map(|g| Arc::new(open("naip_2018.tif", *g)))
+        .collect();
+    let others: Vec<GeoMap> = bands.0.iter().map(|g| open("naip_2020.tif", *g)).collect();
+    let (map, other) = (&maps[0], &others[0]);
     let cam = Intrinsics::thesis_360x288();
-    let loc = Locator::new(map.clone(), LocateConfig::default()).unwrap();
+    let loc = Locator::new_bands(maps.clone(), LocateConfig::default()).unwrap();
     let margin = 0.6 * agl * (cam.width as f64 / cam.fx).hypot(cam.height as f64 / cam.fy) + 130.0;
     let (a, b) = (map.extent(), other.extent());
     let (e0, n0) = (a.0.max(b.0) + margin, a.1.max(b.1) + margin);
@@ -57,9 +62,13 @@ fn run(agl: f64, n: usize, gray: GrayConversion) -> Tally {
             yaw + 1f64.to_radians() * wave(5.1),
             nadir_mount(),
         );
-        let img = render_view(&other, &cam, &truth).unwrap();
+        let imgs: Vec<_> = others
+            .iter()
+            .map(|o| render_view(o, &cam, &truth).unwrap())
+            .collect();
+        let img: Vec<_> = imgs.iter().collect();
         t.frames += 1;
-        let (fix, accepted) = match loc.locate(&img, &cam, &told, WINDOW) {
+        let (fix, accepted) = match loc.locate_bands(&img, &cam, &told, WINDOW) {
             Ok(f) => (Some(f), true),
             Err(Refusal::Rejected { fix, .. }) => (Some(*fix), false),
             Err(_) => (None, false),
@@ -73,13 +82,13 @@ fn run(agl: f64, n: usize, gray: GrayConversion) -> Tally {
     t
 }
 
-/// Runs 60 frames at `agl` in band `gray` and holds them to floors (percent of frames found within 10 m and
+/// Runs 60 frames at `agl` in `bands` (a [`BandSet`] name) and holds them to floors (percent of frames found within 10 m and
 /// accepted) and a ceiling on the accepted wrong ones. The floors sit below what was measured
 /// (luma, 600 m: 57 found, 47 accepted, 0 wrong; 300 m: 44, 27, 1), which the trust test alone
 /// keeps: with it switched off, 3 and 16 wrong fixes pass.
-fn check(agl: f64, gray: GrayConversion, found_pct: usize, accepted_pct: usize, max_wrong: usize) {
-    let t = run(agl, 60, gray);
-    println!("{agl} m, {gray:?}: {t:?}");
+fn check(agl: f64, bands: &str, found_pct: usize, accepted_pct: usize, max_wrong: usize) {
+    let t = run(agl, 60, &bands.parse().unwrap());
+    println!("{agl} m, {bands}: {t:?}");
     assert!(t.found * 100 >= found_pct * t.frames, "{t:?}");
     assert!(t.accepted * 100 >= accepted_pct * t.frames, "{t:?}");
     assert!(t.accepted_wrong <= max_wrong, "{t:?}");
@@ -87,22 +96,46 @@ fn check(agl: f64, gray: GrayConversion, found_pct: usize, accepted_pct: usize, 
 
 #[test]
 fn frames_of_2020_are_found_on_the_2018_map_at_600_m_and_wrong_ones_refused() {
-    check(600.0, GrayConversion::Luma, 85, 65, 1);
+    check(600.0, "luma", 85, 65, 1);
 }
 
 #[test]
 fn frames_of_2020_are_found_on_the_2018_map_at_300_m_and_wrong_ones_refused() {
-    check(300.0, GrayConversion::Luma, 55, 30, 2);
+    check(300.0, "luma", 55, 30, 2);
 }
 
 /// The same frames in the near-infrared band (NAIP band 4) on both sides, as a camera behind a
 /// long-pass filter sees them. Measured: 600 m 58 found, 50 accepted, 0 wrong; 300 m 46, 34, 2.
 #[test]
 fn near_infrared_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
-    check(600.0, GrayConversion::Nir, 85, 70, 1);
+    check(600.0, "nir", 85, 70, 1);
 }
 
 #[test]
 fn near_infrared_frames_of_2020_are_found_on_the_2018_map_at_300_m() {
-    check(300.0, GrayConversion::Nir, 60, 40, 3);
+    check(300.0, "nir", 60, 40, 3);
+}
+
+/// The same frames as an RGB camera records them, its three bands matched together through
+/// their structure tensor. Measured: 600 m 57 found, 48 accepted, 0 wrong; 300 m 48, 27, 1.
+#[test]
+fn rgb_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
+    check(600.0, "rgb", 85, 70, 1);
+}
+
+#[test]
+fn rgb_frames_of_2020_are_found_on_the_2018_map_at_300_m() {
+    check(300.0, "rgb", 70, 35, 2);
+}
+
+/// And with NAIP's four bands (RGB and near-infrared, as a four-band camera records them).
+/// Measured: 600 m 59 found, 52 accepted, 0 wrong; 300 m 50, 30, 0.
+#[test]
+fn four_band_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
+    check(600.0, "rgbn", 90, 75, 1);
+}
+
+#[test]
+fn four_band_frames_of_2020_are_found_on_the_2018_map_at_300_m() {
+    check(300.0, "rgbn", 75, 40, 2);
 }

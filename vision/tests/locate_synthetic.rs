@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::crs::Crs;
-use orthonav_vision::locate::{LocateConfig, Locator, Refusal, SearchWindow};
+use orthonav_vision::locate::{LocateConfig, Locator, LocatorError, Refusal, SearchWindow};
 use orthonav_vision::map::{GeoMap, GeoTransform, GrayF32};
 use orthonav_vision::render::render_view;
 
@@ -142,6 +142,31 @@ fn locate_is_deterministic() {
     assert_eq!(a, b);
 }
 
+/// One band given twice is that band: the structure tensor of identical bands has the one
+/// band's orientation, so the fix is the same to well under a pixel.
+#[test]
+fn a_band_given_twice_finds_what_it_finds_alone() {
+    let map = synthetic_map();
+    let t = truth();
+    let frame = render(&map, &t);
+    let prior = CameraPose {
+        east_m: t.east_m + 12.0,
+        north_m: t.north_m - 9.0,
+        ..t
+    };
+    let one = Locator::new(map.clone(), LocateConfig::default())
+        .unwrap()
+        .locate(&frame, &cam(), &prior, WINDOW)
+        .unwrap();
+    let two = Locator::new_bands(vec![map.clone(), map.clone()], LocateConfig::default())
+        .unwrap()
+        .locate_bands(&[&frame, &frame], &cam(), &prior, WINDOW)
+        .unwrap();
+    let d = (one.east_m - two.east_m).hypot(one.north_m - two.north_m);
+    assert!(d < 0.01, "{d} m apart");
+    assert!((one.peak_z - two.peak_z).abs() < 1e-3);
+}
+
 #[test]
 fn bad_inputs_are_refused_with_a_reason() {
     let map = synthetic_map();
@@ -165,6 +190,31 @@ fn bad_inputs_are_refused_with_a_reason() {
     assert!(matches!(
         loc.locate(&small, &cam(), &t, WINDOW),
         Err(Refusal::BadFrame { .. })
+    ));
+    assert!(matches!(
+        loc.locate_bands(&[&frame, &small], &cam(), &t, WINDOW),
+        Err(Refusal::BandCount { frame: 2, map: 1 })
+    ));
+    let mut shifted = map.as_ref().clone();
+    shifted.transform.origin_east += 1.0;
+    assert!(matches!(
+        Locator::new_bands(
+            vec![map.clone(), Arc::new(shifted)],
+            LocateConfig::default()
+        ),
+        Err(LocatorError::Config(_))
+    ));
+    assert!(matches!(
+        Locator::new_bands(Vec::new(), LocateConfig::default()),
+        Err(LocatorError::Config(_))
+    ));
+    let two = Locator::new_bands(vec![map.clone(), map.clone()], LocateConfig::default()).unwrap();
+    assert!(matches!(
+        two.locate_bands(&[&frame, &small], &cam(), &t, WINDOW),
+        Err(Refusal::BadFrame {
+            width: 10,
+            height: 10
+        })
     ));
     let sky = pose(t.east_m, t.north_m, 600.0, 0.0, 1.5, 0.0);
     assert!(matches!(

@@ -119,6 +119,28 @@ fn naip_nir_band_differs_from_luma() {
     assert!(five.unwrap_err().to_string().contains("band 5"));
 }
 
+#[test]
+fn naip_opens_as_four_bands_on_one_grid() {
+    let Some(path) = naip(TRUTH[1].0) else { return };
+    let bands = GeoMap::open_bands(&path, None, &"rgbn".parse().unwrap()).unwrap();
+    assert_eq!(bands.len(), 4);
+    let nir = GeoMap::open_with(
+        &path,
+        &MapOptions {
+            crs_override: None,
+            gray: GrayConversion::Nir,
+        },
+    )
+    .unwrap();
+    for b in &bands {
+        assert_eq!((b.transform, b.crs), (nir.transform, nir.crs));
+    }
+    assert_eq!(bands[3].gray.as_raw(), nir.gray.as_raw());
+    assert_ne!(bands[0].gray.as_raw(), bands[1].gray.as_raw());
+    let five = GeoMap::open_bands(&path, None, &"band1,band5".parse().unwrap());
+    assert!(five.unwrap_err().to_string().contains("band 5"));
+}
+
 /// Zero-mean normalised cross-correlation.
 fn ncc(a: &GrayF32, b: &GrayF32) -> f64 {
     let n = a.len() as f64;

@@ -21,20 +21,53 @@ pub fn sobel(data: &[f32], width: usize, height: usize) -> (Vec<f32>, Vec<f32>) 
         let yc = y.clamp(0, height as isize - 1) as usize;
         data[yc * width + xc]
     };
-    for y in 0..height as isize {
-        for x in 0..width as isize {
-            let a = at(x - 1, y - 1);
-            let b = at(x, y - 1);
-            let c = at(x + 1, y - 1);
-            let d = at(x - 1, y);
-            let f = at(x + 1, y);
-            let g = at(x - 1, y + 1);
-            let h = at(x, y + 1);
-            let i = at(x + 1, y + 1);
-            let idx = y as usize * width + x as usize;
-            gx[idx] = (c + 2.0 * f + i) - (a + 2.0 * d + g);
-            gy[idx] = (g + 2.0 * h + i) - (a + 2.0 * b + c);
+    // The same sums in the same order everywhere: `[a b c; d · f; g h i]` around the pixel.
+    let kernel = |[a, b, c, d, f, g, h, i]: [f32; 8]| -> (f32, f32) {
+        (
+            (c + 2.0 * f + i) - (a + 2.0 * d + g),
+            (g + 2.0 * h + i) - (a + 2.0 * b + c),
+        )
+    };
+    let clamped = |x: usize, y: usize| -> [f32; 8] {
+        let (x, y) = (x as isize, y as isize);
+        [
+            at(x - 1, y - 1),
+            at(x, y - 1),
+            at(x + 1, y - 1),
+            at(x - 1, y),
+            at(x + 1, y),
+            at(x - 1, y + 1),
+            at(x, y + 1),
+            at(x + 1, y + 1),
+        ]
+    };
+    for y in 0..height {
+        let row = y * width..(y + 1) * width;
+        if y == 0 || y + 1 == height || width < 3 {
+            for x in 0..width {
+                (gx[row.start + x], gy[row.start + x]) = kernel(clamped(x, y));
+            }
+            continue;
         }
+        // Inside rows: no clamping but at the two end pixels (the hot path).
+        let up = &data[row.start - width..row.end - width];
+        let mid = &data[row.clone()];
+        let down = &data[row.start + width..row.end + width];
+        let (gxr, gyr) = (&mut gx[row.clone()], &mut gy[row]);
+        (gxr[0], gyr[0]) = kernel(clamped(0, y));
+        for x in 1..width - 1 {
+            (gxr[x], gyr[x]) = kernel([
+                up[x - 1],
+                up[x],
+                up[x + 1],
+                mid[x - 1],
+                mid[x + 1],
+                down[x - 1],
+                down[x],
+                down[x + 1],
+            ]);
+        }
+        (gxr[width - 1], gyr[width - 1]) = kernel(clamped(width - 1, y));
     }
     (gx, gy)
 }
@@ -165,6 +198,69 @@ pub enum OrientationWeight {
     Saturating,
 }
 
+/// The gradient of several co-registered bands as one: the colour structure tensor of Di
+/// Zenzo (1986) in doubled-angle form, `Σ_b (gx_b + i·gy_b)²`, and the RMS gradient magnitude
+/// over the bands, `sqrt(Σ_b |g_b|² / n)`. With one band this is `(gx + i·gy)²` and `|g|`.
+///
+/// Why: an edge between two surfaces of about the same brightness but different colour (two
+/// crops, a wet and a dry field) has little luma gradient and a strong one in some band; the
+/// tensor sums the bands' evidence of one orientation without letting their signs cancel (a
+/// band whose contrast is reversed adds the same doubled angle). Pixels where `keep` is false
+/// get no gradient. Every band must have `width * height` values.
+pub fn multiband_gradient(
+    bands: &[Vec<f32>],
+    width: usize,
+    height: usize,
+    keep: Option<&[bool]>,
+) -> (Vec<Complex32>, Vec<f32>) {
+    let n = width * height;
+    let mut tensor = vec![Complex32::new(0.0, 0.0); n];
+    let mut energy = vec![0.0f32; n];
+    for band in bands {
+        let (gx, gy) = sobel(band, width, height);
+        for (((t, e), a), b) in tensor.iter_mut().zip(&mut energy).zip(&gx).zip(&gy) {
+            *t += Complex32::new(a * a - b * b, 2.0 * a * b);
+            *e += a * a + b * b;
+        }
+    }
+    let inv = 1.0 / bands.len().max(1) as f32;
+    let mut mag: Vec<f32> = energy.iter().map(|e| (e * inv).sqrt()).collect();
+    if let Some(k) = keep {
+        for ((t, m), _) in tensor.iter_mut().zip(&mut mag).zip(k).filter(|(_, k)| !**k) {
+            *t = Complex32::new(0.0, 0.0);
+            *m = 0.0;
+        }
+    }
+    (tensor, mag)
+}
+
+/// Orientation image of a doubled-angle tensor from [`multiband_gradient`]: the tensor's
+/// direction (`tensor / (n · mag²)`, of modulus 1 where every band agrees on the orientation
+/// and less where they disagree) times the weight of [`OrientationWeight`] of `mag`.
+pub fn orientation_from_tensor(
+    tensor: &[Complex32],
+    mag: &[f32],
+    bands: usize,
+    eps: f32,
+    weight: OrientationWeight,
+) -> Vec<Complex32> {
+    let nb = bands.max(1) as f32;
+    tensor
+        .iter()
+        .zip(mag)
+        .map(|(c, m)| {
+            if *m <= 0.0 {
+                return Complex32::new(0.0, 0.0);
+            }
+            // `dir · weight(m)`, written so that one band rounds as the one-band formula.
+            match weight {
+                OrientationWeight::Magnitude => c / (nb * (m + eps)),
+                OrientationWeight::Saturating => c / (nb * m * (m + eps)),
+            }
+        })
+        .collect()
+}
+
 /// Doubled-angle gradient-orientation image: `(gx + i·gy)² / |g|²` times the weight of
 /// [`OrientationWeight`].
 ///
@@ -233,6 +329,95 @@ mod tests {
                 proptest::prop_assert!((a - b).abs() < 1e-3, "fast {a} vs naive {b}");
             }
         }
+    }
+
+    /// Sobel with every neighbour clamped, the definition the fast path must reproduce.
+    fn naive_sobel(d: &[f32], w: usize, h: usize) -> (Vec<f32>, Vec<f32>) {
+        let at = |x: isize, y: isize| {
+            d[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize]
+        };
+        let (mut gx, mut gy) = (vec![0.0; w * h], vec![0.0; w * h]);
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let i = y as usize * w + x as usize;
+                gx[i] = (at(x + 1, y - 1) + 2.0 * at(x + 1, y) + at(x + 1, y + 1))
+                    - (at(x - 1, y - 1) + 2.0 * at(x - 1, y) + at(x - 1, y + 1));
+                gy[i] = (at(x - 1, y + 1) + 2.0 * at(x, y + 1) + at(x + 1, y + 1))
+                    - (at(x - 1, y - 1) + 2.0 * at(x, y - 1) + at(x + 1, y - 1));
+            }
+        }
+        (gx, gy)
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn sobel_equals_the_clamped_definition_bit_for_bit(
+            w in 1usize..20, h in 1usize..20, seed in 0u64..1000,
+        ) {
+            let d: Vec<f32> = crate::matcher::test_util::lcg(seed, w * h)
+                .iter()
+                .map(|v| v * 255.0)
+                .collect();
+            proptest::prop_assert_eq!(sobel(&d, w, h), naive_sobel(&d, w, h));
+        }
+    }
+
+    #[test]
+    fn one_band_tensor_is_the_squared_gradient() {
+        let (w, h) = (7, 6);
+        let d: Vec<f32> = crate::matcher::test_util::lcg(3, w * h);
+        let (gx, gy) = sobel(&d, w, h);
+        let (t, m) = multiband_gradient(std::slice::from_ref(&d), w, h, None);
+        for i in 0..w * h {
+            assert_eq!(
+                t[i],
+                Complex32::new(gx[i] * gx[i] - gy[i] * gy[i], 2.0 * gx[i] * gy[i])
+            );
+            assert_eq!(m[i], (gx[i] * gx[i] + gy[i] * gy[i]).sqrt());
+        }
+        let eps = 0.3;
+        for weight in [OrientationWeight::Saturating, OrientationWeight::Magnitude] {
+            assert_eq!(
+                orientation_from_tensor(&t, &m, 1, eps, weight),
+                orientation_image(&gx, &gy, eps, weight)
+            );
+        }
+    }
+
+    #[test]
+    fn bands_add_up_whatever_their_contrast_and_disagreement_weakens() {
+        // A vertical edge: dark-to-bright in band 1, bright-to-dark in band 2 (their mean, the
+        // luma of such a pair, is flat), and a horizontal edge in band 3.
+        let (w, h) = (8, 8);
+        let step = |f: &dyn Fn(usize, usize) -> bool| -> Vec<f32> {
+            (0..w * h)
+                .map(|i| if f(i % w, i / w) { 1.0 } else { 0.0 })
+                .collect()
+        };
+        let b1 = step(&|x, _| x >= 4);
+        let b2 = step(&|x, _| x < 4);
+        let b3 = step(&|_, y| y >= 4);
+        let i = 3 * w + 4; // on the vertical edge, away from the horizontal one
+        let eps = 1e-3;
+        let sat = OrientationWeight::Saturating;
+        let o = |bands: &[Vec<f32>]| {
+            let (t, m) = multiband_gradient(bands, w, h, None);
+            orientation_from_tensor(&t, &m, bands.len(), eps, sat)[i]
+        };
+        let one = o(std::slice::from_ref(&b1));
+        let reversed = o(&[b1.clone(), b2.clone()]);
+        assert!((reversed - one).norm() < 1e-3, "{reversed} vs {one}");
+        assert!(one.norm() > 0.99);
+        // Where the vertical edge of band 1 meets the horizontal one of band 3 at equal
+        // strength, their doubled angles (0 and π) cancel: no orientation to trust.
+        let j = 4 * w + 4;
+        let (t, m) = multiband_gradient(&[b1, b3], w, h, None);
+        let crossed = orientation_from_tensor(&t, &m, 2, eps, sat)[j];
+        assert!(crossed.norm() < 0.5, "{crossed}");
+        // Pixels not kept carry nothing.
+        let keep: Vec<bool> = (0..w * h).map(|k| k != i).collect();
+        let (t, m) = multiband_gradient(&[b2], w, h, Some(&keep));
+        assert_eq!((t[i], m[i]), (Complex32::new(0.0, 0.0), 0.0));
     }
 
     #[test]

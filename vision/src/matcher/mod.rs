@@ -155,6 +155,19 @@ pub struct MapIndex {
     pub orient_energy: Vec<f32>,
 }
 
+/// Per-pixel mean of equally long bands.
+fn band_mean(bands: &[Vec<f32>]) -> Vec<f32> {
+    let inv = 1.0 / bands.len().max(1) as f32;
+    let mut mean = vec![0.0f32; bands.first().map_or(0, Vec::len)];
+    for b in bands {
+        for (m, v) in mean.iter_mut().zip(b) {
+            *m += v;
+        }
+    }
+    mean.iter_mut().for_each(|m| *m *= inv);
+    mean
+}
+
 impl MapIndex {
     /// Builds the index of a row-major gray raster.
     pub fn new(
@@ -176,18 +189,30 @@ impl MapIndex {
         height: usize,
         cfg: &FeatureConfig,
     ) -> Result<Self, MatchError> {
+        Self::new_bands(vec![gray], valid, width, height, cfg)
+    }
+
+    /// Builds the index of co-registered bands of one map (the bands the camera records): the
+    /// orientation image is that of their structure tensor
+    /// ([`features::multiband_gradient`]), the gradient magnitude, edges and texture are the
+    /// bands' RMS gradient, and `gray` is the bands' mean (for the intensity matchers). One band
+    /// gives exactly the index of that raster alone. No-data as in [`MapIndex::new_masked`].
+    pub fn new_bands(
+        mut bands: Vec<Vec<f32>>,
+        valid: Option<&[bool]>,
+        width: usize,
+        height: usize,
+        cfg: &FeatureConfig,
+    ) -> Result<Self, MatchError> {
+        let len = bands.first().map_or(0, Vec::len);
         if width == 0
             || height == 0
-            || gray.len() != width * height
-            || valid.is_some_and(|v| v.len() != gray.len())
+            || bands.is_empty()
+            || bands.iter().any(|b| b.len() != width * height)
+            || valid.is_some_and(|v| v.len() != width * height)
         {
-            return Err(MatchError::BadRaster {
-                width,
-                height,
-                len: gray.len(),
-            });
+            return Err(MatchError::BadRaster { width, height, len });
         }
-        let (mut gx, mut gy) = features::sobel(&gray, width, height);
         let usable: Option<Vec<bool>> = valid.map(|v| {
             (0..width * height)
                 .map(|i| {
@@ -205,27 +230,25 @@ impl MapIndex {
                 })
                 .collect()
         });
-        if let Some(u) = &usable {
-            for (i, ok) in u.iter().enumerate() {
-                if !ok {
-                    gx[i] = 0.0;
-                    gy[i] = 0.0;
-                }
-            }
-        }
         let mask = usable.as_deref();
-        let grad_mag = features::magnitude(&gx, &gy);
+        let (tensor, grad_mag) = features::multiband_gradient(&bands, width, height, mask);
         let edges = features::edges(&grad_mag, mask, cfg.edge_quantile, 1e-6);
         let dist = features::distance_transform(&edges, width, height);
         let med = features::masked_quantile(&grad_mag, mask, 0.5)
             .unwrap_or(1.0)
             .max(1e-6);
-        let orient = features::orientation_image(
-            &gx,
-            &gy,
+        let orient = features::orientation_from_tensor(
+            &tensor,
+            &grad_mag,
+            bands.len(),
             med * cfg.orientation_eps_rel,
             cfg.orientation_weight,
         );
+        let gray = if bands.len() == 1 {
+            bands.swap_remove(0)
+        } else {
+            band_mean(&bands)
+        };
         let orient_energy = orient.iter().map(|c| c.norm_sqr()).collect();
         Ok(Self {
             width,
@@ -320,21 +343,31 @@ impl Template {
         cfg: &FeatureConfig,
         edges: bool,
     ) -> Result<Self, MatchError> {
+        Self::with_bands(vec![gray], mask, width, height, cfg, edges)
+    }
+
+    /// A template of co-registered bands (the frame's bands warped alike), with features as
+    /// [`MapIndex::new_bands`] computes them; one band gives exactly [`Template::with_features`].
+    pub fn with_bands(
+        bands: Vec<Vec<f32>>,
+        mask: Vec<bool>,
+        width: usize,
+        height: usize,
+        cfg: &FeatureConfig,
+        edges: bool,
+    ) -> Result<Self, MatchError> {
         let want_edges = edges;
         let n = width * height;
-        if width == 0 || height == 0 || gray.len() != n || mask.len() != n {
-            return Err(MatchError::BadRaster {
-                width,
-                height,
-                len: gray.len(),
-            });
-        }
-        if width > u16::MAX as usize || height > u16::MAX as usize {
-            return Err(MatchError::BadRaster {
-                width,
-                height,
-                len: gray.len(),
-            });
+        let len = bands.first().map_or(0, Vec::len);
+        if width == 0
+            || height == 0
+            || bands.is_empty()
+            || bands.iter().any(|b| b.len() != n)
+            || mask.len() != n
+            || width > u16::MAX as usize
+            || height > u16::MAX as usize
+        {
+            return Err(MatchError::BadRaster { width, height, len });
         }
         let mut inner_mask = vec![false; n];
         for y in 1..height.saturating_sub(1) {
@@ -351,19 +384,17 @@ impl Template {
                 inner_mask[y * width + x] = all;
             }
         }
-        let gray: Vec<f32> = gray
-            .iter()
-            .zip(&mask)
-            .map(|(g, m)| if *m { *g } else { 0.0 })
+        let bands: Vec<Vec<f32>> = bands
+            .into_iter()
+            .map(|b| {
+                b.iter()
+                    .zip(&mask)
+                    .map(|(g, m)| if *m { *g } else { 0.0 })
+                    .collect()
+            })
             .collect();
-        let (mut gx, mut gy) = features::sobel(&gray, width, height);
-        for i in 0..n {
-            if !inner_mask[i] {
-                gx[i] = 0.0;
-                gy[i] = 0.0;
-            }
-        }
-        let grad_mag = features::magnitude(&gx, &gy);
+        let (tensor, grad_mag) =
+            features::multiband_gradient(&bands, width, height, Some(&inner_mask));
         let (edges, edge_points, dist) = if want_edges {
             let edges = features::edges(&grad_mag, Some(&inner_mask), cfg.edge_quantile, 1e-6);
             let edge_points = (0..n)
@@ -376,12 +407,19 @@ impl Template {
             (Vec::new(), Vec::new(), Vec::new())
         };
         let med = features::masked_quantile(&grad_mag, Some(&inner_mask), 0.5).unwrap_or(1.0);
-        let orient = features::orientation_image(
-            &gx,
-            &gy,
+        let orient = features::orientation_from_tensor(
+            &tensor,
+            &grad_mag,
+            bands.len(),
             (med * cfg.orientation_eps_rel).max(1e-6),
             cfg.orientation_weight,
         );
+        let mut bands = bands;
+        let gray = if bands.len() == 1 {
+            bands.swap_remove(0)
+        } else {
+            band_mean(&bands)
+        };
         Ok(Self {
             width,
             height,
