@@ -1,14 +1,16 @@
 //! `orthonav bench`: filter and vision micro-benchmarks, side by side with their peers.
 //!
 //! Vision frames are rendered from the 2020 orthophoto at seeded random poses 600 m above
-//! ground and matched against the 2018 navigation map, as the service does.
+//! ground and matched against the 2018 navigation map, as the service does: in one gray band
+//! (luma, what the service's cameras record), and in NAIP's four bands matched together (a
+//! four-band camera), on the same poses.
 
 use crate::bench_vision::{self, VisionBench, VisionCase};
 use crate::error::{Result, ServiceError};
 use crate::replay_cmd::DEFAULT_MAP;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{LocateConfig, Locator, SearchWindow};
-use orthonav_vision::map::GeoMap;
+use orthonav_vision::map::{BandSet, GeoMap, GrayConversion};
 use orthonav_vision::render::render_view;
 use serde::Serialize;
 use std::path::Path;
@@ -22,15 +24,17 @@ pub const CAMERA_MAP: &str = "data/naip_2020.tif";
 pub struct BenchReport {
     /// Filter figures (ours and the `eskf` crate's on identical inputs).
     pub filter: crate::bench_filter::FilterBench,
-    /// Vision figures.
+    /// Vision figures, one gray band (luma).
     pub vision: VisionBench,
+    /// Vision figures on the same frames in four bands (`rgbn`), side by side.
+    pub vision_rgbn: VisionBench,
 }
 
-/// Frames rendered from `camera_map` at `n` seeded poses inside `nav_map`, with the prior offset
-/// as an INS would have it (σ 20 m).
+/// Frames rendered from `camera_map` (one map per band; the poses do not depend on the bands)
+/// at `n` seeded poses inside `nav_map`, with the prior offset as an INS would have it (σ 20 m).
 pub fn vision_cases(
     nav_map: &GeoMap,
-    camera_map: &GeoMap,
+    camera_map: &[GeoMap],
     n: usize,
     agl_m: f64,
 ) -> Vec<VisionCase> {
@@ -50,7 +54,11 @@ pub fn vision_cases(
         let nn = min_n + margin + next() * (max_n - min_n - 2.0 * margin);
         let yaw = next() * std::f64::consts::TAU;
         let truth = CameraPose::from_body(e, nn, agl_m, 0.0, 0.0, yaw, nadir_mount());
-        let Ok(frame) = render_view(camera_map, &intr, &truth) else {
+        let Ok(frame) = camera_map
+            .iter()
+            .map(|m| render_view(m, &intr, &truth))
+            .collect::<std::result::Result<Vec<_>, _>>()
+        else {
             continue;
         };
         let (de, dn) = (20.0 * (2.0 * next() - 1.0), 20.0 * (2.0 * next() - 1.0));
@@ -72,16 +80,30 @@ pub fn vision_cases(
     cases
 }
 
+/// Times the vision pipeline with the maps opened in `bands`.
+fn vision_in(bands: &BandSet) -> Result<VisionBench> {
+    let open = |path: &str| {
+        GeoMap::open_bands(Path::new(path), None, bands).map_err(|e| ServiceError::input(path, e))
+    };
+    let nav = open(DEFAULT_MAP)?;
+    let cam = open(CAMERA_MAP)?;
+    let cases = vision_cases(&nav[0], &cam, 40, 600.0);
+    let locator = Locator::new_bands(
+        nav.into_iter().map(Arc::new).collect(),
+        LocateConfig::default(),
+    )
+    .map_err(|e| ServiceError::input(DEFAULT_MAP, e))?;
+    Ok(bench_vision::run(&locator, &cases, 5))
+}
+
 /// Runs both benchmarks.
 pub fn run() -> Result<BenchReport> {
-    let nav = GeoMap::open(Path::new(DEFAULT_MAP), None)
-        .map_err(|e| ServiceError::input(DEFAULT_MAP, e))?;
-    let cam = GeoMap::open(Path::new(CAMERA_MAP), None)
-        .map_err(|e| ServiceError::input(CAMERA_MAP, e))?;
-    let cases = vision_cases(&nav, &cam, 40, 600.0);
-    let locator = Locator::new(Arc::new(nav), LocateConfig::default())
-        .map_err(|e| ServiceError::input(DEFAULT_MAP, e))?;
-    let vision = bench_vision::run(&locator, &cases, 5);
+    let vision = vision_in(&BandSet::default())?;
+    let vision_rgbn = vision_in(&BandSet((1..=4).map(GrayConversion::Band).collect()))?;
     let filter = crate::bench_filter::run(20_000);
-    Ok(BenchReport { filter, vision })
+    Ok(BenchReport {
+        filter,
+        vision,
+        vision_rgbn,
+    })
 }

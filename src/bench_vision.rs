@@ -10,8 +10,8 @@ use orthonav_vision::matcher::trust;
 /// One benchmark frame: the image, its camera, the told prior and the search window.
 #[derive(Debug, Clone)]
 pub struct VisionCase {
-    /// Camera frame, u8 gray.
-    pub frame: image::GrayImage,
+    /// Camera frame, one u8 image per band of the locator's map.
+    pub frame: Vec<image::GrayImage>,
     /// Intrinsics.
     pub cam: Intrinsics,
     /// Prior pose told to the locator.
@@ -23,7 +23,7 @@ pub struct VisionCase {
 /// Medians over all frames and repeats.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct VisionBench {
-    /// Median time of `Locator::locate_view`, milliseconds.
+    /// Median time of `Locator::locate_bands`, milliseconds.
     pub pipeline_ms: f64,
     /// Median time of the score surface and its peak analysis, milliseconds.
     pub match_ms: f64,
@@ -50,11 +50,12 @@ pub fn run(locator: &Locator, cases: &[VisionCase], repeats: usize) -> VisionBen
     let excl = locator.config().exclusion_m / locator.pixel_m();
     for _ in 0..repeats.max(1) {
         for c in cases {
+            let frame: Vec<&image::GrayImage> = c.frame.iter().collect();
             let t0 = Instant::now();
-            let r = locator.locate(&c.frame, &c.cam, &c.prior, c.window);
+            let r = locator.locate_bands(&frame, &c.cam, &c.prior, c.window);
             pipe.push(t0.elapsed().as_secs_f64() * 1e3);
             std::hint::black_box(&r);
-            if let Ok(p) = locator.prepare(&c.frame, &c.cam, &c.prior, c.window, 1.0) {
+            if let Ok(p) = locator.prepare_bands(&frame, &c.cam, &c.prior, c.window, 1.0) {
                 let t1 = Instant::now();
                 let s = locator
                     .score(&p)

@@ -347,6 +347,13 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
             "vision pipeline  {:>9.3} ms   match {:.3} ms  ({} samples)",
             v.pipeline_ms, v.match_ms, v.samples
         );
+        let v4 = &report.vision_rgbn;
+        println!(
+            "  in four bands  {:>9.3} ms   match {:.3} ms  ratio to one band {:.2}",
+            v4.pipeline_ms,
+            v4.match_ms,
+            v4.pipeline_ms / v.pipeline_ms
+        );
         println!(
             "vision map       {:>9.1} MB   derived rasters {:.1} MB",
             v.map_mb, v.map_derived_mb
