@@ -1,7 +1,7 @@
 //! The command line: one subcommand per use (see `orthonav --help`).
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use orthonav_vision::map::GrayConversion;
+use orthonav_vision::map::BandSet;
 use std::path::PathBuf;
 
 /// GPS-denied UAV navigation: strapdown INS fused with orthophoto-matching position fixes in a
@@ -110,10 +110,13 @@ pub struct MatchArgs {
     /// The geo-referenced map (GeoTIFF).
     #[arg(long)]
     pub map: PathBuf,
-    /// The map's bands as the gray the camera records: `luma` (R, G, B; a visible-light camera),
-    /// `nir` (band 4; behind a near-infrared long-pass filter) or `bandN`.
-    #[arg(long, default_value = "luma")]
-    pub gray: GrayConversion,
+    /// The bands the camera records, as bands of the map: `luma` (R, G, B as one gray; a
+    /// visible-light camera), `nir` (band 4; behind a near-infrared long-pass filter), `bandN`,
+    /// or several matched together: `rgb` (bands 1-3), `rgbn` (1-4), or a list such as
+    /// `band2,nir`. The frame's channels are taken the same way (`luma` its gray, `bandN` its
+    /// channel N).
+    #[arg(long, visible_alias = "gray", default_value = "luma")]
+    pub bands: BandSet,
     /// Box-average the map to about this pixel size (m) before matching, by a whole factor of
     /// its own: for maps much finer than the frame's ground resolution (default: as it is).
     #[arg(long)]

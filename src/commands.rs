@@ -7,7 +7,7 @@ use crate::replay_cmd::{self, DEFAULT_LOG, ReplayOptions};
 use crate::service::Pacing;
 use orthonav_vision::crs::Crs;
 use orthonav_vision::locate::Locator;
-use orthonav_vision::map::{GeoMap, GrayConversion, MapOptions};
+use orthonav_vision::map::{BandSet, GeoMap, GrayConversion, MapOptions};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -39,27 +39,43 @@ pub fn open_nav_map(
     gray: GrayConversion,
     pixel_m: Option<f64>,
 ) -> Result<(GeoMap, Crs)> {
-    let options = MapOptions {
-        crs_override: None,
-        gray,
-    };
-    let map = GeoMap::open_with(path, &options).map_err(|e| ServiceError::input(path, e))?;
-    let source = map.crs;
-    let map = map.to_utm().map_err(|e| ServiceError::input(path, e))?;
-    if map.crs != source {
-        tracing::info!(
-            "{}: geographic map (EPSG:{}) resampled onto EPSG:{} at {:.2} m",
-            path.display(),
-            source.epsg(),
-            map.crs.epsg(),
-            map.transform.pixel_size_east
-        );
+    let (mut maps, source) = open_nav_maps(path, &BandSet(vec![gray]), pixel_m)?;
+    Ok((maps.swap_remove(0), source))
+}
+
+/// As [`open_nav_map`], one map per band of `bands` (for [`Locator::new_bands`]).
+pub fn open_nav_maps(
+    path: &Path,
+    bands: &BandSet,
+    pixel_m: Option<f64>,
+) -> Result<(Vec<GeoMap>, Crs)> {
+    let mut source = None;
+    let mut maps = Vec::with_capacity(bands.0.len());
+    for gray in &bands.0 {
+        let options = MapOptions {
+            crs_override: None,
+            gray: *gray,
+        };
+        let map = GeoMap::open_with(path, &options).map_err(|e| ServiceError::input(path, e))?;
+        let crs = map.crs;
+        let map = map.to_utm().map_err(|e| ServiceError::input(path, e))?;
+        if map.crs != crs && source.is_none() {
+            tracing::info!(
+                "{}: geographic map (EPSG:{}) resampled onto EPSG:{} at {:.2} m",
+                path.display(),
+                crs.epsg(),
+                map.crs.epsg(),
+                map.transform.pixel_size_east
+            );
+        }
+        source = Some(crs);
+        maps.push(match pixel_m {
+            Some(m) => map.coarsened(m).map_err(|e| ServiceError::input(path, e))?,
+            None => map,
+        });
     }
-    let map = match pixel_m {
-        Some(m) => map.coarsened(m).map_err(|e| ServiceError::input(path, e))?,
-        None => map,
-    };
-    Ok((map, source))
+    let source = source.ok_or_else(|| ServiceError::Usage("no band given".into()))?;
+    Ok((maps, source))
 }
 
 /// Memory of a locator's map raster (with its mask) and of the matcher's rasters derived from

@@ -1,11 +1,12 @@
 //! `orthonav match`: one frame, or a CSV batch of queries, against a geo-referenced map.
 
 use crate::cli::MatchArgs;
-use crate::commands::{log_map_memory, open_nav_map};
+use crate::commands::{log_map_memory, open_nav_maps};
 use crate::error::{Result, ServiceError};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::crs::Crs;
 use orthonav_vision::locate::{LocateConfig, Locator, LocatorError, SearchWindow};
+use orthonav_vision::map::{BandSet, GrayConversion};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -200,12 +201,56 @@ impl Positions {
     }
 }
 
-/// Runs one query.
-pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<MatchLine> {
+/// The frame's bands as the camera's [`BandSet`] names them: `luma` is the frame's gray,
+/// `bandN` (and `nir`, band 4) its channel N; a band the frame does not have is an error.
+pub fn frame_bands(
+    file: &Path,
+    img: &image::DynamicImage,
+    bands: &BandSet,
+) -> Result<Vec<image::GrayImage>> {
+    let channels = img.color().channel_count() as usize;
+    bands
+        .0
+        .iter()
+        .map(|b| {
+            let n = match *b {
+                GrayConversion::Luma => return Ok(img.to_luma8()),
+                GrayConversion::Nir => 4,
+                GrayConversion::Band(n) => n as usize,
+            };
+            if n > channels {
+                return Err(ServiceError::input(
+                    file,
+                    format!(
+                        "the camera's band {n} is asked for, the frame has {channels} channel(s)"
+                    ),
+                ));
+            }
+            if channels == 1 {
+                return Ok(img.to_luma8());
+            }
+            let rgba = img.to_rgba8();
+            Ok(image::GrayImage::from_fn(
+                img.width(),
+                img.height(),
+                |x, y| image::Luma([rgba.get_pixel(x, y).0[n - 1]]),
+            ))
+        })
+        .collect()
+}
+
+/// Runs one query, the frame in the camera's `bands`.
+pub fn run_query(
+    locator: &Locator,
+    intr: &Intrinsics,
+    bands: &BandSet,
+    q: &Query,
+) -> Result<MatchLine> {
     let t0 = Instant::now();
-    let img = image::open(&q.file)
-        .map_err(|e| ServiceError::input(&q.file, format!("cannot read image: {e}")))?
-        .to_luma8();
+    let decoded = image::open(&q.file)
+        .map_err(|e| ServiceError::input(&q.file, format!("cannot read image: {e}")))?;
+    let frame = frame_bands(&q.file, &decoded, bands)?;
+    let img = &frame[0];
     if img.width() != intr.width || img.height() != intr.height {
         return Err(ServiceError::input(
             &q.file,
@@ -232,7 +277,8 @@ pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<Matc
         sigma_north_m: q.radius_m / 3.0,
         radius_m: q.radius_m,
     };
-    let result = locator.locate(&img, intr, &pose, window);
+    let frame: Vec<&image::GrayImage> = frame.iter().collect();
+    let result = locator.locate_bands(&frame, intr, &pose, window);
     let time_ms = t0.elapsed().as_secs_f64() * 1e3;
     Ok(match result {
         Ok(fix) => MatchLine {
@@ -263,17 +309,17 @@ pub fn run_query(locator: &Locator, intr: &Intrinsics, q: &Query) -> Result<Matc
 /// `orthonav match`.
 pub fn run(a: &MatchArgs) -> Result<()> {
     let intr = read_camera(&a.camera)?;
-    let (map, file_crs) = open_nav_map(&a.map, a.gray, a.map_pixel_m)?;
+    let (maps, file_crs) = open_nav_maps(&a.map, &a.bands, a.map_pixel_m)?;
     let positions = Positions {
         file: file_crs,
-        grid: map.crs,
+        grid: maps[0].crs,
     };
-    let map = Arc::new(map);
+    let maps = maps.into_iter().map(Arc::new).collect();
     let mut cfg = LocateConfig::default();
     if let Some(name) = &a.matcher {
         cfg.matcher = name.clone();
     }
-    let locator = Locator::new(map, cfg).map_err(|e| match e {
+    let locator = Locator::new_bands(maps, cfg).map_err(|e| match e {
         LocatorError::UnknownMatcher(name) => ServiceError::Usage(format!(
             "--matcher {name}: unknown; one of {}",
             orthonav_vision::matcher::MATCHER_NAMES.join(", ")
@@ -315,7 +361,10 @@ pub fn run(a: &MatchArgs) -> Result<()> {
         }
     };
     for q in &queries {
-        let line = positions.to_file(run_query(&locator, &intr, &positions.to_grid(q))?, q);
+        let line = positions.to_file(
+            run_query(&locator, &intr, &a.bands, &positions.to_grid(q))?,
+            q,
+        );
         if a.json {
             println!("{}", serde_json::to_string(&line).unwrap_or_default());
         } else if line.accepted {

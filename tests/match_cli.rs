@@ -203,3 +203,82 @@ fn match_on_a_geographic_map_file_answers_in_its_degrees() {
     println!("fix {lon:.6}°, {lat:.6}°: {err_m:.2} m from the truth");
     assert!(err_m < 10.0, "fix {err_m:.1} m off: {line}");
 }
+
+/// A colour frame: the 2020 map's bands rendered at one pose and written as one RGB PNG and
+/// one four-channel TIFF (RGB and near-infrared). `match --bands rgb` / `--bands rgbn` takes
+/// the frame's channels as the map's bands and finds it; asking for a band the frame lacks is
+/// an input error naming the frame.
+#[test]
+fn match_takes_a_colour_frame_in_the_bands_the_camera_records() {
+    let dir = root().join("target/test-output/match_cli_bands");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cam = Intrinsics::thesis_360x288();
+    let camera = dir.join("cam.toml");
+    std::fs::write(
+        &camera,
+        "width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
+    )
+    .unwrap();
+    let path = root().join("data/naip_2020.tif");
+    let bands = GeoMap::open_bands(&path, None, &"rgbn".parse().unwrap()).unwrap();
+    let (e0, n0, e1, n1) = bands[0].extent();
+    let (east, north) = (e0 + 0.4 * (e1 - e0), n0 + 0.6 * (n1 - n0));
+    let truth = CameraPose::from_body(east, north, 600.0, 0.0, 0.0, 1.0, nadir_mount());
+    let views: Vec<_> = bands
+        .iter()
+        .map(|b| render_view(b, &cam, &truth).unwrap())
+        .collect();
+    let rgba = image::RgbaImage::from_fn(360, 288, |x, y| {
+        image::Rgba([0, 1, 2, 3].map(|k| views[k].get_pixel(x, y).0[0]))
+    });
+    let four = dir.join("frame4.tif");
+    rgba.save(&four).unwrap();
+    let rgb = dir.join("frame.png");
+    image::DynamicImage::ImageRgba8(rgba)
+        .to_rgb8()
+        .save(&rgb)
+        .unwrap();
+    let args = |frame: &PathBuf, bands: &str| -> Vec<String> {
+        [
+            "match",
+            "--map",
+            "data/naip_2018.tif",
+            "--bands",
+            bands,
+            "--camera",
+            &camera.display().to_string(),
+            "--frame",
+            &frame.display().to_string(),
+            "--prior-east",
+            &format!("{}", east - 20.0),
+            "--prior-north",
+            &format!("{}", north + 30.0),
+            "--agl",
+            "600",
+            "--yaw",
+            &format!("{}", 1f64.to_degrees()),
+            "--json",
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    for (frame, bands) in [(&rgb, "rgb"), (&four, "rgbn"), (&four, "band2,nir")] {
+        let line = match_json(&args(frame, bands));
+        assert_eq!(line["accepted"], true, "{bands}: {line}");
+        let err =
+            (line["east"].as_f64().unwrap() - east).hypot(line["north"].as_f64().unwrap() - north);
+        assert!(err < 10.0, "{bands}: fix {err:.1} m off: {line}");
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_orthonav"))
+        .args(args(&rgb, "rgbn"))
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("frame.png") && stderr.contains("band 4"),
+        "{stderr}"
+    );
+}
