@@ -113,8 +113,7 @@ pub struct MatchArgs {
     /// The bands the camera records, as bands of the map: `luma` (R, G, B as one gray; a
     /// visible-light camera), `nir` (band 4; behind a near-infrared long-pass filter), `bandN`,
     /// or several matched together: `rgb` (bands 1-3), `rgbn` (1-4), or a list such as
-    /// `band2,nir`. The frame's channels are taken the same way (`luma` its gray, `bandN` its
-    /// channel N).
+    /// `band2,nir`. With several, the frame's first channels are those bands, in order.
     #[arg(long, visible_alias = "gray", default_value = "luma")]
     pub bands: BandSet,
     /// Box-average the map to about this pixel size (m) before matching, by a whole factor of

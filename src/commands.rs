@@ -7,7 +7,7 @@ use crate::replay_cmd::{self, DEFAULT_LOG, ReplayOptions};
 use crate::service::Pacing;
 use orthonav_vision::crs::Crs;
 use orthonav_vision::locate::Locator;
-use orthonav_vision::map::{BandSet, GeoMap, GrayConversion, MapOptions};
+use orthonav_vision::map::{BandSet, GeoMap, MapOptions};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -31,19 +31,10 @@ pub fn load_config(path: Option<&Path>) -> Result<ServiceConfig> {
     }
 }
 
-/// Opens a navigation map with the band conversion the camera needs, on a UTM grid (a
-/// geographic map is resampled, [`GeoMap::to_utm`]) and coarsened to about `pixel_m` when given
-/// ([`GeoMap::coarsened`]). Also returns the CRS of the file, in which a user gives positions.
-pub fn open_nav_map(
-    path: &Path,
-    gray: GrayConversion,
-    pixel_m: Option<f64>,
-) -> Result<(GeoMap, Crs)> {
-    let (mut maps, source) = open_nav_maps(path, &BandSet(vec![gray]), pixel_m)?;
-    Ok((maps.swap_remove(0), source))
-}
-
-/// As [`open_nav_map`], one map per band of `bands` (for [`Locator::new_bands`]).
+/// Opens a navigation map in the bands the camera records, one map per band (for
+/// [`Locator::new_bands`]), on a UTM grid (a geographic map is resampled, [`GeoMap::to_utm`])
+/// and coarsened to about `pixel_m` when given ([`GeoMap::coarsened`]). Also returns the CRS of
+/// the file, in which a user gives positions.
 pub fn open_nav_maps(
     path: &Path,
     bands: &BandSet,

@@ -2,7 +2,7 @@
 
 use crate::error::{Result, ServiceError};
 use orthonav_filter::config::FilterConfig;
-use orthonav_vision::map::GrayConversion;
+use orthonav_vision::map::BandSet;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -89,10 +89,13 @@ pub struct VisionConfig {
     /// Navigation map (GeoTIFF). Relative paths are relative to the config file; default
     /// `data/naip_2018.tif`.
     pub map: Option<PathBuf>,
-    /// How the map's bands become the gray the matcher compares with the frames: the band the
-    /// camera records. `"luma"` (Rec. 601 of R, G, B; a visible-light camera) or `"nir"` (band
-    /// 4; a camera behind a near-infrared long-pass filter), or `{ band = N }`.
-    pub map_gray: GrayConversion,
+    /// The bands the camera records, as bands of the map (`map_gray` is the same key):
+    /// `"luma"` (Rec. 601 of R, G, B as one gray; a visible-light camera), `"nir"` (band 4; a
+    /// camera behind a near-infrared long-pass filter), `{ band = N }`, or several matched
+    /// together: `"rgb"` (bands 1–3), `"rgbn"` (1–4), `"band2,nir"`. The frames carry them as
+    /// their channels, in order.
+    #[serde(alias = "map_gray")]
+    pub map_bands: BandSet,
     /// Box-average the map to about this pixel size (m) when it is opened: a whole factor of its
     /// own (see `GeoMap::coarsened`). For maps much finer than the camera's ground resolution,
     /// whose derived rasters would cost memory and matching time; default: the map as it is.
@@ -124,7 +127,7 @@ impl Default for VisionConfig {
         VisionConfig {
             enabled: true,
             map: None,
-            map_gray: GrayConversion::Luma,
+            map_bands: BandSet::default(),
             map_pixel_m: None,
             ground_alt_m: None,
             search_k_sigma: 4.0,

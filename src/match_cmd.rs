@@ -6,7 +6,7 @@ use crate::error::{Result, ServiceError};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::crs::Crs;
 use orthonav_vision::locate::{LocateConfig, Locator, LocatorError, SearchWindow};
-use orthonav_vision::map::{BandSet, GrayConversion};
+use orthonav_vision::map::BandSet;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -201,44 +201,6 @@ impl Positions {
     }
 }
 
-/// The frame's bands as the camera's [`BandSet`] names them: `luma` is the frame's gray,
-/// `bandN` (and `nir`, band 4) its channel N; a band the frame does not have is an error.
-pub fn frame_bands(
-    file: &Path,
-    img: &image::DynamicImage,
-    bands: &BandSet,
-) -> Result<Vec<image::GrayImage>> {
-    let channels = img.color().channel_count() as usize;
-    bands
-        .0
-        .iter()
-        .map(|b| {
-            let n = match *b {
-                GrayConversion::Luma => return Ok(img.to_luma8()),
-                GrayConversion::Nir => 4,
-                GrayConversion::Band(n) => n as usize,
-            };
-            if n > channels {
-                return Err(ServiceError::input(
-                    file,
-                    format!(
-                        "the camera's band {n} is asked for, the frame has {channels} channel(s)"
-                    ),
-                ));
-            }
-            if channels == 1 {
-                return Ok(img.to_luma8());
-            }
-            let rgba = img.to_rgba8();
-            Ok(image::GrayImage::from_fn(
-                img.width(),
-                img.height(),
-                |x, y| image::Luma([rgba.get_pixel(x, y).0[n - 1]]),
-            ))
-        })
-        .collect()
-}
-
 /// Runs one query, the frame in the camera's `bands`.
 pub fn run_query(
     locator: &Locator,
@@ -249,7 +211,9 @@ pub fn run_query(
     let t0 = Instant::now();
     let decoded = image::open(&q.file)
         .map_err(|e| ServiceError::input(&q.file, format!("cannot read image: {e}")))?;
-    let frame = frame_bands(&q.file, &decoded, bands)?;
+    let frame = bands
+        .split_frame(&decoded)
+        .map_err(|e| ServiceError::input(&q.file, e))?;
     let img = &frame[0];
     if img.width() != intr.width || img.height() != intr.height {
         return Err(ServiceError::input(

@@ -1,6 +1,6 @@
 //! `orthonav replay`: a log through the three threads, then the report, the files and the plots.
 
-use crate::commands::{log_map_memory, open_nav_map};
+use crate::commands::{log_map_memory, open_nav_maps};
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
 use crate::metrics::ErrorReport;
@@ -351,9 +351,10 @@ fn open_vision(cfg: &ServiceConfig, has_frames: bool) -> Result<Option<(Arc<GeoM
         .map
         .clone()
         .unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
-    let (map, _) = open_nav_map(&path, cfg.vision.map_gray, cfg.vision.map_pixel_m)?;
-    let map = Arc::new(map);
-    let locator = Locator::new(map.clone(), service_locate_config())
+    let (maps, _) = open_nav_maps(&path, &cfg.vision.map_bands, cfg.vision.map_pixel_m)?;
+    let maps: Vec<Arc<GeoMap>> = maps.into_iter().map(Arc::new).collect();
+    let map = maps[0].clone();
+    let locator = Locator::new_bands(maps, service_locate_config())
         .map_err(|e| ServiceError::input(&path, e))?;
     log_map_memory(&path, &locator);
     Ok(Some((map, locator)))

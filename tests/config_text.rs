@@ -51,14 +51,35 @@ fn the_seed_files_are_what_they_claim() {
 }
 
 #[test]
-fn the_map_gray_and_pixel_size_and_the_camera_band_are_read_or_refused() {
-    use orthonav_vision::map::GrayConversion;
+fn the_map_bands_and_pixel_size_and_the_camera_bands_are_read_or_refused() {
+    use orthonav_vision::map::GrayConversion::{self, Band, Luma, Nir};
     let cfg = |text: &str| ServiceConfig::from_toml_str(text, Path::new("x.toml"));
-    assert_eq!(cfg("").unwrap().vision.map_gray, GrayConversion::Luma);
-    let nir = cfg("[vision]\nmap_gray = \"nir\"").unwrap();
-    assert_eq!(nir.vision.map_gray, GrayConversion::Nir);
-    let band = cfg("[vision]\nmap_gray = { band = 2 }").unwrap();
-    assert_eq!(band.vision.map_gray, GrayConversion::Band(2));
+    let bands = |text: &str| -> Vec<GrayConversion> { cfg(text).unwrap().vision.map_bands.0 };
+    assert_eq!(bands(""), vec![Luma]);
+    // `map_gray`, the one-band key, is the same key.
+    assert_eq!(bands("[vision]\nmap_gray = \"nir\""), vec![Nir]);
+    assert_eq!(bands("[vision]\nmap_gray = { band = 2 }"), vec![Band(2)]);
+    assert_eq!(
+        bands("[vision]\nmap_bands = \"rgb\""),
+        vec![Band(1), Band(2), Band(3)]
+    );
+    assert_eq!(
+        bands("[vision]\nmap_bands = \"band2,nir\""),
+        vec![Band(2), Nir]
+    );
+    assert_eq!(
+        bands("[vision]\nmap_bands = [\"luma\", { band = 4 }]"),
+        vec![Luma, Band(4)]
+    );
+    for bad in ["\"infrared\"", "\"rgb,uv\"", "[]", "3"] {
+        let err = cfg(&format!("[vision]\nmap_bands = {bad}"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("x.toml") && err.contains("map_bands"),
+            "{bad}: {err}"
+        );
+    }
     let err = cfg("[vision]\nmap_gray = \"infrared\"")
         .unwrap_err()
         .to_string();
@@ -76,11 +97,21 @@ fn the_map_gray_and_pixel_size_and_the_camera_band_are_read_or_refused() {
         );
     }
 
-    let with_band = SEEDS[0].replace("jpeg_quality = 80", "jpeg_quality = 80\nband = \"nir\"");
-    let s = Scenario::from_toml_str(&with_band, Path::new("s.toml")).unwrap();
-    assert_eq!(s.camera.band, GrayConversion::Nir);
+    let camera = |line: &str| {
+        let text = SEEDS[0].replace("jpeg_quality = 80", &format!("jpeg_quality = 80\n{line}"));
+        Scenario::from_toml_str(&text, Path::new("s.toml"))
+    };
+    assert_eq!(camera("band = \"nir\"").unwrap().camera.bands.0, vec![Nir]);
+    assert_eq!(camera("bands = \"rgbn\"").unwrap().camera.bands.0.len(), 4);
+    let err = camera("bands = \"band1,band2,band3,band4,nir\"")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("s.toml") && err.contains("camera.bands"),
+        "{err}"
+    );
     let default = Scenario::from_toml_str(SEEDS[0], Path::new("s.toml")).unwrap();
-    assert_eq!(default.camera.band, GrayConversion::Luma);
+    assert_eq!(default.camera.bands.0, vec![Luma]);
 }
 
 proptest! {

@@ -206,8 +206,8 @@ fn match_on_a_geographic_map_file_answers_in_its_degrees() {
 
 /// A colour frame: the 2020 map's bands rendered at one pose and written as one RGB PNG and
 /// one four-channel TIFF (RGB and near-infrared). `match --bands rgb` / `--bands rgbn` takes
-/// the frame's channels as the map's bands and finds it; asking for a band the frame lacks is
-/// an input error naming the frame.
+/// the frame's first channels as those bands of the map and finds it; asking for more bands
+/// than the frame has channels is an input error naming the frame.
 #[test]
 fn match_takes_a_colour_frame_in_the_bands_the_camera_records() {
     let dir = root().join("target/test-output/match_cli_bands");
@@ -263,7 +263,7 @@ fn match_takes_a_colour_frame_in_the_bands_the_camera_records() {
         .map(String::from)
         .to_vec()
     };
-    for (frame, bands) in [(&rgb, "rgb"), (&four, "rgbn"), (&four, "band2,nir")] {
+    for (frame, bands) in [(&rgb, "rgb"), (&four, "rgbn"), (&four, "rgb")] {
         let line = match_json(&args(frame, bands));
         assert_eq!(line["accepted"], true, "{bands}: {line}");
         let err =
@@ -278,7 +278,7 @@ fn match_takes_a_colour_frame_in_the_bands_the_camera_records() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
-        stderr.contains("frame.png") && stderr.contains("band 4"),
+        stderr.contains("frame.png") && stderr.contains("3 channel(s)"),
         "{stderr}"
     );
 }

@@ -172,3 +172,42 @@ fn nav_mcap_holds_foxglove_valid_tracks_and_frames() {
         assert!(n >= at_least, "{topic}: {n} messages");
     }
 }
+
+/// A four-band camera (RGB and near-infrared, written as PNG frames) flown for 90 s and
+/// replayed with the map opened in the same bands: the frames decode, most are fused, and the
+/// GPS-denied error stays bounded. The same log replayed by a one-band service takes each
+/// frame's gray and still navigates.
+#[test]
+fn a_four_band_camera_is_flown_and_matched_in_its_bands() {
+    let _turn = serial();
+    let dir = tempdir("four_band");
+    let text = std::fs::read_to_string(root().join("data/default.toml"))
+        .expect("scenario")
+        .replace("duration_s = 200.0", "duration_s = 90.0")
+        .replace("jpeg_quality = 80", "jpeg_quality = 80\nbands = \"rgbn\"");
+    let scenario = orthonav_replay::Scenario::from_toml_str(&text, Path::new("four_band.toml"))
+        .expect("scenario");
+    assert_eq!(scenario.camera.bands.0.len(), 4);
+    let log = dir.join("four_band.mcap");
+    orthonav_replay::simulate(&scenario, &root().join("data"), &log, &mut |_| {})
+        .expect("simulate");
+    let mut config = default_config();
+    config.vision.map_bands = "rgbn".parse().unwrap();
+    for (bands, cfg) in [("rgbn", config), ("luma", default_config())] {
+        let r = replay_log(&log, cfg, None, Pacing::Replay, 1.0, None);
+        let h = r.horizontal_error_m;
+        eprintln!(
+            "{bands}: rms {:.2} max {:.2} m, {} of {} fixes accepted, {} decode errors",
+            h.rms, h.max, r.fixes.accepted, r.fixes.frames, r.decode_errors
+        );
+        assert!(r.gps_denied_after_s.is_some(), "{bands}: GPS never denied");
+        assert_eq!(r.decode_errors, 0, "{bands}");
+        assert!(
+            r.fixes.accepted * 10 >= r.fixes.frames * 8,
+            "{bands}: {} of {} fixes accepted",
+            r.fixes.accepted,
+            r.fixes.frames
+        );
+        assert!(h.max < 10.0, "{bands}: max error {:.2} m", h.max);
+    }
+}

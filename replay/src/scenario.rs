@@ -3,7 +3,7 @@
 //! Every field carries its unit in its name or doc. Paths are relative to the scenario file's
 //! directory. Sensor defaults follow the datasheets cited at each default.
 
-use orthonav_vision::map::GrayConversion;
+use orthonav_vision::map::BandSet;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -260,10 +260,14 @@ pub struct CameraModel {
     pub gain_jitter: f64,
     /// JPEG quality (1–100).
     pub jpeg_quality: u8,
-    /// The band the camera records, as a gray of the camera map's bands: `"luma"` (a
-    /// visible-light camera, the default) or `"nir"` (behind a near-infrared long-pass filter;
-    /// NAIP band 4). The navigation map must be opened with the same (`vision.map_gray`).
-    pub band: GrayConversion,
+    /// The bands the camera records, as bands of the camera map (`band` is the same key):
+    /// `"luma"` (a visible-light gray camera, the default), `"nir"` (behind a near-infrared
+    /// long-pass filter; NAIP band 4), or several: `"rgb"`, `"rgbn"`, `"band2,nir"` (at most
+    /// four). One band is written as a gray JPEG, three as a colour JPEG, two or four as a PNG,
+    /// the bands as its channels in order. The navigation map must be opened in the same
+    /// (`vision.map_bands`).
+    #[serde(alias = "band")]
+    pub bands: BandSet,
 }
 
 impl Default for CameraModel {
@@ -285,7 +289,7 @@ impl Default for CameraModel {
             vignetting: 0.2,
             gain_jitter: 0.03,
             jpeg_quality: 80,
-            band: GrayConversion::Luma,
+            bands: BandSet::default(),
         }
     }
 }
@@ -428,6 +432,12 @@ impl Scenario {
         }
         if !(1..=100).contains(&c.jpeg_quality) {
             return bad("camera.jpeg_quality", "expected 1..=100".into());
+        }
+        if c.bands.0.is_empty() || c.bands.0.len() > 4 {
+            return bad(
+                "camera.bands",
+                format!("{} bands (expected 1 to 4)", c.bands.0.len()),
+            );
         }
         if !pos(c.gain) || !pos(c.gamma) || !(0.0..1.0).contains(&c.vignetting) {
             return bad(

@@ -6,6 +6,7 @@ use orthonav_filter::TimeNs;
 use orthonav_replay::{CameraFrame, ImageFormat};
 use orthonav_vision::camera::{CameraPose, Intrinsics};
 use orthonav_vision::locate::{Locator, SearchWindow};
+use orthonav_vision::map::split_channels;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -65,8 +66,13 @@ pub trait VisionLink {
     fn collect(&mut self, id: u64, wait: bool) -> Option<VisionResult>;
 }
 
-/// Decodes an encoded frame to 8-bit gray and checks it against the calibration.
-pub fn decode_frame(frame: &CameraFrame, intr: &Intrinsics) -> Result<image::GrayImage, String> {
+/// Decodes an encoded frame into its `bands` 8-bit bands (its first channels; one band: its
+/// gray) and checks it against the calibration.
+pub fn decode_frame(
+    frame: &CameraFrame,
+    intr: &Intrinsics,
+    bands: usize,
+) -> Result<Vec<image::GrayImage>, String> {
     let img = match frame.format {
         ImageFormat::Jpeg | ImageFormat::Png => {
             let fmt = if frame.format == ImageFormat::Jpeg {
@@ -76,7 +82,6 @@ pub fn decode_frame(frame: &CameraFrame, intr: &Intrinsics) -> Result<image::Gra
             };
             image::load_from_memory_with_format(&frame.data, fmt)
                 .map_err(|e| format!("frame does not decode: {e}"))?
-                .to_luma8()
         }
         ImageFormat::Mono8 => {
             let need = frame.width as usize * frame.height as usize;
@@ -88,8 +93,10 @@ pub fn decode_frame(frame: &CameraFrame, intr: &Intrinsics) -> Result<image::Gra
                     frame.height
                 ));
             }
-            image::GrayImage::from_raw(frame.width, frame.height, frame.data.clone())
-                .ok_or_else(|| "mono8 frame of the wrong size".to_string())?
+            image::DynamicImage::ImageLuma8(
+                image::GrayImage::from_raw(frame.width, frame.height, frame.data.clone())
+                    .ok_or_else(|| "mono8 frame of the wrong size".to_string())?,
+            )
         }
     };
     if img.width() != intr.width || img.height() != intr.height {
@@ -101,16 +108,17 @@ pub fn decode_frame(frame: &CameraFrame, intr: &Intrinsics) -> Result<image::Gra
             intr.height
         ));
     }
-    Ok(img)
+    split_channels(&img, bands)
 }
 
 /// Matches one request: decode, locate, and turn the answer into an outcome.
 pub fn process(locator: &Locator, req: &VisionRequest) -> VisionOutcome {
-    let img = match decode_frame(&req.frame, &req.intrinsics) {
-        Ok(i) => i,
+    let bands = match decode_frame(&req.frame, &req.intrinsics, locator.bands()) {
+        Ok(b) => b,
         Err(why) => return VisionOutcome::Refused(why),
     };
-    match locator.locate(&img, &req.intrinsics, &req.prior, req.window) {
+    let frame: Vec<&image::GrayImage> = bands.iter().collect();
+    match locator.locate_bands(&frame, &req.intrinsics, &req.prior, req.window) {
         Ok(fix) => VisionOutcome::Fix {
             east_m: fix.east_m,
             north_m: fix.north_m,

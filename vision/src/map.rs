@@ -180,9 +180,92 @@ impl std::str::FromStr for GrayConversion {
 
 /// The bands a camera records, each as a conversion of the map's bands: one for a gray
 /// camera, three for an RGB one (`rgb` = bands 1, 2, 3), four for RGB plus near-infrared
-/// (`rgbn` = bands 1–4, NAIP's own). The frame must carry the same bands in the same order.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// (`rgbn` = bands 1–4, NAIP's own). A frame carries them as its channels, in the same order
+/// ([`BandSet::split_frame`]). In configuration files: a name as the command lines take it
+/// (`"rgb"`, `"band2,nir"`), one [`GrayConversion`] (`{ band = 2 }`), or a list of them.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+#[serde(transparent)]
 pub struct BandSet(pub Vec<GrayConversion>);
+
+impl BandSet {
+    /// The frame's bands ([`split_channels`] for this many bands).
+    pub fn split_frame(&self, img: &image::DynamicImage) -> Result<Vec<image::GrayImage>, String> {
+        split_channels(img, self.0.len()).map_err(|e| format!("{e} ({})", self.names()))
+    }
+
+    /// The bands' names, comma-separated (`band1,band2,nir`).
+    pub fn names(&self) -> String {
+        self.0
+            .iter()
+            .map(|b| match b {
+                GrayConversion::Luma => "luma".to_string(),
+                GrayConversion::Nir => "nir".to_string(),
+                GrayConversion::Band(n) => format!("band{n}"),
+            })
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+}
+
+/// A frame's `n` bands: its first `n` channels, in order; a one-band camera's colour frame is
+/// taken as its gray (luma). A frame with fewer channels is an error.
+pub fn split_channels(
+    img: &image::DynamicImage,
+    n: usize,
+) -> Result<Vec<image::GrayImage>, String> {
+    let channels = img.color().channel_count() as usize;
+    if n <= 1 {
+        return Ok(vec![img.to_luma8()]);
+    }
+    if channels < n {
+        return Err(format!(
+            "the frame has {channels} channel(s), the camera's {n} bands need {n}"
+        ));
+    }
+    let rgba = img.to_rgba8();
+    Ok((0..n)
+        .map(|k| {
+            image::GrayImage::from_fn(img.width(), img.height(), |x, y| {
+                image::Luma([rgba.get_pixel(x, y).0[k]])
+            })
+        })
+        .collect())
+}
+
+impl<'de> serde::Deserialize<'de> for BandSet {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl<'de> serde::de::Visitor<'de> for Visitor {
+            type Value = BandSet;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a band name (luma, nir, bandN, rgb, rgbn, or a comma-separated list), { band = N }, or a list of them")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<BandSet, E> {
+                v.parse().map_err(E::custom)
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, m: A) -> Result<BandSet, A::Error> {
+                let one = serde::Deserialize::deserialize(
+                    serde::de::value::MapAccessDeserializer::new(m),
+                )?;
+                Ok(BandSet(vec![one]))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut s: A,
+            ) -> Result<BandSet, A::Error> {
+                let mut v = Vec::new();
+                while let Some(b) = s.next_element()? {
+                    v.push(b);
+                }
+                if v.is_empty() {
+                    return Err(serde::de::Error::custom("no band given"));
+                }
+                Ok(BandSet(v))
+            }
+        }
+        d.deserialize_any(Visitor)
+    }
+}
 
 impl Default for BandSet {
     /// One band, luma.

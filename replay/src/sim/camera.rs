@@ -12,14 +12,15 @@ use crate::scenario::{CameraModel, Scenario};
 use image::{GrayImage, ImageBuffer, Luma};
 use nalgebra::{Quaternion, Rotation3, UnitQuaternion};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use orthonav_vision::map::{GeoMap, MapOptions};
+use orthonav_vision::map::GeoMap;
 use orthonav_vision::render::render_view;
 use rand_chacha::ChaCha20Rng;
 use std::path::Path;
 
 /// The camera map and model, ready to render.
 pub struct CameraSim {
-    map: GeoMap,
+    /// The camera map, once per band the camera records (on one grid).
+    maps: Vec<GeoMap>,
     intr: Intrinsics,
     mount: Rotation3<f64>,
     mount_q: [f64; 4],
@@ -31,12 +32,8 @@ impl CameraSim {
     /// Open the scenario's camera map (relative to `base_dir`).
     pub fn open(scenario: &Scenario, base_dir: &Path) -> Result<CameraSim, super::SimError> {
         let path = base_dir.join(&scenario.camera_map);
-        let options = MapOptions {
-            crs_override: None,
-            gray: scenario.camera.band,
-        };
-        let map = GeoMap::open_with(&path, &options)
-            .and_then(GeoMap::to_utm)
+        let maps = GeoMap::open_bands(&path, None, &scenario.camera.bands)
+            .and_then(|maps| maps.into_iter().map(GeoMap::to_utm).collect())
             .map_err(|e| super::SimError::Map {
                 path: path.clone(),
                 reason: e.to_string(),
@@ -64,7 +61,7 @@ impl CameraSim {
             }
         };
         Ok(CameraSim {
-            map,
+            maps,
             intr,
             mount,
             mount_q,
@@ -90,13 +87,13 @@ impl CameraSim {
     /// Geodetic (lat, lon in degrees) of a map point; missing coordinates default to the map
     /// centre's.
     pub fn center_geodetic_deg(&self, e: Option<f64>, n: Option<f64>) -> (f64, f64) {
-        let (e0, n0, e1, n1) = self.map.extent();
+        let (e0, n0, e1, n1) = self.maps[0].extent();
         self.geodetic_deg_of(e.unwrap_or((e0 + e1) / 2.0), n.unwrap_or((n0 + n1) / 2.0))
     }
 
     /// Geodetic (lat, lon in degrees) of a map point.
     pub fn geodetic_deg_of(&self, e: f64, n: f64) -> (f64, f64) {
-        let (lat, lon) = self.map.crs.to_geodetic(e, n);
+        let (lat, lon) = self.maps[0].crs.to_geodetic(e, n);
         (lat.to_degrees(), lon.to_degrees())
     }
 
@@ -104,12 +101,12 @@ impl CameraSim {
     pub fn pose(&self, world: &World, t: f64) -> CameraPose {
         let k = world.trajectory.at(t);
         let g = world.frame.to_geodetic(&k.pos);
-        let (e, n) = self.map.crs.from_geodetic(g.lat_rad, g.lon_rad);
+        let (e, n) = self.maps[0].crs.from_geodetic(g.lat_rad, g.lon_rad);
         // The truth attitude is relative to the local frame's axes (at its origin); the camera
         // needs it relative to the NED axes at the aircraft.
         let c_here = world.frame.r_local_from_ned_at(&k.pos).transpose() * k.c_nb;
         let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(c_here));
-        let gamma = self.map.crs.grid_convergence_rad(e, n);
+        let gamma = self.maps[0].crs.grid_convergence_rad(e, n);
         CameraPose::from_ned_attitude(e, n, g.height_m - self.ground_alt_m, &q, gamma, self.mount)
     }
 
@@ -121,27 +118,57 @@ impl CameraSim {
         rng: &mut ChaCha20Rng,
     ) -> Result<CameraFrame, String> {
         let pose = self.pose(world, t);
-        let clean = render_view(&self.map, &self.intr, &pose).map_err(|e| {
-            format!(
-                "rendering at east {:.1} m, north {:.1} m, {:.1} m above ground: {e}",
-                pose.east_m, pose.north_m, pose.height_agl_m
-            )
-        })?;
-        let img = degrade(&clean, &self.model, rng);
+        let mut bands = Vec::with_capacity(self.maps.len());
+        for map in &self.maps {
+            let clean = render_view(map, &self.intr, &pose).map_err(|e| {
+                format!(
+                    "rendering at east {:.1} m, north {:.1} m, {:.1} m above ground: {e}",
+                    pose.east_m, pose.north_m, pose.height_agl_m
+                )
+            })?;
+            bands.push(degrade(&clean, &self.model, rng));
+        }
+        let (w, h) = bands[0].dimensions();
+        // The bands as the channels of one image, in order.
+        let interleaved: Vec<u8> = (0..(w * h) as usize)
+            .flat_map(|i| bands.iter().map(move |b| b.as_raw()[i]))
+            .collect();
         let mut data = Vec::new();
-        let mut enc =
-            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut data, self.model.jpeg_quality);
-        enc.encode(
-            img.as_raw(),
-            img.width(),
-            img.height(),
-            image::ExtendedColorType::L8,
-        )
-        .map_err(|e| format!("JPEG encoding: {e}"))?;
+        let format = match bands.len() {
+            1 | 3 => {
+                let color = if bands.len() == 1 {
+                    image::ExtendedColorType::L8
+                } else {
+                    image::ExtendedColorType::Rgb8
+                };
+                image::codecs::jpeg::JpegEncoder::new_with_quality(
+                    &mut data,
+                    self.model.jpeg_quality,
+                )
+                .encode(&interleaved, w, h, color)
+                .map_err(|e| format!("JPEG encoding: {e}"))?;
+                ImageFormat::Jpeg
+            }
+            n => {
+                let color = match n {
+                    2 => image::ExtendedColorType::La8,
+                    _ => image::ExtendedColorType::Rgba8,
+                };
+                image::ImageEncoder::write_image(
+                    image::codecs::png::PngEncoder::new(&mut data),
+                    &interleaved,
+                    w,
+                    h,
+                    color,
+                )
+                .map_err(|e| format!("PNG encoding: {e}"))?;
+                ImageFormat::Png
+            }
+        };
         Ok(CameraFrame {
-            format: ImageFormat::Jpeg,
-            width: img.width(),
-            height: img.height(),
+            format,
+            width: w,
+            height: h,
             data,
         })
     }
