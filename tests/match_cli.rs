@@ -12,6 +12,21 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// A fresh `target/test-output/<name>` holding `cam.toml`, the thesis camera
+/// ([`Intrinsics::thesis_360x288`]) as `match --camera` reads it; returns both paths.
+fn output_dir_with_camera(name: &str) -> (PathBuf, PathBuf) {
+    let dir = root().join("target/test-output").join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let camera = dir.join("cam.toml");
+    std::fs::write(
+        &camera,
+        "width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
+    )
+    .unwrap();
+    (dir, camera)
+}
+
 /// Runs `orthonav` with `args` (a `match --json` of one frame), which must succeed, and parses
 /// its one answer line.
 fn match_json(args: &[String]) -> serde_json::Value {
@@ -30,16 +45,8 @@ fn match_json(args: &[String]) -> serde_json::Value {
 
 #[test]
 fn match_finds_a_rendered_frame_with_the_default_and_a_named_matcher() {
-    let dir = root().join("target/test-output/match_cli");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let (dir, camera) = output_dir_with_camera("match_cli");
     let cam = Intrinsics::thesis_360x288();
-    let camera = dir.join("cam.toml");
-    std::fs::write(
-        &camera,
-        "width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
-    )
-    .unwrap();
     let other_year = GeoMap::open(&root().join("data/naip_2020.tif"), None).unwrap();
     let (e0, n0, e1, n1) = other_year.extent();
     let (east, north) = ((e0 + e1) / 2.0, (n0 + n1) / 2.0);
@@ -106,9 +113,7 @@ fn match_finds_a_rendered_frame_with_the_default_and_a_named_matcher() {
 #[test]
 fn match_on_a_geographic_map_file_answers_in_its_degrees() {
     use orthonav_vision::crs::metres_per_degree;
-    let dir = root().join("target/test-output/match_cli_geographic");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let (dir, camera) = output_dir_with_camera("match_cli_geographic");
     let map = GeoMap::open(&root().join("data/naip_2018.tif"), None).unwrap();
     let (e0, n0, e1, n1) = map.extent();
     let (east, north) = ((e0 + e1) / 2.0, (n0 + n1) / 2.0);
@@ -151,12 +156,6 @@ fn match_on_a_geographic_map_file_answers_in_its_degrees() {
 
     let other_year = GeoMap::open(&root().join("data/naip_2020.tif"), None).unwrap();
     let cam = Intrinsics::thesis_360x288();
-    let camera = dir.join("cam.toml");
-    std::fs::write(
-        &camera,
-        "width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
-    )
-    .unwrap();
     let yaw_grid_deg = 30.0f64;
     let truth = CameraPose::from_body(
         east,
@@ -210,16 +209,8 @@ fn match_on_a_geographic_map_file_answers_in_its_degrees() {
 /// than the frame has channels is an input error naming the frame.
 #[test]
 fn match_takes_a_colour_frame_in_the_bands_the_camera_records() {
-    let dir = root().join("target/test-output/match_cli_bands");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let (dir, camera) = output_dir_with_camera("match_cli_bands");
     let cam = Intrinsics::thesis_360x288();
-    let camera = dir.join("cam.toml");
-    std::fs::write(
-        &camera,
-        "width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n",
-    )
-    .unwrap();
     let path = root().join("data/naip_2020.tif");
     let bands = GeoMap::open_bands(&path, None, &"rgbn".parse().unwrap()).unwrap();
     let (e0, n0, e1, n1) = bands[0].extent();

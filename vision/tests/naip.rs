@@ -124,14 +124,9 @@ fn naip_opens_as_four_bands_on_one_grid() {
     let Some(path) = naip(TRUTH[1].0) else { return };
     let bands = GeoMap::open_bands(&path, None, &"rgbn".parse().unwrap()).unwrap();
     assert_eq!(bands.len(), 4);
-    let nir = GeoMap::open_with(
-        &path,
-        &MapOptions {
-            crs_override: None,
-            gray: GrayConversion::Nir,
-        },
-    )
-    .unwrap();
+    let nir = GeoMap::open_bands(&path, None, &"nir".parse().unwrap())
+        .unwrap()
+        .remove(0);
     for b in &bands {
         assert_eq!((b.transform, b.crs), (nir.transform, nir.crs));
     }
