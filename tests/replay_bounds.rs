@@ -210,4 +210,13 @@ fn a_four_band_camera_is_flown_and_matched_in_its_bands() {
         );
         assert!(h.max < 10.0, "{bands}: max error {:.2} m", h.max);
     }
+    // The other way round, gray frames for a four-band map: every frame is refused with its
+    // reason, and the run completes on the INS.
+    let mut config = default_config();
+    config.vision.map_bands = "rgbn".parse().unwrap();
+    let r = replay_default(config, None, Pacing::Replay, 1.0, Some(20.0));
+    assert!(r.complete, "gray frames, four bands: did not complete");
+    assert_eq!(r.fixes.accepted, 0);
+    assert!(r.fixes.refused_by_matcher > 0);
+    assert_eq!(r.fixes.rejected, r.fixes.refused_by_matcher);
 }

@@ -111,22 +111,23 @@ pub fn decode_frame(
     split_channels(&img, bands)
 }
 
-/// Matches one request: decode, locate, and turn the answer into an outcome.
-pub fn process(locator: &Locator, req: &VisionRequest) -> VisionOutcome {
-    let bands = match decode_frame(&req.frame, &req.intrinsics, locator.bands()) {
-        Ok(b) => b,
-        Err(why) => return VisionOutcome::Refused(why),
-    };
+/// Matches one request: decode, locate, and turn the answer into an outcome. `Err` is a frame
+/// that cannot be used at all (it does not decode, or not into the map's bands, or disagrees
+/// with the calibration): a problem of the log or the configuration, not of the scene.
+pub fn process(locator: &Locator, req: &VisionRequest) -> Result<VisionOutcome, String> {
+    let bands = decode_frame(&req.frame, &req.intrinsics, locator.bands())?;
     let frame: Vec<&image::GrayImage> = bands.iter().collect();
-    match locator.locate_bands(&frame, &req.intrinsics, &req.prior, req.window) {
-        Ok(fix) => VisionOutcome::Fix {
-            east_m: fix.east_m,
-            north_m: fix.north_m,
-            cov_en_m2: fix.cov_en_m2,
-            score: fix.score,
+    Ok(
+        match locator.locate_bands(&frame, &req.intrinsics, &req.prior, req.window) {
+            Ok(fix) => VisionOutcome::Fix {
+                east_m: fix.east_m,
+                north_m: fix.north_m,
+                cov_en_m2: fix.cov_en_m2,
+                score: fix.score,
+            },
+            Err(refusal) => VisionOutcome::Refused(refusal.to_string()),
         },
-        Err(refusal) => VisionOutcome::Refused(refusal.to_string()),
-    }
+    )
 }
 
 /// The vision thread's body: answers requests in order until the request channel closes.
@@ -138,9 +139,21 @@ pub fn worker(
     jitter_max_ms: u64,
 ) {
     let mut lcg: u64 = 0x2545_F491_4F6C_DD1D;
+    let mut warned = false;
     for (sent, req) in requests {
         let t0 = Instant::now();
-        let outcome = process(&locator, &req);
+        let outcome = process(&locator, &req).unwrap_or_else(|why| {
+            if !warned {
+                warned = true;
+                tracing::warn!(
+                    "camera frame {} cannot be matched: {why} (vision.map_bands must name \
+                     the bands the frames carry); such frames are refused, with their reason \
+                     in the fix events",
+                    req.id
+                );
+            }
+            VisionOutcome::Refused(why)
+        });
         let match_ms = t0.elapsed().as_secs_f64() * 1e3;
         if jitter_max_ms > 0 {
             lcg = lcg

@@ -219,7 +219,7 @@ pub fn split_channels(
     }
     if channels < n {
         return Err(format!(
-            "the frame has {channels} channel(s), the camera's {n} bands need {n}"
+            "the frame has {channels} channel(s), fewer than the {n} bands matched"
         ));
     }
     let rgba = img.to_rgba8();
