@@ -263,19 +263,11 @@ fn main() -> Result<(), String> {
         Some(m) => Some(m.parse().map_err(|e| format!("--map-pixel-m: {e}"))?),
         None => None,
     };
-    // One map per band the camera records, on one grid.
+    // One map per band the camera records, on one grid, opened as the service opens them.
     let open = |path: &str, pixel_m: Option<f64>| -> Result<Vec<GeoMap>, String> {
-        GeoMap::open_bands(Path::new(path), None, &bands)
-            .map_err(|e| e.to_string())?
-            .into_iter()
-            .map(|m| {
-                let m = m.to_utm().map_err(|e| e.to_string())?;
-                match pixel_m {
-                    Some(px) => m.coarsened(px).map_err(|e| e.to_string()),
-                    None => Ok(m),
-                }
-            })
-            .collect()
+        orthonav::commands::open_nav_maps(Path::new(path), &bands, pixel_m)
+            .map(|(maps, _)| maps)
+            .map_err(|e| e.to_string())
     };
     let maps: Vec<Arc<GeoMap>> = open(&map_path, pixel_m)?
         .into_iter()

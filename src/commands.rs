@@ -7,7 +7,7 @@ use crate::replay_cmd::{self, DEFAULT_LOG, ReplayOptions};
 use crate::service::Pacing;
 use orthonav_vision::crs::Crs;
 use orthonav_vision::locate::Locator;
-use orthonav_vision::map::{BandSet, GeoMap, MapOptions};
+use orthonav_vision::map::{BandSet, GeoMap, MapError};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -40,32 +40,32 @@ pub fn open_nav_maps(
     bands: &BandSet,
     pixel_m: Option<f64>,
 ) -> Result<(Vec<GeoMap>, Crs)> {
-    let mut source = None;
-    let mut maps = Vec::with_capacity(bands.0.len());
-    for gray in &bands.0 {
-        let options = MapOptions {
-            crs_override: None,
-            gray: *gray,
-        };
-        let map = GeoMap::open_with(path, &options).map_err(|e| ServiceError::input(path, e))?;
-        let crs = map.crs;
-        let map = map.to_utm().map_err(|e| ServiceError::input(path, e))?;
-        if map.crs != crs && source.is_none() {
-            tracing::info!(
-                "{}: geographic map (EPSG:{}) resampled onto EPSG:{} at {:.2} m",
-                path.display(),
-                crs.epsg(),
-                map.crs.epsg(),
-                map.transform.pixel_size_east
-            );
-        }
-        source = Some(crs);
-        maps.push(match pixel_m {
-            Some(m) => map.coarsened(m).map_err(|e| ServiceError::input(path, e))?,
-            None => map,
-        });
+    let input = |e: MapError| ServiceError::input(path, e);
+    let opened = GeoMap::open_bands(path, None, bands).map_err(input)?;
+    let source = opened
+        .first()
+        .map(|m| m.crs)
+        .ok_or_else(|| ServiceError::Usage("no band given".into()))?;
+    let maps: Vec<GeoMap> = opened
+        .into_iter()
+        .map(|m| {
+            let m = m.to_utm()?;
+            match pixel_m {
+                Some(px) => m.coarsened(px),
+                None => Ok(m),
+            }
+        })
+        .collect::<std::result::Result<_, _>>()
+        .map_err(input)?;
+    if maps[0].crs != source {
+        tracing::info!(
+            "{}: geographic map (EPSG:{}) resampled onto EPSG:{} at {:.2} m",
+            path.display(),
+            source.epsg(),
+            maps[0].crs.epsg(),
+            maps[0].transform.pixel_size_east
+        );
     }
-    let source = source.ok_or_else(|| ServiceError::Usage("no band given".into()))?;
     Ok((maps, source))
 }
 

@@ -72,12 +72,34 @@ pub fn sobel(data: &[f32], width: usize, height: usize) -> (Vec<f32>, Vec<f32>) 
     (gx, gy)
 }
 
-/// Gradient magnitude per pixel.
-pub fn magnitude(gx: &[f32], gy: &[f32]) -> Vec<f32> {
-    gx.iter()
-        .zip(gy)
-        .map(|(a, b)| (a * a + b * b).sqrt())
-        .collect()
+/// The pixels whose whole 3 × 3 neighbourhood is `true` in `mask` (a 3 × 3 erosion), where a
+/// neighbour beyond the raster counts as `outside`: the pixels whose Sobel stencil sees only
+/// kept pixels.
+pub fn erode_3x3(mask: &[bool], width: usize, height: usize, outside: bool) -> Vec<bool> {
+    // Separable: a 3-wide erosion along each row, then a 3-tall one down each column.
+    let n = width * height;
+    let mut rows = vec![false; n];
+    for (out, row) in rows.chunks_exact_mut(width).zip(mask.chunks_exact(width)) {
+        for x in 0..width {
+            let left = if x > 0 { row[x - 1] } else { outside };
+            let right = if x + 1 < width { row[x + 1] } else { outside };
+            out[x] = left && row[x] && right;
+        }
+    }
+    let mut eroded = vec![false; n];
+    for y in 0..height {
+        for x in 0..width {
+            let i = y * width + x;
+            let up = if y > 0 { rows[i - width] } else { outside };
+            let down = if y + 1 < height {
+                rows[i + width]
+            } else {
+                outside
+            };
+            eroded[i] = up && rows[i] && down;
+        }
+    }
+    eroded
 }
 
 /// Value at quantile `q` (0..=1) of the masked values; `None` when no pixel is masked in.
@@ -261,8 +283,9 @@ pub fn orientation_from_tensor(
         .collect()
 }
 
-/// Doubled-angle gradient-orientation image: `(gx + i·gy)² / |g|²` times the weight of
-/// [`OrientationWeight`].
+/// Doubled-angle gradient-orientation image of one band's gradient: `(gx + i·gy)² / |g|²`
+/// times the weight of [`OrientationWeight`] (the matchers use [`orientation_from_tensor`],
+/// which is this for one band).
 ///
 /// Squaring the complex gradient doubles its angle, so an edge whose contrast flips between two
 /// years (a field that was darker than the road and is now brighter) still correlates positively;
@@ -278,18 +301,18 @@ pub fn orientation_image(
     eps: f32,
     weight: OrientationWeight,
 ) -> Vec<Complex32> {
-    gx.iter()
+    // The one-band case of the tensor form, so there is one formula.
+    let tensor: Vec<Complex32> = gx
+        .iter()
         .zip(gy)
-        .map(|(a, b)| {
-            let m = (a * a + b * b).sqrt();
-            let c = Complex32::new(a * a - b * b, 2.0 * a * b);
-            match weight {
-                OrientationWeight::Magnitude => c / (m + eps),
-                OrientationWeight::Saturating if m > 0.0 => c / (m * (m + eps)),
-                OrientationWeight::Saturating => Complex32::new(0.0, 0.0),
-            }
-        })
-        .collect()
+        .map(|(a, b)| Complex32::new(a * a - b * b, 2.0 * a * b))
+        .collect();
+    let mag: Vec<f32> = gx
+        .iter()
+        .zip(gy)
+        .map(|(a, b)| (a * a + b * b).sqrt())
+        .collect();
+    orientation_from_tensor(&tensor, &mag, 1, eps, weight)
 }
 
 #[cfg(test)]
@@ -359,6 +382,32 @@ mod tests {
                 .map(|v| v * 255.0)
                 .collect();
             proptest::prop_assert_eq!(sobel(&d, w, h), naive_sobel(&d, w, h));
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn erosion_keeps_the_pixels_whose_whole_neighbourhood_is_kept(
+            w in 1usize..12, h in 1usize..12, seed in 0u64..1000, outside: bool,
+        ) {
+            let mask: Vec<bool> = crate::matcher::test_util::lcg(seed, w * h)
+                .iter()
+                .map(|v| *v < 0.8)
+                .collect();
+            let at = |x: isize, y: isize| {
+                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                    outside
+                } else {
+                    mask[y as usize * w + x as usize]
+                }
+            };
+            let naive: Vec<bool> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as isize, (i / w) as isize);
+                    (-1..=1).all(|dy| (-1..=1).all(|dx| at(x + dx, y + dy)))
+                })
+                .collect();
+            proptest::prop_assert_eq!(erode_3x3(&mask, w, h, outside), naive);
         }
     }
 

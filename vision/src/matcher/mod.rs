@@ -213,23 +213,8 @@ impl MapIndex {
         {
             return Err(MatchError::BadRaster { width, height, len });
         }
-        let usable: Option<Vec<bool>> = valid.map(|v| {
-            (0..width * height)
-                .map(|i| {
-                    let (x, y) = ((i % width) as isize, (i / width) as isize);
-                    (-1..=1).all(|dy| {
-                        (-1..=1).all(|dx| {
-                            let (xx, yy) = (x + dx, y + dy);
-                            xx < 0
-                                || yy < 0
-                                || xx >= width as isize
-                                || yy >= height as isize
-                                || v[yy as usize * width + xx as usize]
-                        })
-                    })
-                })
-                .collect()
-        });
+        // Beyond the raster counts as data: the Sobel stencil replicates the border there.
+        let usable = valid.map(|v| features::erode_3x3(v, width, height, true));
         let mask = usable.as_deref();
         let (tensor, grad_mag) = features::multiband_gradient(&bands, width, height, mask);
         let edges = features::edges(&grad_mag, mask, cfg.edge_quantile, 1e-6);
@@ -369,22 +354,9 @@ impl Template {
         {
             return Err(MatchError::BadRaster { width, height, len });
         }
-        let mut inner_mask = vec![false; n];
-        for y in 1..height.saturating_sub(1) {
-            for x in 1..width.saturating_sub(1) {
-                let mut all = true;
-                'n: for dy in 0..3 {
-                    for dx in 0..3 {
-                        if !mask[(y + dy - 1) * width + x + dx - 1] {
-                            all = false;
-                            break 'n;
-                        }
-                    }
-                }
-                inner_mask[y * width + x] = all;
-            }
-        }
-        let bands: Vec<Vec<f32>> = bands
+        // Beyond the template is not frame: its border pixels' gradients would see the fill.
+        let inner_mask = features::erode_3x3(&mask, width, height, false);
+        let mut bands: Vec<Vec<f32>> = bands
             .into_iter()
             .map(|b| {
                 b.iter()
@@ -414,7 +386,6 @@ impl Template {
             (med * cfg.orientation_eps_rel).max(1e-6),
             cfg.orientation_weight,
         );
-        let mut bands = bands;
         let gray = if bands.len() == 1 {
             bands.swap_remove(0)
         } else {
