@@ -12,7 +12,8 @@
 //!     [--attitude-error uniform|gauss] [--no-pose-error]
 //!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
 //!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs] [--dump-dir DIR]
-//!     [--bands luma|nir|bandN|rgb|rgbn|LIST] [--sensor [--vignetting V]] [--map-pixel-m M]
+//!     [--bands luma|nir|bandN|rgb|rgbn|LIST] [--sensor [--vignetting V] [--no-flat-field]]
+//!     [--map-pixel-m M]
 //! ```
 //!
 //! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
@@ -31,7 +32,9 @@
 //! in each, and the bands are matched together through their structure tensor;
 //! `--sensor` passes every band of every frame through the simulator's default camera model (blur,
 //! vignetting, gain jitter, noise, gamma, JPEG at quality 80), as the flights' frames are;
-//! `--vignetting V` sets its corner brightness loss (default 0.2).
+//! `--vignetting V` sets its corner brightness loss (default 0.2). The locator is told that
+//! vignetting and the model's gamma and divides them out, as the service does with a flight's
+//! calibration; `--no-flat-field` matches the frames as recorded.
 //!
 //! The per-frame CSV also carries the peak's z-score and, as diagnostics of a second cue, the
 //! distance between the go peak and the peaks of `ncc` and `ncc-grad` on the same template and
@@ -168,8 +171,8 @@ success, precision, recall and time per matcher.
       [--attitude-error uniform|gauss] [--no-pose-error]
       [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
       [--orient-eps E] [--orient-weight saturating|magnitude]
-      [--bands luma|nir|bandN|rgb|rgbn|band1,band4,...] [--sensor [--vignetting V]]
-      [--map-pixel-m M]
+      [--bands luma|nir|bandN|rgb|rgbn|band1,band4,...] [--sensor [--vignetting V]
+      [--no-flat-field]] [--map-pixel-m M]
       [--pairs] [--dump-dir DIR]
 
 Heights in metres above ground; the told height errs within ±2 %, roll and pitch within ±0.3°,
@@ -276,7 +279,7 @@ fn main() -> Result<(), String> {
     let map = maps[0].clone();
     let others = open(&frames_path, None)?;
     let other = &others[0];
-    let cam = Intrinsics::thesis_360x288();
+    let mut cam = Intrinsics::thesis_360x288();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // `--sensor`: the simulator's camera model on every frame, from its own random stream so
     // the frames' places and poses stay those of the run without it.
@@ -294,6 +297,14 @@ fn main() -> Result<(), String> {
             std::cell::RefCell::new(rand_chacha::ChaCha20Rng::seed_from_u64(seed)),
         )
     });
+    // The locator is told the camera's vignetting, as the calibration of a flight tells the
+    // service, unless `--no-flat-field`; the render itself is geometric and ignores it.
+    if let Some((model, _)) = &sensor
+        && !args.iter().any(|a| a == "--no-flat-field")
+    {
+        cam.vignetting = model.vignetting;
+        cam.gamma = model.gamma;
+    }
     // Frames whose footprint plus search radius stays on both maps.
     let margin = 0.6 * agl * (cam.width as f64 / cam.fx).hypot(cam.height as f64 / cam.fy) + 130.0;
     let mut frames = Vec::with_capacity(n);

@@ -115,6 +115,9 @@ pub struct VisionConfig {
     pub frame_decimation: u32,
     /// Floor on the fix 1σ used in the filter (m).
     pub min_sigma_m: f64,
+    /// Divide the vignetting the camera calibration states out of every frame before matching
+    /// (false: match the frames as recorded).
+    pub flat_field: bool,
     /// Time over which consecutive fixes share their error (s): successive frames see mostly the
     /// same ground, matched against the same map, so their errors do not average out. The fixes
     /// within `2 ×` this count as one independent fix in the update (not in the gate); 0 treats
@@ -136,6 +139,7 @@ impl Default for VisionConfig {
             fusion_delay_s: 0.25,
             frame_decimation: 1,
             min_sigma_m: 1.0,
+            flat_field: true,
             fix_error_correlation_s: 0.5,
         }
     }

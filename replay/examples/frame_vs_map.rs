@@ -51,6 +51,8 @@ fn run(sc: &Path, t: &str, out: &Path) -> Result<(), String> {
         cy: c.cy,
         k1: 0.0,
         k2: 0.0,
+        vignetting: 0.0,
+        gamma: 1.0,
     };
     let pose = cam.pose(&world, t);
     let right = render_view(&nav, &intr, &pose).map_err(|e| e.to_string())?;

@@ -104,6 +104,11 @@ pub struct CameraCalibration {
     /// Camera mount: rotation from camera axes (x right, y down, z optical axis) to body FRD,
     /// as a quaternion `[w, x, y, z]`. Nadir with image top towards body forward by default.
     pub mount_body_from_camera: [f64; 4],
+    /// Vignetting: share of light lost at the image corners, model `1 − v·r²` (r = 1 at the
+    /// corners; 0: none, as in logs that do not say).
+    pub vignetting: f64,
+    /// Encoding gamma of the frames' values (`value = linear^gamma`; 1: linear).
+    pub gamma: f64,
 }
 
 /// Simulated ground truth (topic `/truth/pose`, only in simulated logs).

@@ -420,7 +420,19 @@ impl NavLoop {
             cy: c.cy,
             k1: c.distortion.first().copied().unwrap_or(0.0),
             k2: c.distortion.get(1).copied().unwrap_or(0.0),
+            vignetting: if self.cfg.vision.flat_field {
+                c.vignetting
+            } else {
+                0.0
+            },
+            gamma: c.gamma,
         };
+        if let Err(e) = intr.validate() {
+            // Without a calibration the frames are skipped (counted in `frames_skipped`).
+            tracing::warn!("/camera/calibration refused: {e}");
+            self.intrinsics = None;
+            return;
+        }
         let [w, x, y, z] = c.mount_body_from_camera;
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
         self.intrinsics = Some((intr, q.to_rotation_matrix()));

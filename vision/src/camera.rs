@@ -35,7 +35,7 @@ pub enum CameraError {
 }
 
 /// Pinhole intrinsics with two radial distortion terms; the CAM.toml format
-/// (`width, height, fx, fy, cx, cy` in pixels, optional `k1, k2`).
+/// (`width, height, fx, fy, cx, cy` in pixels, optional `k1, k2`, `vignetting, gamma`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Intrinsics {
@@ -57,6 +57,20 @@ pub struct Intrinsics {
     /// Radial distortion, r⁴ term.
     #[serde(default)]
     pub k2: f64,
+    /// Vignetting: the share of light lost at the image corners, in the model `1 − v·r²` (r the
+    /// distance from the image centre, 1 at the corners; 0: none). The locator divides it out
+    /// of every frame before matching, as a flat field would: uncorrected, its radial gradient
+    /// competes with the weak edges of a field-covered frame.
+    #[serde(default)]
+    pub vignetting: f64,
+    /// Encoding gamma of the frame's values (`value = linear^gamma`; 1: linear), which is how
+    /// the vignetting shows in them: as `(1 − v·r²)^gamma`.
+    #[serde(default = "linear_gamma")]
+    pub gamma: f64,
+}
+
+fn linear_gamma() -> f64 {
+    1.0
 }
 
 impl Intrinsics {
@@ -72,7 +86,24 @@ impl Intrinsics {
             cy: 144.0,
             k1: 0.0,
             k2: 0.0,
+            vignetting: 0.0,
+            gamma: 1.0,
         }
+    }
+
+    /// The gain that undoes the vignetting at frame pixel `(u, v)` (pixel indices, the image
+    /// centre at `((width − 1) / 2, (height − 1) / 2)`): `(1 − vignetting·r²)^−gamma`; 1 without
+    /// vignetting.
+    pub fn flat_field_gain(&self, u: f64, v: f64) -> f64 {
+        if self.vignetting == 0.0 {
+            return 1.0;
+        }
+        let (cx, cy) = (
+            (f64::from(self.width) - 1.0) / 2.0,
+            (f64::from(self.height) - 1.0) / 2.0,
+        );
+        let r2 = ((u - cx).powi(2) + (v - cy).powi(2)) / (cx * cx + cy * cy).max(1.0);
+        (1.0 - self.vignetting * r2).powf(-self.gamma)
     }
 
     /// Parses and validates a CAM.toml text.
@@ -103,10 +134,18 @@ impl Intrinsics {
             ("cy", self.cy),
             ("k1", self.k1),
             ("k2", self.k2),
+            ("vignetting", self.vignetting),
+            ("gamma", self.gamma),
         ] {
             if !v.is_finite() {
                 return bad(format!("{name} is {v}"));
             }
+        }
+        if !(0.0..1.0).contains(&self.vignetting) || self.gamma <= 0.0 {
+            return bad(format!(
+                "vignetting must be in [0, 1) and gamma positive, got vignetting {} gamma {}",
+                self.vignetting, self.gamma
+            ));
         }
         if !(self.fx > 0.0 && self.fy > 0.0) {
             return bad(format!(
@@ -660,6 +699,28 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    #[test]
+    fn vignetting_is_parsed_validated_and_undone() {
+        let base = "width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\n";
+        let i =
+            Intrinsics::from_toml_str(&format!("{base}vignetting = 0.2\ngamma = 0.9\n")).unwrap();
+        assert_eq!((i.vignetting, i.gamma), (0.2, 0.9));
+        // At the centre nothing is lost; at a corner (r = 1) the gain undoes (1 − v)^γ.
+        assert!((i.flat_field_gain(179.5, 143.5) - 1.0).abs() < 1e-12);
+        let corner = i.flat_field_gain(0.0, 0.0) * 0.8f64.powf(0.9);
+        assert!((corner - 1.0).abs() < 1e-12, "{corner}");
+        assert_eq!(Intrinsics::thesis_360x288().flat_field_gain(0.0, 0.0), 1.0);
+        for bad in [
+            "vignetting = 1.0",
+            "vignetting = -0.1",
+            "gamma = 0",
+            "gamma = -1",
+        ] {
+            let e = Intrinsics::from_toml_str(&format!("{base}{bad}\n")).unwrap_err();
+            assert!(e.to_string().contains("vignetting"), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -758,7 +758,7 @@ impl Downsampled {
             });
         }
         let inv = 1.0 / (fu * fv) as f32;
-        let bands = frame
+        let mut bands: Vec<Vec<f32>> = frame
             .iter()
             .map(|img| {
                 let (raw, w) = (img.as_raw(), w as usize);
@@ -779,6 +779,22 @@ impl Downsampled {
                 data
             })
             .collect();
+        if cam.vignetting != 0.0 {
+            // Flat field at each block's centre: the falloff is smooth over a block.
+            let gain: Vec<f32> = (0..dw * dh)
+                .map(|k| {
+                    let (x, y) = ((k % dw) * fu, (k / dw) * fv);
+                    let u = x as f64 + (fu as f64 - 1.0) / 2.0;
+                    let v = y as f64 + (fv as f64 - 1.0) / 2.0;
+                    cam.flat_field_gain(u, v) as f32
+                })
+                .collect();
+            for band in &mut bands {
+                for (b, g) in band.iter_mut().zip(&gain) {
+                    *b *= g;
+                }
+            }
+        }
         Ok(Self {
             bands,
             width: dw,

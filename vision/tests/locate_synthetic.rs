@@ -287,3 +287,64 @@ fn a_peak_below_the_distinctiveness_floor_is_refused_as_indistinct() {
         other => panic!("expected an Indistinct refusal, got {other:?}"),
     }
 }
+
+/// The frame a camera with vignetting `v` (falloff `1 − v·r²`, r = 1 at the corners) and
+/// encoding gamma `g` records of `clean`, rounded to 8 bits.
+fn vignetted(clean: &image::GrayImage, v: f64, g: f64) -> image::GrayImage {
+    let (w, h) = clean.dimensions();
+    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    image::GrayImage::from_fn(w, h, |x, y| {
+        let r2 = ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)) / (cx * cx + cy * cy);
+        let p = clean.get_pixel(x, y).0[0] as f64 * (1.0 - v * r2).powf(g);
+        image::Luma([p.round() as u8])
+    })
+}
+
+#[test]
+fn the_calibrated_vignetting_is_divided_out_before_matching() {
+    let map = synthetic_map();
+    let t = truth();
+    let clean = render(&map, &t);
+    let (v, g) = (0.3, 0.9);
+    let dark = vignetted(&clean, v, g);
+    let calibrated = Intrinsics {
+        vignetting: v,
+        gamma: g,
+        ..cam()
+    };
+    let loc = Locator::new(map.clone(), LocateConfig::default()).unwrap();
+    let template = |frame: &image::GrayImage, c: &Intrinsics| {
+        loc.prepare(frame, c, &t, WINDOW, 1.0).unwrap().template
+    };
+    let reference = template(&clean, &cam());
+    // Largest difference from the clean frame's template over the pixels the frame covers.
+    let worst = |tpl: &orthonav_vision::matcher::Template| {
+        tpl.gray
+            .iter()
+            .zip(&reference.gray)
+            .zip(&tpl.mask)
+            .filter(|(_, m)| **m)
+            .map(|((a, b), _)| (a - b).abs())
+            .fold(0.0f32, f32::max)
+    };
+    let (raw, flat) = (
+        worst(&template(&dark, &cam())),
+        worst(&template(&dark, &calibrated)),
+    );
+    println!("template vs clean: uncorrected {raw:.1}, flat-fielded {flat:.2} gray levels");
+    // Uncorrected, the corners lose up to 30 % of the light; corrected, what is left is the
+    // 8-bit rounding and the falloff's change across one downsampling block.
+    assert!(raw > 20.0, "uncorrected template differs by {raw} only");
+    assert!(flat < 1.0, "flat-fielded template still differs by {flat}");
+    // And the corrected frame is found where the clean one is.
+    let prior = CameraPose {
+        east_m: t.east_m + 12.0,
+        north_m: t.north_m - 9.0,
+        ..t
+    };
+    let a = loc.locate(&clean, &cam(), &prior, WINDOW).unwrap();
+    let b = loc.locate(&dark, &calibrated, &prior, WINDOW).unwrap();
+    let d = (a.east_m - b.east_m).hypot(a.north_m - b.north_m);
+    println!("flat-fielded fix {d:.3} m from the clean frame's");
+    assert!(d < 0.25, "{d} m from the clean frame's fix");
+}

@@ -42,6 +42,8 @@ fn one_of_each(t0: i64) -> Vec<LogMessage> {
                 cy: 143.5,
                 distortion: vec![-0.01, 0.002],
                 mount_body_from_camera: wire::nadir_mount_quat(),
+                vignetting: 0.2,
+                gamma: 0.9,
             },
         )),
         LogMessage::Imu(Stamped::new(
@@ -452,4 +454,23 @@ fn a_string_length_beyond_its_record_stops_the_scan_without_allocating_it() {
     let found =
         include_bytes!("../../../fuzz/corpus/mcap_log/regression-oom-schema-name-length.mcap");
     drain(found.to_vec());
+}
+
+#[test]
+fn a_calibration_without_vignetting_reads_as_none() {
+    // A plain foxglove.CameraCalibration, as other tools write it: no mount, no vignetting.
+    let json = br#"{"timestamp":{"sec":0,"nsec":1},"frame_id":"camera","width":360,"height":288,
+        "K":[472.8,0,180,0,518.1,144,0,0,1]}"#;
+    let m = wire::decode(
+        topics::CAMERA_CALIBRATION,
+        "foxglove.CameraCalibration",
+        TimeNs(1),
+        json,
+    )
+    .unwrap();
+    let LogMessage::CameraCalibration(c) = m else {
+        panic!("decoded as {m:?}");
+    };
+    assert_eq!((c.msg.vignetting, c.msg.gamma), (0.0, 1.0));
+    assert_eq!(c.msg.mount_body_from_camera, wire::nadir_mount_quat());
 }

@@ -106,6 +106,16 @@ struct CameraCalibrationWire {
     /// Ours: camera → body FRD rotation, quaternion `[w, x, y, z]`.
     #[serde(default = "nadir_mount_quat")]
     mount_body_from_camera: [f64; 4],
+    /// Ours: vignetting `v` of the falloff `1 − v·r²` (absent: none).
+    #[serde(default)]
+    vignetting: f64,
+    /// Ours: encoding gamma of the frames (absent: linear).
+    #[serde(default = "linear_gamma")]
+    gamma: f64,
+}
+
+fn linear_gamma() -> f64 {
+    1.0
 }
 
 /// The default nadir mount (camera x = body y, camera y = −body x, camera z = body z):
@@ -210,6 +220,8 @@ pub(crate) fn encode(m: &LogMessage) -> Result<Vec<u8>, String> {
                     c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
                 ],
                 mount_body_from_camera: c.mount_body_from_camera,
+                vignetting: c.vignetting,
+                gamma: c.gamma,
             })?
         }
         LogMessage::Other { data, .. } => data.clone(),
@@ -270,7 +282,9 @@ fn all_finite(m: &LogMessage) -> bool {
         }
         LogMessage::CameraCalibration(s) => {
             let c = &s.msg;
-            ok(&[c.fx, c.fy, c.cx, c.cy]) && ok(&c.distortion) && ok(&c.mount_body_from_camera)
+            ok(&[c.fx, c.fy, c.cx, c.cy, c.vignetting, c.gamma])
+                && ok(&c.distortion)
+                && ok(&c.mount_body_from_camera)
         }
         LogMessage::CameraImage(_) | LogMessage::Other { .. } => true,
     }
@@ -381,6 +395,8 @@ pub(crate) fn decode(
                     cy,
                     distortion: w.D,
                     mount_body_from_camera: w.mount_body_from_camera,
+                    vignetting: w.vignetting,
+                    gamma: w.gamma,
                 },
             ))
         }

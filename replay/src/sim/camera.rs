@@ -48,6 +48,8 @@ impl CameraSim {
             cy: c.cy.unwrap_or(f64::from(c.height) / 2.0),
             k1: 0.0,
             k2: 0.0,
+            vignetting: c.vignetting,
+            gamma: c.gamma,
         };
         let (mount, mount_q) = match c.mount_body_from_camera {
             Some(q) => {
@@ -81,6 +83,8 @@ impl CameraSim {
             cy: self.intr.cy,
             distortion: vec![],
             mount_body_from_camera: self.mount_q,
+            vignetting: self.intr.vignetting,
+            gamma: self.intr.gamma,
         }
     }
 
