@@ -38,7 +38,14 @@ pub fn vision_cases(
     n: usize,
     agl_m: f64,
 ) -> Vec<VisionCase> {
-    let intr = Intrinsics::thesis_360x288();
+    let model = orthonav_replay::scenario::CameraModel::default();
+    let intr = Intrinsics {
+        vignetting: model.vignetting,
+        gamma: model.gamma,
+        ..Intrinsics::thesis_360x288()
+    };
+    let mut noise =
+        <rand_chacha::ChaCha20Rng as rand_chacha::rand_core::SeedableRng>::seed_from_u64(7);
     let (min_e, min_n, max_e, max_n) = nav_map.extent();
     let margin = 700.0;
     let mut state: u64 = 0x0DDB_1A5E_5BAD_5EED;
@@ -54,13 +61,17 @@ pub fn vision_cases(
         let nn = min_n + margin + next() * (max_n - min_n - 2.0 * margin);
         let yaw = next() * std::f64::consts::TAU;
         let truth = CameraPose::from_body(e, nn, agl_m, 0.0, 0.0, yaw, nadir_mount());
-        let Ok(frame) = camera_map
+        let Ok(clean) = camera_map
             .iter()
             .map(|m| render_view(m, &intr, &truth))
             .collect::<std::result::Result<Vec<_>, _>>()
         else {
             continue;
         };
+        let frame = clean
+            .iter()
+            .map(|c| orthonav_replay::sim::camera::degrade(c, &model, &mut noise))
+            .collect();
         let (de, dn) = (20.0 * (2.0 * next() - 1.0), 20.0 * (2.0 * next() - 1.0));
         cases.push(VisionCase {
             frame,

@@ -120,7 +120,9 @@ pub struct MatchArgs {
     /// its own: for maps much finer than the frame's ground resolution (default: as it is).
     #[arg(long)]
     pub map_pixel_m: Option<f64>,
-    /// Camera intrinsics (TOML: width, height, fx, fy, cx, cy; optional k1, k2).
+    /// Camera intrinsics (TOML: width, height, fx, fy, cx, cy in pixels; optional k1, k2; optional
+    /// vignetting, the share of light lost at the corners in `1 − v·r²`, and the frames' gamma,
+    /// divided out before matching).
     #[arg(long)]
     pub camera: PathBuf,
     /// One camera frame (PNG/JPEG).

@@ -237,6 +237,18 @@ fn a_camera_file_missing_fields_is_refused() {
 }
 
 #[test]
+fn a_camera_file_with_an_impossible_vignetting_is_refused() {
+    let d = scratch("cam_vignetting");
+    let cam = write(
+        &d,
+        "cam.toml",
+        b"width = 360\nheight = 288\nfx = 472.8\nfy = 518.1\ncx = 180\ncy = 144\nvignetting = 1.5\n",
+    );
+    let out = match_one("data/naip_2018.tif", &cam, "x.png", ("0", "0"), &[]);
+    assert_refused(&out, &["cam.toml", "vignetting"]);
+}
+
+#[test]
 fn a_frame_of_the_wrong_size_is_refused() {
     let d = scratch("frame_size");
     let frame = d.join("small.png");

@@ -95,14 +95,53 @@ impl Intrinsics {
     /// centre at `((width − 1) / 2, (height − 1) / 2)`): `(1 − vignetting·r²)^−gamma`; 1 without
     /// vignetting.
     pub fn flat_field_gain(&self, u: f64, v: f64) -> f64 {
+        let (cx, cy, r2max) = self.vignetting_centre();
+        self.gain_at_r2(((u - cx).powi(2) + (v - cy).powi(2)) / r2max)
+    }
+
+    /// [`Intrinsics::flat_field_gain`] on the grid of frame pixels `(x0 + i·dx, y0 + j·dy)`,
+    /// `i < nx`, `j < ny`, row by row. The gain depends on r² alone and is smooth, so it is
+    /// tabulated over r² and interpolated (within 1e-5 of the exact gain at the default
+    /// scenario's vignetting): one `powf` per pixel cost as much as the rest of the
+    /// downsampling.
+    pub fn flat_field_grid(
+        &self,
+        (x0, dx, nx): (f64, f64, usize),
+        (y0, dy, ny): (f64, f64, usize),
+    ) -> Vec<f32> {
+        const STEPS: usize = 1024;
+        let (cx, cy, r2max) = self.vignetting_centre();
+        let col: Vec<f64> = (0..nx)
+            .map(|i| (x0 + i as f64 * dx - cx).powi(2) / r2max)
+            .collect();
+        let table: Vec<f64> = (0..=STEPS + 1)
+            .map(|k| self.gain_at_r2(k as f64 / STEPS as f64))
+            .collect();
+        let mut out = Vec::with_capacity(nx * ny);
+        for j in 0..ny {
+            let ry = (y0 + j as f64 * dy - cy).powi(2) / r2max;
+            out.extend(col.iter().map(|rx| {
+                let s = ((rx + ry) * STEPS as f64).clamp(0.0, STEPS as f64);
+                let k = s as usize;
+                let a = s - k as f64;
+                (table[k] * (1.0 - a) + table[k + 1] * a) as f32
+            }));
+        }
+        out
+    }
+
+    /// Image centre and the squared distance of its corners, pixels.
+    fn vignetting_centre(&self) -> (f64, f64, f64) {
+        let cx = (f64::from(self.width) - 1.0) / 2.0;
+        let cy = (f64::from(self.height) - 1.0) / 2.0;
+        (cx, cy, (cx * cx + cy * cy).max(1.0))
+    }
+
+    /// `(1 − vignetting·r²)^−gamma`.
+    fn gain_at_r2(&self, r2: f64) -> f64 {
         if self.vignetting == 0.0 {
             return 1.0;
         }
-        let (cx, cy) = (
-            (f64::from(self.width) - 1.0) / 2.0,
-            (f64::from(self.height) - 1.0) / 2.0,
-        );
-        let r2 = ((u - cx).powi(2) + (v - cy).powi(2)) / (cx * cx + cy * cy).max(1.0);
         (1.0 - self.vignetting * r2).powf(-self.gamma)
     }
 
@@ -712,6 +751,17 @@ mod tests {
         let corner = i.flat_field_gain(0.0, 0.0) * 0.8f64.powf(0.9);
         assert!((corner - 1.0).abs() < 1e-12, "{corner}");
         assert_eq!(Intrinsics::thesis_360x288().flat_field_gain(0.0, 0.0), 1.0);
+        // The tabulated grid against the exact gain, over the whole image.
+        let grid = i.flat_field_grid((0.5, 4.5, 80), (0.5, 3.6, 80));
+        assert_eq!(grid.len(), 80 * 80);
+        for (k, g) in grid.iter().enumerate() {
+            let (u, v) = (0.5 + (k % 80) as f64 * 4.5, 0.5 + (k / 80) as f64 * 3.6);
+            let exact = i.flat_field_gain(u, v);
+            assert!(
+                (f64::from(*g) - exact).abs() < 1e-5,
+                "({u}, {v}): {g} against {exact}"
+            );
+        }
         for bad in [
             "vignetting = 1.0",
             "vignetting = -0.1",

@@ -781,14 +781,10 @@ impl Downsampled {
             .collect();
         if cam.vignetting != 0.0 {
             // Flat field at each block's centre: the falloff is smooth over a block.
-            let gain: Vec<f32> = (0..dw * dh)
-                .map(|k| {
-                    let (x, y) = ((k % dw) * fu, (k / dw) * fv);
-                    let u = x as f64 + (fu as f64 - 1.0) / 2.0;
-                    let v = y as f64 + (fv as f64 - 1.0) / 2.0;
-                    cam.flat_field_gain(u, v) as f32
-                })
-                .collect();
+            let gain = cam.flat_field_grid(
+                ((fu as f64 - 1.0) / 2.0, fu as f64, dw),
+                ((fv as f64 - 1.0) / 2.0, fv as f64, dh),
+            );
             for band in &mut bands {
                 for (b, g) in band.iter_mut().zip(&gain) {
                     *b *= g;
