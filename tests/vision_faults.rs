@@ -1,5 +1,5 @@
 //! The service under vision faults on the embedded default flight: wrong fixes injected among
-//! the right ones, and a camera outage followed by re-acquisition.
+//! the right ones, a camera outage followed by re-acquisition, and a calibration it cannot use.
 
 use nalgebra::Vector3;
 mod common;
@@ -115,4 +115,45 @@ fn after_a_60_s_camera_outage_the_matcher_reacquires_within_10_s_and_the_error_r
         "error {worst_after:.1} m after recovery"
     );
     let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_calibration_with_an_impossible_vignetting_skips_the_frames_and_the_run_completes() {
+    let (log, _) = read_all(&root().join("data/default.mcap")).expect("default log");
+    let path = std::env::temp_dir().join(format!("orthonav-bad-cal-{}.mcap", std::process::id()));
+    let mut w = orthonav_replay::LogWriter::create(&path).expect("temporary log");
+    let mut calibrations = 0;
+    for mut m in log.into_iter().filter(|m| m.t().as_secs_f64() <= 80.0) {
+        if let LogMessage::CameraCalibration(c) = &mut m {
+            c.msg.vignetting = 1.5;
+            calibrations += 1;
+        }
+        w.write(&m).expect("write");
+    }
+    w.finish().expect("finish");
+    assert!(calibrations > 0, "the default log has no calibration");
+    let r = orthonav::replay_cmd::run(&orthonav::replay_cmd::ReplayOptions {
+        log: path.clone(),
+        config: default_config(),
+        out: None,
+        pacing: Pacing::Replay,
+        speed: 1.0,
+        duration_s: None,
+        stop: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+        progress: false,
+    })
+    .expect("the replay completes");
+    let _ = std::fs::remove_file(&path);
+    let k = &r.counters;
+    println!(
+        "{} frames skipped, {} matched, {} fixes accepted",
+        k.frames_skipped, k.frames, k.fixes_accepted
+    );
+    assert!(r.complete);
+    assert_eq!((k.frames, k.fixes_accepted), (0, 0));
+    assert!(
+        k.frames_skipped >= 390,
+        "{} frames skipped",
+        k.frames_skipped
+    );
 }
