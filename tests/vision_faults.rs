@@ -4,7 +4,7 @@
 use nalgebra::Vector3;
 mod common;
 
-use common::{default_config, replay_default, root};
+use common::{default_config, replay_default, replay_log, root};
 use orthonav::config::ServiceConfig;
 use orthonav::replay_cmd::ReplayReport;
 use orthonav::service::Pacing;
@@ -132,17 +132,7 @@ fn a_calibration_with_an_impossible_vignetting_skips_the_frames_and_the_run_comp
     }
     w.finish().expect("finish");
     assert!(calibrations > 0, "the default log has no calibration");
-    let r = orthonav::replay_cmd::run(&orthonav::replay_cmd::ReplayOptions {
-        log: path.clone(),
-        config: default_config(),
-        out: None,
-        pacing: Pacing::Replay,
-        speed: 1.0,
-        duration_s: None,
-        stop: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
-        progress: false,
-    })
-    .expect("the replay completes");
+    let r = replay_log(&path, default_config(), None, Pacing::Replay, 1.0, None);
     let _ = std::fs::remove_file(&path);
     let k = &r.counters;
     println!(
