@@ -254,7 +254,9 @@ pub struct CameraModel {
     pub noise_sigma: f64,
     /// Gaussian blur 1σ (px); 0 = none.
     pub blur_sigma_px: f64,
-    /// Vignetting: relative brightness loss at the image corners (0 = none, 0.3 = 30 %).
+    /// Vignetting: relative brightness loss at the image corners (0 = none, 0.3 = 30 %), as
+    /// `1 − v·r²`. Stated with `gamma` in `/camera/calibration`, as a calibrated camera's
+    /// flat field would be, so the service can divide it out.
     pub vignetting: f64,
     /// Frame-to-frame random gain change 1σ (relative), e.g. auto-exposure hunting.
     pub gain_jitter: f64,
