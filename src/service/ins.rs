@@ -433,6 +433,20 @@ impl NavLoop {
             self.intrinsics = None;
             return;
         }
+        tracing::info!(
+            "camera {}×{} px, fx {:.1} fy {:.1} px; vignetting {} (gamma {}){}",
+            intr.width,
+            intr.height,
+            intr.fx,
+            intr.fy,
+            c.vignetting,
+            c.gamma,
+            match (c.vignetting == 0.0, self.cfg.vision.flat_field) {
+                (true, _) => "",
+                (false, true) => ", divided out before matching",
+                (false, false) => ", not divided out (vision.flat_field = false)",
+            }
+        );
         let [w, x, y, z] = c.mount_body_from_camera;
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
         self.intrinsics = Some((intr, q.to_rotation_matrix()));
