@@ -6,7 +6,6 @@ use image::GrayImage;
 use orthonav_replay::Scenario;
 use orthonav_replay::sim::camera::CameraSim;
 use orthonav_replay::sim::plan_world;
-use orthonav_vision::camera::Intrinsics;
 use orthonav_vision::map::GeoMap;
 use orthonav_vision::render::render_view;
 use rand::SeedableRng;
@@ -42,18 +41,7 @@ fn run(sc: &Path, t: &str, out: &Path) -> Result<(), String> {
         .to_luma8();
     let nav = GeoMap::open(&base.join(&s.nav_map), None).map_err(|e| e.to_string())?;
     let c = cam.calibration();
-    let intr = Intrinsics {
-        width: c.width,
-        height: c.height,
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        k1: 0.0,
-        k2: 0.0,
-        vignetting: 0.0,
-        gamma: 1.0,
-    };
+    let intr = c.intrinsics();
     let pose = cam.pose(&world, t);
     let right = render_view(&nav, &intr, &pose).map_err(|e| e.to_string())?;
     let gap = 8;

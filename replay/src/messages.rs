@@ -111,6 +111,25 @@ pub struct CameraCalibration {
     pub gamma: f64,
 }
 
+impl CameraCalibration {
+    /// The camera model the locator takes: the first two plumb-bob terms as `k1, k2`, the rest
+    /// (tangential, higher order) left out.
+    pub fn intrinsics(&self) -> orthonav_vision::camera::Intrinsics {
+        orthonav_vision::camera::Intrinsics {
+            width: self.width,
+            height: self.height,
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            k1: self.distortion.first().copied().unwrap_or(0.0),
+            k2: self.distortion.get(1).copied().unwrap_or(0.0),
+            vignetting: self.vignetting,
+            gamma: self.gamma,
+        }
+    }
+}
+
 /// Simulated ground truth (topic `/truth/pose`, only in simulated logs).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TruthPose {

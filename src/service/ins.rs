@@ -411,22 +411,10 @@ impl NavLoop {
     }
 
     fn set_calibration(&mut self, c: &CameraCalibration) {
-        let intr = Intrinsics {
-            width: c.width,
-            height: c.height,
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            k1: c.distortion.first().copied().unwrap_or(0.0),
-            k2: c.distortion.get(1).copied().unwrap_or(0.0),
-            vignetting: if self.cfg.vision.flat_field {
-                c.vignetting
-            } else {
-                0.0
-            },
-            gamma: c.gamma,
-        };
+        let mut intr = c.intrinsics();
+        if !self.cfg.vision.flat_field {
+            intr.vignetting = 0.0;
+        }
         if let Err(e) = intr.validate() {
             // Without a calibration the frames are skipped (counted in `frames_skipped`).
             tracing::warn!("/camera/calibration refused: {e}");
