@@ -8,10 +8,11 @@
 //!     --frames ../shared/data/naip/m_4709963_se_14_1_20160816.tif \
 //!     --agl 600 --n 100 --seed 1 [--matchers go,ncc,...] [--json out.json] [--csv per_frame.csv]
 //!     [--height-offset ±0.17] [--scales 0.8,0.9,1,1.1,1.2] [--step 10]
-//!     [--max-peak-ratio 0.8] [--min-peak-z 4.5] [--plot PREFIX]
+//!     [--max-peak-ratio 0.8] [--min-peak-z 4.0] [--plot PREFIX]
 //!     [--attitude-error uniform|gauss] [--no-pose-error]
 //!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
-//!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs] [--dump-dir DIR]
+//!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs]
+//!     [--null-offset-m D] [--dump-dir DIR]
 //!     [--bands luma|nir|bandN|rgb|rgbn|LIST] [--sensor [--vignetting V] [--no-flat-field]]
 //!     [--map-pixel-m M]
 //! ```
@@ -25,7 +26,8 @@
 //! (`scripts/thesis_parity.sh` reruns them all). The `--*-error-scale` multipliers scale one
 //! component of the told-pose error (1 = as above, 0 = exact), for diagnosis. `--pairs` makes
 //! every odd frame look at the place of the frame before with its own pose (do two views of one
-//! place err alike?); `--dump-dir` writes each frame, its template and map window as PGM.
+//! place err alike?); `--null-offset-m D` tells every frame a position D metres from its own
+//! (towards the maps' centre), so that each accepted fix is a false alarm; `--dump-dir` writes each frame, its template and map window as PGM.
 //! `--bands` names the bands the camera records (default `luma`, one gray band; `rgb` and
 //! `rgbn` for a three- or four-band camera, or a comma-separated list such as `band2,nir`;
 //! `--gray` is the same option): both maps are opened in those bands, every frame is rendered
@@ -173,7 +175,7 @@ success, precision, recall and time per matcher.
       [--orient-eps E] [--orient-weight saturating|magnitude]
       [--bands luma|nir|bandN|rgb|rgbn|band1,band4,...] [--sensor [--vignetting V]
       [--no-flat-field]] [--map-pixel-m M]
-      [--pairs] [--dump-dir DIR]
+      [--pairs] [--null-offset-m D] [--dump-dir DIR]
 
 Heights in metres above ground; the told height errs within ±2 %, roll and pitch within ±0.3°,
 yaw within ±1° and the prior position by σ 20 m per axis. --bands: the bands the camera
@@ -310,6 +312,10 @@ fn main() -> Result<(), String> {
     let mut frames = Vec::with_capacity(n);
     let (a, b) = (map.extent(), other.extent());
     let pairs = args.iter().any(|a| a == "--pairs");
+    let null_offset_m: Option<f64> = match arg(&args, "--null-offset-m") {
+        Some(m) => Some(m.parse().map_err(|e| format!("--null-offset-m: {e}"))?),
+        None => None,
+    };
     let mut last_place = (0.0, 0.0);
     for k in 0..n {
         let e0 = a.0.max(b.0) + margin;
@@ -337,6 +343,16 @@ fn main() -> Result<(), String> {
             (rng.random::<f64>() * 2.0 - 1.0) * 0.02
         };
         let (de, dn) = (20.0 * gauss(&mut rng), 20.0 * gauss(&mut rng));
+        // `--null-offset-m D`: the told position moved D metres towards the maps' centre, so
+        // that the truth lies outside the search window: every accepted fix is a false alarm.
+        let (de, dn) = match null_offset_m {
+            Some(d) => {
+                let (ce, cn) = ((e0 + e1) / 2.0 - east, (n0 + n1) / 2.0 - north);
+                let r = ce.hypot(cn).max(1e-9);
+                (de + d * ce / r, dn + d * cn / r)
+            }
+            None => (de, dn),
+        };
         let (dy, dp, dr) = (
             told_error(&mut rng, dist) * pose_err * yaw_k,
             told_error(&mut rng, dist) * pose_err * tilt_k,
