@@ -10,7 +10,8 @@
 #   MATCHERS  default go-tiles6, the default matcher (comma separated, as --matchers)
 #   e.g. scripts/vision_acceptance.sh "1 2 3" go,go-tiles6 -- --attitude-error gauss
 #
-# Raw JSON rows go to OUT (default out/vision_acceptance). Last, each matcher's cells are held
+# Raw JSON rows and per-frame CSVs (YEAR-AGL-SEED.csv, for examples/trust_curve.rs) go to OUT
+# (default out/vision_acceptance). Last, each matcher's cells are held
 # against the acceptance of the vision issue (pooled over the seeds): success >= 0.80 at 600 m
 # and >= 0.45 at 300 m, precision of accepted fixes >= 0.99, recall >= 0.70 at 600 m.
 set -euo pipefail
@@ -34,7 +35,8 @@ for frames in "$DATA"/m_*.tif; do
     for agl in 600 300; do
         for seed in $SEEDS; do
             $RUN "$EVAL" --map "$MAP" --frames "$frames" --agl "$agl" --n "$N" --seed "$seed" \
-                --matchers "$MATCHERS" --json "$OUT/$year-$agl-$seed.json" "$@" >/dev/null 2>&1
+                --matchers "$MATCHERS" --json "$OUT/$year-$agl-$seed.json" \
+                --csv "$OUT/$year-$agl-$seed.csv" "$@" >/dev/null 2>&1
             jq -c --arg year "$year" --argjson seed "$seed" \
                 '.[] | . + {year: $year, seed: $seed}' "$OUT/$year-$agl-$seed.json" >>"$OUT/rows.jsonl"
         done

@@ -1,0 +1,251 @@
+//! How the matcher's trust trades fixes for precision: pooled precision of accepted fixes and
+//! recall against `min_peak_z`, per frames' year and height, from the per-frame CSVs of
+//! `scripts/vision_acceptance.sh`.
+//!
+//! ```text
+//! OUT=out/trust scripts/vision_acceptance.sh "1 2 3 4 5 6 7 8 9 10 11 12" go-tiles6 -- --min-peak-z 0
+//! cargo run --release --example trust_curve -- out/trust [--png out/trust/trust_curve.png]
+//!     [--matcher go-tiles6] [--bound 0.99]
+//! ```
+//!
+//! The evaluation must run with `--min-peak-z 0`, so that every fix the other rules accept is
+//! in the CSV with its `peak_z`; a threshold `t` then accepts the rows with `z ≥ t`. Precision
+//! is pooled over the seeds (right fixes / accepted fixes, right = error < 10 m), recall is
+//! right accepted fixes / frames. Prints the curve at a few thresholds and draws it into the PNG,
+//! with the acceptance bound and the default threshold marked.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use orthonav_vision::locate::LocateConfig;
+
+/// One frame's outcome under the evaluation's rules other than `min_peak_z`.
+struct Row {
+    accepted: bool,
+    z: f64,
+    right: bool,
+}
+
+/// Thresholds scanned: 3.0 to 7.0 in steps of 0.1.
+fn thresholds() -> impl Iterator<Item = f64> {
+    (30..=70).map(|k| k as f64 / 10.0)
+}
+
+/// (precision, recall, accepted) of one group at threshold `t`.
+fn curve_at(rows: &[Row], t: f64) -> (f64, f64, usize) {
+    let acc: Vec<&Row> = rows.iter().filter(|r| r.accepted && r.z >= t).collect();
+    let right = acc.iter().filter(|r| r.right).count();
+    let precision = if acc.is_empty() {
+        1.0
+    } else {
+        right as f64 / acc.len() as f64
+    };
+    (
+        precision,
+        right as f64 / rows.len().max(1) as f64,
+        acc.len(),
+    )
+}
+
+/// Reads every `YEAR-AGL-SEED.csv` of `dir`, grouped by (year, AGL), for one matcher.
+fn read_groups(dir: &Path, matcher: &str) -> Result<BTreeMap<(String, u32), Vec<Row>>, String> {
+    let mut groups: BTreeMap<(String, u32), Vec<Row>> = BTreeMap::new();
+    let entries = std::fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut paths: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+        .collect();
+    paths.sort();
+    for path in paths {
+        let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("");
+        let parts: Vec<&str> = name.split('-').collect();
+        let [year, agl, _seed] = parts[..] else {
+            continue;
+        };
+        let Ok(agl) = agl.parse::<u32>() else {
+            continue;
+        };
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+        let col = |n: &str| {
+            header
+                .iter()
+                .position(|h| *h == n)
+                .ok_or_else(|| format!("{}: no column {n:?}", path.display()))
+        };
+        let (c_m, c_acc, c_z, c_err) = (
+            col("matcher")?,
+            col("accepted")?,
+            col("z")?,
+            col("error_m")?,
+        );
+        for line in lines {
+            let f: Vec<&str> = line.split(',').collect();
+            if f.get(c_m) != Some(&matcher) {
+                continue;
+            }
+            let num = |c: usize| f.get(c).and_then(|s| s.parse::<f64>().ok());
+            groups
+                .entry((year.to_string(), agl))
+                .or_default()
+                .push(Row {
+                    accepted: f.get(c_acc) == Some(&"true"),
+                    z: num(c_z).unwrap_or(f64::NEG_INFINITY),
+                    right: num(c_err).is_some_and(|e| e < 10.0),
+                });
+        }
+    }
+    if groups.is_empty() {
+        return Err(format!(
+            "{}: no YEAR-AGL-SEED.csv rows of matcher {matcher}",
+            dir.display()
+        ));
+    }
+    Ok(groups)
+}
+
+/// Draws precision (left) and recall (right) against the threshold.
+fn plot(
+    path: &Path,
+    groups: &BTreeMap<(String, u32), Vec<Row>>,
+    bound: f64,
+    default_z: f64,
+) -> Result<(), String> {
+    use plotters::prelude::*;
+    orthonav::plot::ensure_font();
+    let err = |x: &dyn std::fmt::Display| format!("{}: {x}", path.display());
+    let root = BitMapBackend::new(path, (1000, 420)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| err(&x))?;
+    let panels = root.split_evenly((1, 2));
+    let colors = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+    ];
+    let p_min = 0.95;
+    for (panel, (title, y_range)) in panels.iter().zip([
+        ("precision of accepted fixes", p_min..1.0005),
+        ("recall", 0.0..1.0),
+    ]) {
+        let mut chart = ChartBuilder::on(panel)
+            .caption(title, ("sans-serif", 16))
+            .margin(12)
+            .x_label_area_size(35)
+            .y_label_area_size(50)
+            .build_cartesian_2d(3.0..7.0, y_range.clone())
+            .map_err(|x| err(&x))?;
+        chart
+            .configure_mesh()
+            .x_desc("min_peak_z")
+            .label_style(("sans-serif", 13))
+            .max_light_lines(0)
+            .draw()
+            .map_err(|x| err(&x))?;
+        let is_precision = y_range.start > 0.0;
+        if is_precision {
+            chart
+                .draw_series(LineSeries::new(
+                    [(3.0, bound), (7.0, bound)],
+                    BLACK.mix(0.5).stroke_width(1),
+                ))
+                .map_err(|x| err(&x))?
+                .label(format!("bound {bound}"))
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.mix(0.5)));
+        }
+        chart
+            .draw_series(LineSeries::new(
+                [(default_z, y_range.start), (default_z, y_range.end)],
+                BLACK.mix(0.3).stroke_width(1),
+            ))
+            .map_err(|x| err(&x))?;
+        for (((year, agl), rows), color) in groups.iter().zip(colors.iter().cycle()) {
+            let color = *color;
+            let pts: Vec<(f64, f64)> = thresholds()
+                .map(|t| {
+                    let (p, r, _) = curve_at(rows, t);
+                    (t, if is_precision { p.max(p_min) } else { r })
+                })
+                .collect();
+            let style = if *agl >= 600 {
+                color.stroke_width(2)
+            } else {
+                color.mix(0.9).stroke_width(1)
+            };
+            chart
+                .draw_series(LineSeries::new(pts, style))
+                .map_err(|x| err(&x))?
+                .label(format!("{year}, {agl} m"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 12))
+            .position(if is_precision {
+                SeriesLabelPosition::LowerRight
+            } else {
+                SeriesLabelPosition::UpperRight
+            })
+            .draw()
+            .map_err(|x| err(&x))?;
+    }
+    root.present().map_err(|x| err(&x))
+}
+
+fn main() -> Result<(), String> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.is_empty() || args.iter().any(|a| a == "--help" || a == "-h") {
+        println!(
+            "trust_curve DIR [--png PATH] [--matcher go-tiles6] [--bound 0.99]\n\n\
+             Precision and recall against min_peak_z from the per-frame CSVs (YEAR-AGL-SEED.csv)\n\
+             that scripts/vision_acceptance.sh writes; run it with `-- --min-peak-z 0`."
+        );
+        return Ok(());
+    }
+    let value = |k: &str| {
+        args.iter()
+            .position(|a| a == k)
+            .and_then(|i| args.get(i + 1).cloned())
+    };
+    let dir = PathBuf::from(&args[0]);
+    let png = value("--png").map_or_else(|| dir.join("trust_curve.png"), PathBuf::from);
+    let matcher = value("--matcher").unwrap_or_else(|| LocateConfig::default().matcher);
+    let bound: f64 = value("--bound")
+        .map_or(Ok(0.99), |s| s.parse())
+        .map_err(|e| format!("--bound: {e}"))?;
+    let groups = read_groups(&dir, &matcher)?;
+    let default_z = LocateConfig::default().min_peak_z;
+    for ((year, agl), rows) in &groups {
+        let lowest = rows
+            .iter()
+            .filter(|r| r.accepted)
+            .map(|r| r.z)
+            .fold(f64::INFINITY, f64::min);
+        if lowest >= default_z {
+            eprintln!(
+                "warning: {year} {agl} m: no accepted fix below peak_z {default_z}; was the evaluation run with --min-peak-z 0?"
+            );
+        }
+        let cells: Vec<String> = [3.5, 4.0, 4.5, 5.0, 5.5]
+            .iter()
+            .map(|&t| {
+                let (p, r, n) = curve_at(rows, t);
+                format!("z≥{t:.1}: {p:.3} / {r:.3} ({n})")
+            })
+            .collect();
+        println!(
+            "{year} {agl} m, {} frames, precision / recall (accepted): {}",
+            rows.len(),
+            cells.join(" | ")
+        );
+    }
+    plot(&png, &groups, bound, default_z)?;
+    println!("wrote {}", png.display());
+    Ok(())
+}
