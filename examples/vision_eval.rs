@@ -27,7 +27,8 @@
 //! component of the told-pose error (1 = as above, 0 = exact), for diagnosis. `--pairs` makes
 //! every odd frame look at the place of the frame before with its own pose (do two views of one
 //! place err alike?); `--null-offset-m D` tells every frame a position D metres from its own
-//! (towards the maps' centre), so that each accepted fix is a false alarm; `--dump-dir` writes each frame, its template and map window as PGM.
+//! (towards the maps' centre), so that each accepted fix is a false alarm; `--dump-dir` writes
+//! each frame, its template and map window as PGM.
 //! `--bands` names the bands the camera records (default `luma`, one gray band; `rgb` and
 //! `rgbn` for a three- or four-band camera, or a comma-separated list such as `band2,nir`;
 //! `--gray` is the same option): both maps are opened in those bands, every frame is rendered

@@ -34,7 +34,7 @@ use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
 use crate::plot;
 use crate::realtime;
-use crate::replay_cmd::{DEFAULT_LOG, DEFAULT_MAP, load_log};
+use crate::replay_cmd::{DEFAULT_LOG, load_log, nav_map_path};
 use crate::service::ins::{InsSummary, MapGeometry, NavLoop};
 use crate::service::vision::{self, ThreadLink, VisionLink, VisionRequest, VisionResult};
 use crate::service::{Input, Output, Pacing};
@@ -45,7 +45,7 @@ use orthonav_replay::Stamped;
 use orthonav_vision::locate::Locator;
 use orthonav_vision::map::GeoMap;
 use serde::Serialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -222,7 +222,7 @@ struct InsRun {
 /// thread pins itself to the vision core, and the OS then reports only that one for it).
 fn trial(
     inputs: &[Input],
-    map: Option<&Arc<GeoMap>>,
+    map: Option<(&Path, &Arc<GeoMap>)>,
     cores: &[core_affinity::CoreId],
     o: TrialOptions,
 ) -> Result<Trial> {
@@ -245,14 +245,14 @@ fn trial(
     // This thread builds the next laps' filters: it does so beside the vision thread, off the INS
     // core.
     realtime::pin(vision_core);
-    let geometry = map.map(|m| MapGeometry {
+    let geometry = map.map(|(_, m)| MapGeometry {
         crs: m.crs,
         ground_alt_m: None,
     });
     let locator = match map {
-        Some(m) => Some(
+        Some((path, m)) => Some(
             Locator::new(m.clone(), crate::replay_cmd::service_locate_config())
-                .map_err(|e| ServiceError::input(DEFAULT_MAP, e))?,
+                .map_err(|e| ServiceError::input(path, e))?,
         ),
         None => None,
     };
@@ -591,10 +591,9 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
     }
     let has_frames = inputs.iter().any(|i| matches!(i, Input::Frame(_)));
     let map = if has_frames {
-        Some(Arc::new(
-            GeoMap::open(std::path::Path::new(DEFAULT_MAP), None)
-                .map_err(|e| ServiceError::input(DEFAULT_MAP, e))?,
-        ))
+        let path = nav_map_path(None, log.nav_map.as_deref());
+        let m = GeoMap::open(&path, None).map_err(|e| ServiceError::input(&path, e))?;
+        Some((path, Arc::new(m)))
     } else {
         None
     };
@@ -612,7 +611,12 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         spin: a.spin_us.map(Duration::from_micros),
     };
     let cores = core_affinity::get_core_ids().unwrap_or_default();
-    let mut t = trial(&inputs, map.as_ref(), &cores, opts(a.speed))?;
+    let mut t = trial(
+        &inputs,
+        map.as_ref().map(|(p, m)| (p.as_path(), m)),
+        &cores,
+        opts(a.speed),
+    )?;
     if a.find_max_speed {
         // Bisection on a log scale between a speed that held and one that failed.
         let ok = |r: &LoopReport| r.deadline_misses == 0 && r.dropped_late == 0;
@@ -620,7 +624,13 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         let mut hi = f64::INFINITY;
         let mut s = a.speed.max(1.0) * 2.0;
         for _ in 0..8 {
-            let r = trial(&inputs, map.as_ref(), &cores, opts(s))?.report;
+            let r = trial(
+                &inputs,
+                map.as_ref().map(|(p, m)| (p.as_path(), m)),
+                &cores,
+                opts(s),
+            )?
+            .report;
             tracing::info!(
                 "speed {s:.1}×: {} misses, {} late",
                 r.deadline_misses,

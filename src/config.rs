@@ -86,8 +86,8 @@ impl Default for AidingConfig {
 pub struct VisionConfig {
     /// Use camera frames at all.
     pub enabled: bool,
-    /// Navigation map (GeoTIFF). Relative paths are relative to the config file; default
-    /// `data/naip_2018.tif`.
+    /// Navigation map (GeoTIFF). Relative paths are relative to the config file. Default: the
+    /// `nav_map` a simulated log's scenario names, else `data/naip_2018.tif`.
     pub map: Option<PathBuf>,
     /// The bands the camera records, as bands of the map (`map_gray` is the same key):
     /// `"luma"` (Rec. 601 of R, G, B as one gray; a visible-light camera), `"nir"` (band 4; a

@@ -93,6 +93,8 @@ pub struct NeesReport {
 pub struct ReplayReport {
     /// The log replayed.
     pub log: String,
+    /// The navigation map matched against (`null` when vision was off).
+    pub nav_map: Option<String>,
     /// Whether every message of the log (or the requested span) was processed.
     pub complete: bool,
     /// Why the run stopped early, if it did.
@@ -319,11 +321,57 @@ pub struct LoadedLog {
     pub stopped: Option<String>,
     /// Messages that failed to decode.
     pub decode_errors: u64,
+    /// The navigation map the log's scenario names ([`scenario_nav_map`]).
+    pub nav_map: Option<PathBuf>,
+}
+
+/// The navigation map a simulated log was made for: the `nav_map` of its scenario, which
+/// `orthonav simulate` records relative to the log's folder. `None` for a log that names none
+/// (a real flight's); an error when it names one that is not there, since matching against
+/// another map would measure something else.
+pub fn scenario_nav_map(reader: &LogReader) -> Result<Option<PathBuf>> {
+    let log = reader.path();
+    let meta = reader
+        .metadata(orthonav_replay::SCENARIO_METADATA)
+        .map_err(|e| ServiceError::input(log, e))?;
+    let Some(named) = meta.and_then(|m| m.get(orthonav_replay::SCENARIO_NAV_MAP).cloned()) else {
+        return Ok(None);
+    };
+    let named = PathBuf::from(named);
+    let path = if named.is_absolute() {
+        named
+    } else {
+        log.parent().unwrap_or(Path::new(".")).join(named)
+    };
+    if !path.is_file() {
+        return Err(ServiceError::input(
+            log,
+            format!(
+                "the log's scenario names the navigation map {}, which is not there; \
+                 give `[vision] map` in the --config file",
+                path.display()
+            ),
+        ));
+    }
+    Ok(Some(std::fs::canonicalize(&path).unwrap_or(path)))
+}
+
+/// The navigation map to match against: `[vision] map` of the configuration, else the one the
+/// log's scenario names, else [`DEFAULT_MAP`].
+pub fn nav_map_path(configured: Option<&Path>, from_log: Option<&Path>) -> PathBuf {
+    let (path, source) = match (configured, from_log) {
+        (Some(p), _) => (p, "the configuration"),
+        (None, Some(p)) => (p, "the log's scenario"),
+        (None, None) => (Path::new(DEFAULT_MAP), "the default"),
+    };
+    tracing::info!("navigation map {} (from {source})", path.display());
+    path.to_path_buf()
 }
 
 /// Reads a whole log's inputs into memory.
 pub fn load_log(path: &Path) -> Result<LoadedLog> {
     let reader = LogReader::open(path).map_err(|e| ServiceError::input(path, e))?;
+    let nav_map = scenario_nav_map(&reader)?;
     let mut it = LogInputs::new(&reader);
     let inputs = it.by_ref().collect();
     let stopped = it.stopped();
@@ -334,11 +382,16 @@ pub fn load_log(path: &Path) -> Result<LoadedLog> {
         inputs,
         stopped,
         decode_errors: it.decode_errors(),
+        nav_map,
     })
 }
 
 /// Opens the navigation map and builds the matcher, or says why vision is off.
-fn open_vision(cfg: &ServiceConfig, has_frames: bool) -> Result<Option<(Arc<GeoMap>, Locator)>> {
+fn open_vision(
+    cfg: &ServiceConfig,
+    has_frames: bool,
+    log_map: Option<&Path>,
+) -> Result<Option<(PathBuf, Arc<GeoMap>, Locator)>> {
     if !cfg.vision.enabled {
         return Ok(None);
     }
@@ -346,18 +399,14 @@ fn open_vision(cfg: &ServiceConfig, has_frames: bool) -> Result<Option<(Arc<GeoM
         tracing::info!("the log has no camera frames: INS + baro (+ GPS before denial) only");
         return Ok(None);
     }
-    let path = cfg
-        .vision
-        .map
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(DEFAULT_MAP));
+    let path = nav_map_path(cfg.vision.map.as_deref(), log_map);
     let (maps, _) = open_nav_maps(&path, &cfg.vision.map_bands, cfg.vision.map_pixel_m)?;
     let maps: Vec<Arc<GeoMap>> = maps.into_iter().map(Arc::new).collect();
     let map = maps[0].clone();
     let locator = Locator::new_bands(maps, service_locate_config())
         .map_err(|e| ServiceError::input(&path, e))?;
     log_map_memory(&path, &locator);
-    Ok(Some((map, locator)))
+    Ok(Some((path, map, locator)))
 }
 
 /// The matcher's configuration inside the service: the filter models how an attitude error moves
@@ -376,12 +425,18 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
     let mut inputs = LogInputs::new(&reader);
     // Known before the stream starts from the log's channels: with `--duration`, a span without
     // frames of a log with frames still opens the map.
-    let vision = open_vision(&opts.config, reader.has_topic(topics::CAMERA_IMAGE))?;
-    let geometry = vision.as_ref().map(|(map, _)| MapGeometry {
+    let log_map = scenario_nav_map(&reader)?;
+    let vision = open_vision(
+        &opts.config,
+        reader.has_topic(topics::CAMERA_IMAGE),
+        log_map.as_deref(),
+    )?;
+    let nav_map = vision.as_ref().map(|(p, _, _)| p.display().to_string());
+    let geometry = vision.as_ref().map(|(_, map, _)| MapGeometry {
         crs: map.crs,
         ground_alt_m: opts.config.vision.ground_alt_m,
     });
-    let map_for_plots = vision.as_ref().map(|(m, _)| m.clone());
+    let map_for_plots = vision.as_ref().map(|(_, m, _)| m.clone());
     if let Some(dir) = &opts.out {
         std::fs::create_dir_all(dir).map_err(|e| ServiceError::output(dir, e))?;
     }
@@ -411,7 +466,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
     let total = reader.message_count().unwrap_or(0);
 
     let (ins, outs, stop_reason, decode_errors) = std::thread::scope(|s| {
-        let vision_thread = vision.map(|(_, locator)| {
+        let vision_thread = vision.map(|(_, _, locator)| {
             std::thread::Builder::new()
                 .name("vision".into())
                 .spawn_scoped(s, move || vision::worker(locator, req_rx, res_tx, jitter))
@@ -520,7 +575,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         what,
     })??;
     let wall_s = wall0.elapsed().as_secs_f64();
-    let report = build_report(
+    let mut report = build_report(
         opts,
         &summary,
         &outs,
@@ -529,6 +584,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         stop_reason,
         decode_errors,
     );
+    report.nav_map = nav_map;
     if let Some(dir) = &opts.out {
         let p = dir.join("report.json");
         let text = serde_json::to_string_pretty(&report)
@@ -572,6 +628,7 @@ fn build_report(
     m.sort_by(f64::total_cmp);
     ReplayReport {
         log: opts.log.display().to_string(),
+        nav_map: None,
         complete: stopped.is_none(),
         stopped,
         duration_s,

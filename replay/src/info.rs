@@ -44,6 +44,9 @@ pub struct LogInfo {
     pub topics: Vec<TopicInfo>,
     /// Where reading stopped early, if the file is damaged: byte offset and reason.
     pub damaged: Option<String>,
+    /// What `orthonav simulate` recorded of the scenario (description, navigation map), if
+    /// the log was simulated.
+    pub scenario: Option<BTreeMap<String, String>>,
 }
 
 /// Read `path` and summarise it.
@@ -68,6 +71,11 @@ pub fn log_info(path: &Path) -> Result<LogInfo, LogError> {
         e.3 = e.3.max(m.log_time);
     }
     let stop: Option<ReadStop> = it.stop().cloned();
+    // A damaged scenario record is reported as damage, not as a failure to summarise the log.
+    let (scenario, meta_damage) = match reader.metadata(crate::mcap_io::SCENARIO_METADATA) {
+        Ok(m) => (m, None),
+        Err(e) => (None, Some(e.to_string())),
+    };
     let topics = per
         .into_iter()
         .map(|(topic, (schemas, count, a, b))| {
@@ -99,7 +107,8 @@ pub fn log_info(path: &Path) -> Result<LogInfo, LogError> {
         end_s,
         duration_s: end_s - start_s,
         topics,
-        damaged: stop.map(|s| s.to_string()),
+        damaged: stop.map(|s| s.to_string()).or(meta_damage),
+        scenario,
     })
 }
 
@@ -122,6 +131,9 @@ impl std::fmt::Display for LogInfo {
         )?;
         if let Some(d) = &self.damaged {
             writeln!(f, "  DAMAGED: {d}")?;
+        }
+        for (k, v) in self.scenario.iter().flatten() {
+            writeln!(f, "  scenario {k}: {v}")?;
         }
         let w = self
             .topics

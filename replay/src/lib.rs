@@ -14,7 +14,10 @@ pub mod sim;
 
 pub use clock::{ReplayClock, Tick};
 pub use info::{LogInfo, TopicInfo, log_info};
-pub use mcap_io::{LogError, LogMessage, LogReader, LogWriter, ReadStop, read_all};
+pub use mcap_io::{
+    LogError, LogMessage, LogReader, LogWriter, ReadStop, SCENARIO_METADATA, SCENARIO_NAV_MAP,
+    read_all,
+};
 pub use messages::*;
 pub use scenario::Scenario;
 pub use sim::{SimError, SimSummary, simulate};

@@ -21,7 +21,8 @@ pub struct Scenario {
     pub duration_s: f64,
     /// GeoTIFF the camera sees (should be a different year than `nav_map`).
     pub camera_map: PathBuf,
-    /// GeoTIFF the navigation service matches against (not read by the simulator).
+    /// GeoTIFF the navigation service matches against. Not read by the simulator: recorded in
+    /// the log (metadata `orthonav.scenario`), where `orthonav replay` finds it.
     pub nav_map: PathBuf,
     /// Flat ground elevation above the WGS84 ellipsoid (m).
     pub ground_alt_m: f64,

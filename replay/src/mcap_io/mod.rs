@@ -26,6 +26,14 @@ use crate::messages::*;
 use orthonav_filter::TimeNs;
 use std::path::PathBuf;
 
+/// Name of the metadata record in which `orthonav simulate` states what the log was made for.
+/// Its key [`SCENARIO_NAV_MAP`] names the map the navigation service should match against.
+pub const SCENARIO_METADATA: &str = "orthonav.scenario";
+
+/// Key of [`SCENARIO_METADATA`]: the scenario's `nav_map`, relative to the log's folder (or
+/// absolute when it has no relative path from there).
+pub const SCENARIO_NAV_MAP: &str = "nav_map";
+
 /// Topic names of the log schema (DESIGN.md).
 pub mod topics {
     /// IMU samples ([`crate::ImuSample`]).

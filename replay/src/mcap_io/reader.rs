@@ -151,6 +151,61 @@ impl LogReader {
         }
     }
 
+    /// The string map of the log's metadata record `name`, if it has one. An indexed file
+    /// answers from the summary's metadata index; a file without a summary is scanned up to its
+    /// first damage.
+    pub fn metadata(&self, name: &str) -> Result<Option<BTreeMap<String, String>>, LogError> {
+        let bad = |reason: String| LogError::Mcap {
+            path: self.path.clone(),
+            reason: format!("metadata record {name:?}: {reason}"),
+        };
+        let record: Option<Cow<'_, [u8]>> = match (&self.summary, &self.source) {
+            (Some(summary), _) => match summary.metadata_indexes.iter().find(|m| m.name == name) {
+                None => None,
+                Some(ix) => Some(self.range(ix.offset, ix.length).map_err(bad)?),
+            },
+            (None, Source::Bytes(data)) => scan_metadata(data, name).map(Cow::Borrowed),
+            (None, Source::File(_)) => None,
+        };
+        let Some(record) = record else {
+            return Ok(None);
+        };
+        match record_header(&record, 0) {
+            Some((op::METADATA, n)) if n.checked_add(9) == Some(record.len()) => {}
+            _ => return Err(bad("the index does not point at a metadata record".into())),
+        }
+        super::lengths::check(op::METADATA, &record[9..]).map_err(bad)?;
+        match mcap::read::parse_record(op::METADATA, &record[9..]) {
+            Ok(Record::Metadata(m)) if m.name == name => Ok(Some(m.metadata)),
+            Ok(_) => Err(bad("the index points at another record".into())),
+            Err(e) => Err(bad(e.to_string())),
+        }
+    }
+
+    /// `len` bytes of the file from `offset`.
+    fn range(&self, offset: u64, len: u64) -> Result<Cow<'_, [u8]>, String> {
+        let past_end = || format!("{len} bytes at byte {offset} run past the end of the file");
+        let end = offset
+            .checked_add(len)
+            .filter(|&e| e <= self.size)
+            .ok_or_else(past_end)?;
+        let n = usize::try_from(len).map_err(|_| past_end())?;
+        Ok(match &self.source {
+            Source::Bytes(data) => Cow::Borrowed(
+                data.get(offset as usize..end as usize)
+                    .ok_or_else(past_end)?,
+            ),
+            Source::File(file) => {
+                let mut file = file.lock().map_err(|_| "file lock poisoned".to_string())?;
+                let mut buf = vec![0u8; n];
+                file.seek(SeekFrom::Start(offset))
+                    .and_then(|_| file.read_exact(&mut buf))
+                    .map_err(|e| format!("reading: {e}"))?;
+                Cow::Owned(buf)
+            }
+        })
+    }
+
     /// All messages, raw, in log-time order (ties in file order).
     ///
     /// With a summary, the chunks are merged as they are needed (see [`ChunkMerge`]); without
@@ -180,32 +235,10 @@ impl LogReader {
 
     /// The body of the chunk record `index` points at (checked to be a chunk record).
     fn chunk_body(&self, index: &ChunkIndex) -> Result<Cow<'_, [u8]>, String> {
-        let past_end = || {
-            format!(
-                "chunk of {} bytes runs past the end of the file",
-                index.chunk_length
-            )
-        };
-        let end = index
-            .chunk_start_offset
-            .checked_add(index.chunk_length)
-            .filter(|&e| e <= self.size)
-            .ok_or_else(past_end)?;
-        let len = usize::try_from(index.chunk_length).map_err(|_| past_end())?;
-        let record: Cow<'_, [u8]> = match &self.source {
-            Source::Bytes(data) => Cow::Borrowed(
-                data.get(index.chunk_start_offset as usize..end as usize)
-                    .ok_or_else(past_end)?,
-            ),
-            Source::File(file) => {
-                let mut file = file.lock().map_err(|_| "file lock poisoned".to_string())?;
-                let mut buf = vec![0u8; len];
-                file.seek(SeekFrom::Start(index.chunk_start_offset))
-                    .and_then(|_| file.read_exact(&mut buf))
-                    .map_err(|e| format!("reading chunk: {e}"))?;
-                Cow::Owned(buf)
-            }
-        };
+        let len = usize::try_from(index.chunk_length).unwrap_or(usize::MAX);
+        let record = self
+            .range(index.chunk_start_offset, index.chunk_length)
+            .map_err(|e| format!("chunk: {e}"))?;
         match record_header(&record, 0) {
             Some((op::CHUNK, n)) if n.checked_add(9) == Some(len) => {}
             _ => return Err("the chunk index does not point at a chunk record".into()),
@@ -495,6 +528,30 @@ fn record_header(buf: &[u8], pos: usize) -> Option<(u8, usize)> {
     let h = buf.get(pos..pos.checked_add(9)?)?;
     let len = u64::from_le_bytes(h[1..9].try_into().ok()?);
     Some((h[0], usize::try_from(len).ok()?))
+}
+
+/// The whole metadata record (header included) named `name` in the data section, scanned up to
+/// the first cut record.
+fn scan_metadata<'a>(data: &'a [u8], name: &str) -> Option<&'a [u8]> {
+    let mut pos = MAGIC.len();
+    while let Some((opcode, len)) = record_header(data, pos) {
+        let end = pos.checked_add(9)?.checked_add(len)?;
+        let record = data.get(pos..end)?;
+        match opcode {
+            op::DATA_END | op::FOOTER => return None,
+            op::METADATA => {
+                if super::lengths::check(opcode, &record[9..]).is_ok()
+                    && let Ok(Record::Metadata(m)) = mcap::read::parse_record(opcode, &record[9..])
+                    && m.name == name
+                {
+                    return Some(record);
+                }
+            }
+            _ => {}
+        }
+        pos = end;
+    }
+    None
 }
 
 /// Scan the data section record by record. Returns every message readable before the damage and

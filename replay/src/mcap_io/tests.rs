@@ -1,5 +1,6 @@
 use super::*;
 use crate::schema_check::check_json;
+use std::collections::BTreeMap;
 
 /// Compare two message lists, reporting only the first difference (the lists are long).
 fn same(a: &[LogMessage], b: &[LogMessage]) -> Result<(), String> {
@@ -473,4 +474,61 @@ fn a_calibration_without_vignetting_reads_as_none() {
     };
     assert_eq!((c.msg.vignetting, c.msg.gamma), (0.0, 1.0));
     assert_eq!(c.msg.mount_body_from_camera, wire::nadir_mount_quat());
+}
+
+#[test]
+fn a_metadata_record_is_read_back_from_the_summary_and_by_scanning() {
+    let path = tmp("metadata.mcap");
+    let entries: BTreeMap<String, String> = [("nav_map", "maps/2018.tif"), ("description", "ü")]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    let mut w = LogWriter::create(&path).unwrap();
+    w.write_metadata(SCENARIO_METADATA, entries.clone())
+        .unwrap();
+    for m in one_of_each(1_000_000_000) {
+        w.write(&m).unwrap();
+    }
+    w.finish().unwrap();
+    let r = LogReader::open(&path).unwrap();
+    assert!(r.has_summary());
+    assert_eq!(
+        r.metadata(SCENARIO_METADATA).unwrap(),
+        Some(entries.clone())
+    );
+    assert_eq!(r.metadata("another").unwrap(), None);
+    // Summary cut off: the record is found by scanning the data section.
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = LogReader::from_bytes(&path, bytes[..bytes.len() - 30].to_vec()).unwrap();
+    assert!(!cut.has_summary());
+    assert_eq!(cut.metadata(SCENARIO_METADATA).unwrap(), Some(entries));
+    // A log without the record has none.
+    let plain = tmp("no_metadata.mcap");
+    let mut w = LogWriter::create(&plain).unwrap();
+    w.write(&one_of_each(0)[0]).unwrap();
+    w.finish().unwrap();
+    let r = LogReader::open(&plain).unwrap();
+    assert_eq!(r.metadata(SCENARIO_METADATA).unwrap(), None);
+}
+
+#[test]
+fn a_metadata_index_that_points_elsewhere_is_an_error_not_a_panic() {
+    let path = tmp("metadata_bad.mcap");
+    let mut w = LogWriter::create(&path).unwrap();
+    w.write_metadata("m", BTreeMap::from([("k".to_string(), "v".to_string())]))
+        .unwrap();
+    w.write(&one_of_each(0)[0]).unwrap();
+    w.finish().unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    // Overwrite the metadata record's opcode (right after the 8-byte magic and the header
+    // record) with a message opcode: the index now points at something else.
+    let header_len = 9 + u64::from_le_bytes(bytes[9..17].try_into().unwrap()) as usize;
+    let at = 8 + header_len;
+    assert_eq!(bytes[at], mcap::records::op::METADATA);
+    bytes[at] = mcap::records::op::MESSAGE;
+    std::fs::write(&path, bytes).unwrap();
+    let r = LogReader::open(&path).unwrap();
+    assert!(r.has_summary());
+    let err = r.metadata("m").unwrap_err().to_string();
+    assert!(err.contains("metadata record \"m\""), "{err}");
 }

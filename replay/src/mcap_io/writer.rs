@@ -159,6 +159,25 @@ impl LogWriter {
         Ok(())
     }
 
+    /// Append an MCAP metadata record: a named map of strings about the whole log (such as
+    /// [`super::SCENARIO_METADATA`]), indexed in the summary.
+    pub fn write_metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), LogError> {
+        let path = self.path.clone();
+        let Some(inner) = self.inner.as_mut() else {
+            return Err(LogError::Finished { path });
+        };
+        inner
+            .write_metadata(&mcap::records::Metadata {
+                name: name.to_string(),
+                metadata: entries,
+            })
+            .map_err(|e| mcap_err(&path, e))
+    }
+
     /// Write the summary and footer, flush, and close the file.
     pub fn finish(mut self) -> Result<WriteStats, LogError> {
         self.finish_inner()?;

@@ -212,6 +212,10 @@ pub fn simulate(
     }
     let world = plan_world(scenario, center, &waypoints_ne)?;
     let mut writer = LogWriter::create(out)?;
+    writer.write_metadata(
+        crate::mcap_io::SCENARIO_METADATA,
+        scenario_metadata(scenario, base_dir, out),
+    )?;
     let summary = run(scenario, &world, cam.as_ref(), &mut writer, progress)?;
     let stats = writer.finish()?;
     let file_bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
@@ -220,6 +224,37 @@ pub fn simulate(
         file_bytes,
         ..summary
     })
+}
+
+/// What the log was made for, so that a replay matches against the scenario's own map: its
+/// description and `nav_map`, the latter relative to the log's folder when it can be.
+fn scenario_metadata(
+    scenario: &Scenario,
+    base_dir: &Path,
+    out: &Path,
+) -> std::collections::BTreeMap<String, String> {
+    let nav = base_dir.join(&scenario.nav_map);
+    let nav = std::fs::canonicalize(&nav)
+        .or_else(|_| std::path::absolute(&nav))
+        .unwrap_or(nav);
+    let log_dir = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let nav = std::fs::canonicalize(log_dir)
+        .ok()
+        .and_then(|dir| pathdiff::diff_paths(&nav, dir))
+        .unwrap_or(nav);
+    [
+        ("description", scenario.description.clone()),
+        (
+            crate::mcap_io::SCENARIO_NAV_MAP,
+            nav.to_string_lossy().into_owned(),
+        ),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
 }
 
 fn run(
