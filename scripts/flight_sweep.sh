@@ -37,6 +37,10 @@ case_ 20200831 20180716 agl_200m -e 's/^height_agl_m = .*/height_agl_m = 200.0/'
 case_ 20200831 20180716 agl_450m -e 's/^height_agl_m = .*/height_agl_m = 450.0/'
 case_ 20200831 20180716 agl_900m -e 's/^height_agl_m = .*/height_agl_m = 900.0/'
 case_ 20200831 20180716 speed_40m_s -e 's/^ground_speed_m_s = .*/ground_speed_m_s = 40.0/'
+for seed in 1 2 3 4; do
+    case_ 20200831 20180716 "speed_40m_s_seed$seed" -e 's/^ground_speed_m_s = .*/ground_speed_m_s = 40.0/' \
+        -e "s/^seed = .*/seed = $seed/"
+done
 case_ 20200831 20180716 racetrack -e 's/^pattern = .*/pattern = "racetrack"/'
 case_ 20200831 20180716 racetrack_40m_s -e 's/^pattern = .*/pattern = "racetrack"/' -e 's/^ground_speed_m_s = .*/ground_speed_m_s = 40.0/'
 case_ 20200831 20180716 racetrack_40m_s_2km_legs -e 's/^pattern = .*/pattern = "racetrack"/' -e 's/^ground_speed_m_s = .*/ground_speed_m_s = 40.0/' -e 's/^leg_length_m = .*/leg_length_m = 2000.0/'
