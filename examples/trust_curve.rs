@@ -119,14 +119,7 @@ fn plot(
     let root = BitMapBackend::new(path, (1000, 420)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| err(&x))?;
     let panels = root.split_evenly((1, 2));
-    let colors = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-        RGBColor(148, 103, 189),
-        RGBColor(140, 86, 75),
-    ];
+    let colors = orthonav::plot::SERIES_COLORS;
     let p_min = 0.95;
     for (panel, (title, y_range)) in panels.iter().zip([
         ("precision of accepted fixes", p_min..1.0005),

@@ -15,7 +15,6 @@ use crate::replay_cmd::{LoadedLog, load_log};
 use crate::service::ins::{InsSummary, NavLoop};
 use crate::service::vision::NoVision;
 use crate::service::{Input, Pacing};
-use plotters::style::RGBColor;
 use serde::Serialize;
 
 /// Median, 95th percentile and maximum (m).
@@ -212,16 +211,7 @@ pub fn run(a: &DriftArgs) -> Result<()> {
     let p = a.out.join("drift.json");
     let text = serde_json::to_string_pretty(&report).unwrap_or_default();
     std::fs::write(&p, text + "\n").map_err(|e| ServiceError::output(&p, e))?;
-    let palette = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-        RGBColor(148, 103, 189),
-        RGBColor(140, 86, 75),
-        RGBColor(227, 119, 194),
-        RGBColor(127, 127, 127),
-    ];
+    let palette = crate::plot::SERIES_COLORS;
     let labels: Vec<String> = report
         .per_window
         .iter()

@@ -6,6 +6,19 @@ use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
 
+/// Colours of the series of one plot, in order (matplotlib's "tab10", distinguishable and
+/// familiar to anyone who has read an estimator's plots).
+pub const SERIES_COLORS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
 static FONT: &[u8] = include_bytes!("assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 

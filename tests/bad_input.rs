@@ -1,26 +1,14 @@
 //! Hostile input at every entry point: each ends with exit code 2 and a message that names the
 //! file (or argument) and what was wrong — never a panic, never a silent success.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod cli;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use cli::{orthonav, root};
+use std::path::Path;
+use std::process::Output;
 
-fn scratch(name: &str) -> PathBuf {
-    let d = root().join("target/test-output/bad_input").join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn orthonav(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_orthonav"))
-        .args(args)
-        .current_dir(root())
-        .output()
-        .unwrap()
+fn scratch(name: &str) -> std::path::PathBuf {
+    cli::scratch("bad_input", name)
 }
 
 /// `orthonav match` of one frame seen from 600 m above ground with the prior `(east, north)`,

@@ -3,26 +3,14 @@
 //! `orthonav replay` uses it unless the configuration names a map, and refuses (exit 2) when the
 //! named map is not there.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod cli;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use cli::{orthonav, root};
+use std::path::{Path, PathBuf};
+use std::process::Output;
 
 fn scratch(name: &str) -> PathBuf {
-    let d = root().join("target/test-output/scenario_map").join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn orthonav(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_orthonav"))
-        .args(args)
-        .current_dir(root())
-        .output()
-        .unwrap()
+    cli::scratch("scenario_map", name)
 }
 
 fn ok(out: &Output) -> String {
