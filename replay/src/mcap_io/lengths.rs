@@ -15,7 +15,7 @@ enum Field {
     Fixed(usize),
     /// A `u32` length and that many bytes: a string, or a map of fixed-size entries.
     Prefixed,
-    /// A `u32` byte length and that many bytes of (string, string) entries.
+    /// A `u32` byte length and that many bytes of (string, string) entries, whole pairs.
     StringMap,
     /// A `u64` length, that many bytes and a 4-byte CRC (attachment data; the crate slices it
     /// without checking that the CRC fits).
@@ -65,12 +65,18 @@ pub(super) fn check(opcode: u8, body: &[u8]) -> Result<(), String> {
                 let Some(map_end) = prefixed_end(body, pos, body.len()) else {
                     return bad("a map length runs past the record");
                 };
-                let mut p = pos + 4;
+                // The crate reads (key, value) pairs until it has consumed the map's bytes: a
+                // key without a value would have it read the value's length past the map.
+                let (mut p, mut strings) = (pos + 4, 0usize);
                 while p < map_end {
                     match prefixed_end(body, p, map_end) {
                         Some(e) => p = e,
                         None => return bad("a map entry runs past the map"),
                     }
+                    strings += 1;
+                }
+                if strings % 2 == 1 {
+                    return bad("a map key without a value");
                 }
                 map_end
             }

@@ -532,3 +532,33 @@ fn a_metadata_index_that_points_elsewhere_is_an_error_not_a_panic() {
     let err = r.metadata("m").unwrap_err().to_string();
     assert!(err.contains("metadata record \"m\""), "{err}");
 }
+
+#[test]
+fn a_metadata_map_with_a_key_and_no_value_is_skipped_not_read_past_its_end() {
+    // Magic, a header record, then a metadata record whose map holds a key and no value,
+    // followed by a length the crate would reserve 4 GiB for (found by the mcap_log fuzz target).
+    let mut log = Vec::from(&b"\x89MCAP0\r\n"[..]);
+    let record = |op: u8, body: &[u8], out: &mut Vec<u8>| {
+        out.push(op);
+        out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        out.extend_from_slice(body);
+    };
+    let mut header = Vec::new();
+    for s in ["", "test"] {
+        header.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        header.extend_from_slice(s.as_bytes());
+    }
+    record(mcap::records::op::HEADER, &header, &mut log);
+    let mut meta = Vec::new();
+    meta.extend_from_slice(&1u32.to_le_bytes());
+    meta.extend_from_slice(b"m");
+    meta.extend_from_slice(&5u32.to_le_bytes()); // the map: 5 bytes, one string
+    meta.extend_from_slice(&1u32.to_le_bytes());
+    meta.extend_from_slice(b"k");
+    meta.extend_from_slice(&u32::MAX.to_le_bytes());
+    let refused = super::lengths::check(mcap::records::op::METADATA, &meta).unwrap_err();
+    assert!(refused.contains("key without a value"), "{refused}");
+    record(mcap::records::op::METADATA, &meta, &mut log);
+    let r = LogReader::from_bytes(Path::new("odd_map.mcap"), log).unwrap();
+    assert_eq!(r.metadata("m").unwrap(), None);
+}
