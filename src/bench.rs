@@ -12,6 +12,7 @@ use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{LocateConfig, Locator, SearchWindow};
 use orthonav_vision::map::{BandSet, GeoMap, GrayConversion};
 use orthonav_vision::render::render_view;
+use rand_chacha::rand_core::SeedableRng;
 use serde::Serialize;
 use std::path::Path;
 use std::sync::Arc;
@@ -44,8 +45,7 @@ pub fn vision_cases(
         gamma: model.gamma,
         ..Intrinsics::thesis_360x288()
     };
-    let mut noise =
-        <rand_chacha::ChaCha20Rng as rand_chacha::rand_core::SeedableRng>::seed_from_u64(7);
+    let mut noise = rand_chacha::ChaCha20Rng::seed_from_u64(7);
     let (min_e, min_n, max_e, max_n) = nav_map.extent();
     let margin = 700.0;
     let mut state: u64 = 0x0DDB_1A5E_5BAD_5EED;

@@ -611,12 +611,8 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         spin: a.spin_us.map(Duration::from_micros),
     };
     let cores = core_affinity::get_core_ids().unwrap_or_default();
-    let mut t = trial(
-        &inputs,
-        map.as_ref().map(|(p, m)| (p.as_path(), m)),
-        &cores,
-        opts(a.speed),
-    )?;
+    let map = map.as_ref().map(|(p, m)| (p.as_path(), m));
+    let mut t = trial(&inputs, map, &cores, opts(a.speed))?;
     if a.find_max_speed {
         // Bisection on a log scale between a speed that held and one that failed.
         let ok = |r: &LoopReport| r.deadline_misses == 0 && r.dropped_late == 0;
@@ -624,13 +620,7 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         let mut hi = f64::INFINITY;
         let mut s = a.speed.max(1.0) * 2.0;
         for _ in 0..8 {
-            let r = trial(
-                &inputs,
-                map.as_ref().map(|(p, m)| (p.as_path(), m)),
-                &cores,
-                opts(s),
-            )?
-            .report;
+            let r = trial(&inputs, map, &cores, opts(s))?.report;
             tracing::info!(
                 "speed {s:.1}×: {} misses, {} late",
                 r.deadline_misses,

@@ -159,26 +159,19 @@ impl LogReader {
             path: self.path.clone(),
             reason: format!("metadata record {name:?}: {reason}"),
         };
-        let record: Option<Cow<'_, [u8]>> = match (&self.summary, &self.source) {
-            (Some(summary), _) => match summary.metadata_indexes.iter().find(|m| m.name == name) {
-                None => None,
-                Some(ix) => Some(self.range(ix.offset, ix.length).map_err(bad)?),
-            },
-            (None, Source::Bytes(data)) => scan_metadata(data, name).map(Cow::Borrowed),
-            (None, Source::File(_)) => None,
-        };
-        let Some(record) = record else {
-            return Ok(None);
-        };
-        match record_header(&record, 0) {
-            Some((op::METADATA, n)) if n.checked_add(9) == Some(record.len()) => {}
-            _ => return Err(bad("the index does not point at a metadata record".into())),
-        }
-        super::lengths::check(op::METADATA, &record[9..]).map_err(bad)?;
-        match mcap::read::parse_record(op::METADATA, &record[9..]) {
-            Ok(Record::Metadata(m)) if m.name == name => Ok(Some(m.metadata)),
-            Ok(_) => Err(bad("the index points at another record".into())),
-            Err(e) => Err(bad(e.to_string())),
+        match (&self.summary, &self.source) {
+            (Some(summary), _) => {
+                let Some(ix) = summary.metadata_indexes.iter().find(|m| m.name == name) else {
+                    return Ok(None);
+                };
+                let record = self.range(ix.offset, ix.length).map_err(bad)?;
+                match parse_metadata(&record).map_err(bad)? {
+                    m if m.name == name => Ok(Some(m.metadata)),
+                    _ => Err(bad("the index points at another record".into())),
+                }
+            }
+            (None, Source::Bytes(data)) => Ok(scan_metadata(data, name)),
+            (None, Source::File(_)) => Ok(None),
         }
     }
 
@@ -235,12 +228,11 @@ impl LogReader {
 
     /// The body of the chunk record `index` points at (checked to be a chunk record).
     fn chunk_body(&self, index: &ChunkIndex) -> Result<Cow<'_, [u8]>, String> {
-        let len = usize::try_from(index.chunk_length).unwrap_or(usize::MAX);
         let record = self
             .range(index.chunk_start_offset, index.chunk_length)
             .map_err(|e| format!("chunk: {e}"))?;
         match record_header(&record, 0) {
-            Some((op::CHUNK, n)) if n.checked_add(9) == Some(len) => {}
+            Some((op::CHUNK, n)) if n.checked_add(9) == Some(record.len()) => {}
             _ => return Err("the chunk index does not point at a chunk record".into()),
         }
         Ok(match record {
@@ -530,9 +522,22 @@ fn record_header(buf: &[u8], pos: usize) -> Option<(u8, usize)> {
     Some((h[0], usize::try_from(len).ok()?))
 }
 
-/// The whole metadata record (header included) named `name` in the data section, scanned up to
-/// the first cut record.
-fn scan_metadata<'a>(data: &'a [u8], name: &str) -> Option<&'a [u8]> {
+/// A whole metadata record (header included), its lengths checked before the crate parses it.
+fn parse_metadata(record: &[u8]) -> Result<mcap::records::Metadata, String> {
+    match record_header(record, 0) {
+        Some((op::METADATA, n)) if n.checked_add(9) == Some(record.len()) => {}
+        _ => return Err("the index does not point at a metadata record".into()),
+    }
+    super::lengths::check(op::METADATA, &record[9..])?;
+    match mcap::read::parse_record(op::METADATA, &record[9..]).map_err(|e| e.to_string())? {
+        Record::Metadata(m) => Ok(m),
+        _ => Err("the index points at another record".into()),
+    }
+}
+
+/// The map of the metadata record named `name` in the data section, scanned up to the first cut
+/// record; damaged metadata records are passed over.
+fn scan_metadata(data: &[u8], name: &str) -> Option<BTreeMap<String, String>> {
     let mut pos = MAGIC.len();
     while let Some((opcode, len)) = record_header(data, pos) {
         let end = pos.checked_add(9)?.checked_add(len)?;
@@ -540,11 +545,10 @@ fn scan_metadata<'a>(data: &'a [u8], name: &str) -> Option<&'a [u8]> {
         match opcode {
             op::DATA_END | op::FOOTER => return None,
             op::METADATA => {
-                if super::lengths::check(opcode, &record[9..]).is_ok()
-                    && let Ok(Record::Metadata(m)) = mcap::read::parse_record(opcode, &record[9..])
+                if let Ok(m) = parse_metadata(record)
                     && m.name == name
                 {
-                    return Some(record);
+                    return Some(m.metadata);
                 }
             }
             _ => {}
