@@ -22,7 +22,7 @@ pub struct Cli {
 pub enum Command {
     /// Simulate a flight over a real orthophoto: truth, IMU, baro, GPS and camera into an MCAP log.
     Simulate(SimulateArgs),
-    /// Topics, schemas, message counts, rates and time range of a log.
+    /// Topics, schemas, message counts, rates and time range of a log; or a map's georeference.
     Info(InfoArgs),
     /// Replay a log through the service (GPS-denied after initialisation by default) and report
     /// the error against truth (simulated logs) or GPS (real logs).
@@ -56,8 +56,12 @@ pub struct SimulateArgs {
 /// `orthonav info`.
 #[derive(Debug, Args)]
 pub struct InfoArgs {
-    /// The MCAP log.
+    /// The MCAP log, or a map (`.tif`/`.tiff` GeoTIFF, or `.png`/`.jpg` with a world file and
+    /// `--crs`): its CRS, size, pixel size, corner and centre.
     pub log: PathBuf,
+    /// EPSG code of a PNG/JPEG map's world file (a GeoTIFF names its own).
+    #[arg(long)]
+    pub crs: Option<u16>,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
