@@ -3,7 +3,7 @@
 use crate::commands::{log_map_memory, open_nav_maps};
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
-use crate::metrics::ErrorReport;
+use crate::metrics::{ErrorReport, NeesAccumulator};
 use crate::plot;
 use crate::service::ins::{InsSummary, MapGeometry, NavLoop};
 use crate::service::output::{self, NavSink, OutputSummary};
@@ -77,7 +77,7 @@ pub struct InsOnlyReport {
     pub vertical_error_m: ErrorReport,
 }
 
-/// NEES of the position (3 DOF) after GPS denial.
+/// NEES of the position (3 DOF) after GPS denial, and of its horizontal and vertical parts.
 #[derive(Debug, Clone, Serialize)]
 pub struct NeesReport {
     /// Mean NEES (3 for a consistent filter).
@@ -86,6 +86,32 @@ pub struct NeesReport {
     pub frac_within_95: f64,
     /// Degrees of freedom.
     pub dof: usize,
+    /// North and east (2 DOF).
+    pub horizontal: NeesPart,
+    /// Down (1 DOF): after denial mostly the baro datum's error, one draw per flight, so a
+    /// single flight says little of it; read it over many (`scripts/consistency_sweep.sh`).
+    pub vertical: NeesPart,
+}
+
+/// NEES of some axes of the position.
+#[derive(Debug, Clone, Serialize)]
+pub struct NeesPart {
+    /// Mean NEES (`dof` for a consistent filter).
+    pub mean: f64,
+    /// Fraction of epochs inside the χ²(`dof`) 95 % bound.
+    pub frac_within_95: f64,
+    /// Degrees of freedom.
+    pub dof: usize,
+}
+
+impl From<&NeesAccumulator> for NeesPart {
+    fn from(a: &NeesAccumulator) -> Self {
+        NeesPart {
+            mean: a.mean(),
+            frac_within_95: a.frac_within_95(),
+            dof: a.dof(),
+        }
+    }
 }
 
 /// `report.json`.
@@ -652,6 +678,8 @@ fn build_report(
             mean: s.nees.mean(),
             frac_within_95: s.nees.frac_within_95(),
             dof: s.nees.dof(),
+            horizontal: (&s.nees_horizontal).into(),
+            vertical: (&s.nees_vertical).into(),
         },
         wall_s,
         realtime_factor: if wall_s > 0.0 {

@@ -75,6 +75,13 @@ fn gps_denied_default_flight_meets_max_error_and_consistency_bounds() {
         "only {:.3} of epochs inside the 95 % NEES bound",
         r.nees.frac_within_95
     );
+    // The vision fixes bound the horizontal error: its own part must be honest too, not carried
+    // by a conservative vertical.
+    assert!(
+        r.nees.horizontal.frac_within_95 >= 0.9,
+        "only {:.3} of epochs inside the 95 % horizontal NEES bound",
+        r.nees.horizontal.frac_within_95
+    );
 }
 
 #[test]

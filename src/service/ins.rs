@@ -97,6 +97,11 @@ pub struct InsSummary {
     pub reference_is_truth: bool,
     /// Position NEES (3 DOF) after denial.
     pub nees: NeesAccumulator,
+    /// Its horizontal (north, east; 2 DOF) and vertical (1 DOF) parts: the vertical error after
+    /// denial is mostly the baro datum's, one draw per flight, so the two are read apart.
+    pub nees_horizontal: NeesAccumulator,
+    /// Vertical position NEES (1 DOF) after denial.
+    pub nees_vertical: NeesAccumulator,
     /// Log time of GPS denial (s), if it happened.
     pub gps_denied_at_s: Option<f64>,
     /// First and last IMU stamps.
@@ -373,6 +378,8 @@ impl NavLoop {
             reference: VecDeque::new(),
             summary: InsSummary {
                 nees: NeesAccumulator::new(3),
+                nees_horizontal: NeesAccumulator::new(2),
+                nees_vertical: NeesAccumulator::new(1),
                 ..Default::default()
             },
         }
@@ -1078,8 +1085,18 @@ impl NavLoop {
                     .max(0.0)
                     .sqrt();
             let pp = p.fixed_view::<3, 3>(POS.start, POS.start).into_owned();
-            if gps_denied && let Some(inv) = pp.try_inverse() {
-                self.summary.nees.push((e.transpose() * inv * e)[(0, 0)]);
+            if gps_denied {
+                if let Some(inv) = pp.try_inverse() {
+                    self.summary.nees.push((e.transpose() * inv * e)[(0, 0)]);
+                }
+                let ph = pp.fixed_view::<2, 2>(0, 0).into_owned();
+                if let Some(inv) = ph.try_inverse() {
+                    let eh = e.xy();
+                    self.summary
+                        .nees_horizontal
+                        .push((eh.transpose() * inv * eh)[(0, 0)]);
+                }
+                self.summary.nees_vertical.push(e.z * e.z / pp[(2, 2)]);
             }
             let sample = ErrorSample {
                 t_s: t.as_secs_f64(),
