@@ -304,3 +304,24 @@ fn filter_ins_follows_the_noise_free_default_flight_for_600_s_within_0_1_m() {
          {final_err:.4} m, max {max_err:.4} m"
     );
 }
+
+#[test]
+fn a_disabled_camera_renders_no_frames_even_when_its_map_places_the_flight() {
+    // No centre given: the camera map is still opened, for the pattern's centre only.
+    let mut s = Scenario::from_toml_file(&data_dir().join("default.toml")).unwrap();
+    s.duration_s = 3.0;
+    s.camera.enabled = false;
+    assert!(s.flight.center_lat_deg.is_none() && s.flight.center_east_m.is_none());
+    let (msgs, _, truth) = simulate_flight(&s, "camera_disabled.mcap");
+    assert!(!truth.is_empty());
+    let camera_messages = msgs
+        .iter()
+        .filter(|m| {
+            matches!(
+                m,
+                LogMessage::CameraImage(_) | LogMessage::CameraCalibration(_)
+            )
+        })
+        .count();
+    assert_eq!(camera_messages, 0, "a disabled camera wrote frames");
+}

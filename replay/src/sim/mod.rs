@@ -216,7 +216,10 @@ pub fn simulate(
         crate::mcap_io::SCENARIO_METADATA,
         scenario_metadata(scenario, base_dir, out),
     )?;
-    let summary = run(scenario, &world, cam.as_ref(), &mut writer, progress)?;
+    // The camera map may have been opened only for the centre or the waypoints: frames only
+    // from an enabled camera.
+    let frames = cam.as_ref().filter(|_| scenario.camera.enabled);
+    let summary = run(scenario, &world, frames, &mut writer, progress)?;
     let stats = writer.finish()?;
     let file_bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
     Ok(SimSummary {
