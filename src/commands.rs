@@ -165,9 +165,13 @@ pub fn replay(a: &ReplayArgs) -> Result<()> {
         let h = &report.horizontal_error_m;
         let io = &report.ins_only.horizontal_error_m;
         println!("log            {}", report.log);
+        let denied = match report.gps_denied_after_s {
+            Some(t) => format!("GPS denied from {t:.1} s"),
+            None => "GPS not denied before the log's end: no errors after denial".into(),
+        };
         println!(
-            "duration       {:.1} s, GPS denied from {:?} s (errors against {})",
-            report.duration_s, report.gps_denied_after_s, report.reference
+            "duration       {:.1} s, {denied} (errors against {})",
+            report.duration_s, report.reference
         );
         println!(
             "horizontal     rms {:.2} m  p95 {:.2} m  max {:.2} m  final {:.2} m",

@@ -18,10 +18,20 @@ pub struct ErrorStats {
 }
 
 impl ErrorStats {
-    /// Statistics of `errors` (in time order); all zeros for an empty series.
+    /// The statistics of no epochs: NaN (`null` in JSON), so that an empty series never reads
+    /// as a zero error.
+    pub const EMPTY: ErrorStats = ErrorStats {
+        rms: f64::NAN,
+        p95: f64::NAN,
+        max: f64::NAN,
+        last: f64::NAN,
+        count: 0,
+    };
+
+    /// Statistics of `errors` (in time order); [`ErrorStats::EMPTY`] for an empty series.
     pub fn of(errors: &[f64]) -> Self {
         if errors.is_empty() {
-            return ErrorStats::default();
+            return ErrorStats::EMPTY;
         }
         let n = errors.len();
         let rms = (errors.iter().map(|e| e * e).sum::<f64>() / n as f64).sqrt();
@@ -138,6 +148,16 @@ mod tests {
     }
 
     #[test]
+    fn no_epochs_give_no_figures_not_zero_errors() {
+        for s in [ErrorStats::of(&[]), RunningError::default().stats(&[])] {
+            assert_eq!(s.count, 0);
+            assert!(s.rms.is_nan() && s.p95.is_nan() && s.max.is_nan() && s.last.is_nan());
+        }
+        let json = serde_json::to_string(&ErrorReport::from(ErrorStats::EMPTY)).unwrap();
+        assert_eq!(json, r#"{"rms":null,"p95":null,"max":null,"final":null}"#);
+    }
+
+    #[test]
     fn nees_fraction_counts_the_bound() {
         let mut acc = NeesAccumulator::new(3);
         for v in [1.0, 2.0, 7.0, 9.0] {
@@ -169,10 +189,10 @@ impl RunningError {
     }
 
     /// The statistics, with the 95th percentile taken from a (possibly decimated) sample of the
-    /// series; all zeros when nothing was pushed.
+    /// series; [`ErrorStats::EMPTY`] when nothing was pushed.
     pub fn stats(&self, sample: &[f64]) -> ErrorStats {
         if self.n == 0 {
-            return ErrorStats::default();
+            return ErrorStats::EMPTY;
         }
         let mut sorted = sample.to_vec();
         sorted.sort_by(f64::total_cmp);
