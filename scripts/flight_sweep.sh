@@ -2,7 +2,8 @@
 # Flights beyond the default: every pair of NAIP years as camera and navigation map, other
 # heights, speeds, patterns and a longer flight. Each case is data/default.toml with a few fields
 # changed, simulated and replayed GPS-denied; one line per case: horizontal RMS / max / final
-# error (m), fixes fused of frames, NEES mean and the fraction within its 95 % bound.
+# error (m), fixes fused of frames, NEES mean and the fraction within its 95 % bound, for the
+# position (3 DOF) and its horizontal part (2 DOF).
 #
 #   scripts/flight_sweep.sh            (about 4 minutes on 2 cores; outputs in OUT)
 #
@@ -23,11 +24,11 @@ case_() {
         -e "s|^nav_map = .*|nav_map = \"$DATA/${tile}_$map.tif\"|" "$@" data/default.toml >"$OUT/$name.toml"
     $B simulate "$OUT/$name.toml" -o "$OUT/$name.mcap" >/dev/null
     $B replay "$OUT/$name.mcap" --json --out "$OUT/$name" >"$OUT/$name.json" 2>/dev/null
-    jq -r --arg n "$name" '"| \($n) | \(.horizontal_error_m.rms*100|round/100) / \(.horizontal_error_m.max*100|round/100) / \(.horizontal_error_m.final*100|round/100) | \(.fixes.accepted) of \(.fixes.frames) | \(.nees.mean*100|round/100), \(.nees.frac_within_95*100|round/100) |"' "$OUT/$name.json"
+    jq -r --arg n "$name" '"| \($n) | \(.horizontal_error_m.rms*100|round/100) / \(.horizontal_error_m.max*100|round/100) / \(.horizontal_error_m.final*100|round/100) | \(.fixes.accepted) of \(.fixes.frames) | \(.nees.mean*100|round/100), \(.nees.frac_within_95*100|round/100) | \(.nees.horizontal.mean*100|round/100), \(.nees.horizontal.frac_within_95*100|round/100) |"' "$OUT/$name.json"
     rm -f "$OUT/$name.mcap"
 }
-echo "| case | RMS / max / final (m) | fixes fused | NEES mean, within 95 % |"
-echo "|---|---|---|---|"
+echo "| case | RMS / max / final (m) | fixes fused | NEES mean, within 95 % | north-east NEES (2 DOF) mean, within 95 % |"
+echo "|---|---|---|---|---|"
 case_ 20200831 20180716 default
 for pair in "20160816 20180716" "20200831 20160816" "20160816 20200831" "20180716 20200831" "20180716 20160816"; do
     set -- $pair
