@@ -249,10 +249,15 @@ pub fn run(a: &DriftArgs) -> Result<()> {
                 x.median, x.p95, x.max
             )
         };
-        println!("drift at 10 s       {}", d(&report.horizontal_drift_10s_m));
-        println!("drift at 30 s       {}", d(&report.horizontal_drift_30s_m));
+        // The marks inside the windows; the window's end has its own line.
+        if report.deny_for_s > 10.0 {
+            println!("drift at 10 s       {}", d(&report.horizontal_drift_10s_m));
+        }
+        if report.deny_for_s > 30.0 {
+            println!("drift at 30 s       {}", d(&report.horizontal_drift_30s_m));
+        }
         println!(
-            "drift at {:>4.0} s     {}",
+            "drift at end ({:.0} s) {}",
             report.deny_for_s,
             d(&report.horizontal_drift_m)
         );
