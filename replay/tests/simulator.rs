@@ -325,3 +325,19 @@ fn a_disabled_camera_renders_no_frames_even_when_its_map_places_the_flight() {
         .count();
     assert_eq!(camera_messages, 0, "a disabled camera wrote frames");
 }
+
+#[test]
+fn a_view_off_the_camera_map_is_refused_with_what_to_change() {
+    // Centred 630 m beyond the map's east edge (490 570 m): the figure-eight starts 540 m west
+    // of its centre, so the first frame already sees past the edge.
+    let mut s = Scenario::from_toml_file(&data_dir().join("default.toml")).unwrap();
+    s.duration_s = 3.0;
+    s.flight.center_east_m = Some(491_200.0);
+    let err = simulate(&s, &data_dir(), &tmp("off_map.mcap"), &mut |_| {})
+        .expect_err("a view off the map must be refused")
+        .to_string();
+    assert!(
+        err.contains("outside the map") && err.contains("flight.center_east_m"),
+        "{err}"
+    );
+}

@@ -13,7 +13,7 @@ use image::{GrayImage, ImageBuffer, Luma};
 use nalgebra::{Quaternion, Rotation3, UnitQuaternion};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::map::GeoMap;
-use orthonav_vision::render::render_view;
+use orthonav_vision::render::{RenderError, render_view};
 use rand_chacha::ChaCha20Rng;
 use std::path::Path;
 
@@ -125,8 +125,16 @@ impl CameraSim {
         let mut bands = Vec::with_capacity(self.maps.len());
         for map in &self.maps {
             let clean = render_view(map, &self.intr, &pose).map_err(|e| {
+                let hint = match e {
+                    RenderError::OutsideMap { .. } => {
+                        " (the camera map must hold every view: move the pattern with \
+                         flight.center_east_m / center_north_m, shorten flight.leg_length_m, or \
+                         fly lower or slower)"
+                    }
+                    _ => "",
+                };
                 format!(
-                    "rendering at east {:.1} m, north {:.1} m, {:.1} m above ground: {e}",
+                    "rendering at east {:.1} m, north {:.1} m, {:.1} m above ground: {e}{hint}",
                     pose.east_m, pose.north_m, pose.height_agl_m
                 )
             })?;
