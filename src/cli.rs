@@ -209,7 +209,8 @@ pub struct StaticDriftArgs {
     /// Levelling window at the start of the still stretch (s).
     #[arg(long, default_value_t = 2.0)]
     pub level_s: f64,
-    /// Latitude (degrees) for gravity and the Earth rate when the log has no GPS origin.
+    /// Latitude (degrees) for gravity and the Earth rate when the log has neither an origin nor
+    /// GPS fixes.
     #[arg(long, default_value_t = 45.0)]
     pub lat_deg: f64,
     /// Service configuration (TOML); only its filter section is used.

@@ -88,6 +88,11 @@ pub fn write_imported(log: &ImportedLog, out: &Path) -> Result<()> {
 
 /// IMU samples of a log: MCAP (ours), DataFlash or ULog.
 pub fn load_imu(path: &Path) -> Result<Vec<Stamped<ImuSample>>> {
+    Ok(load_imu_and_gps(path)?.0)
+}
+
+/// IMU samples and GPS fixes of a log: MCAP (ours), DataFlash or ULog.
+pub fn load_imu_and_gps(path: &Path) -> Result<(Vec<Stamped<ImuSample>>, Vec<Stamped<GpsFix>>)> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -96,19 +101,18 @@ pub fn load_imu(path: &Path) -> Result<Vec<Stamped<ImuSample>>> {
     if ext == "bin" || ext == "ulg" {
         let log = orthonav_replay::import::import_file(path, &mut |_| {})
             .map_err(|e| ServiceError::input(path, e))?;
-        return Ok(log.imu);
+        return Ok((log.imu, log.gps));
     }
     let reader = LogReader::open(path).map_err(|e| ServiceError::input(path, e))?;
-    Ok(reader
-        .messages()
-        .filter_map(|m| {
-            if let Ok(LogMessage::Imu(s)) = m {
-                Some(s)
-            } else {
-                None
-            }
-        })
-        .collect())
+    let (mut imu, mut gps) = (Vec::new(), Vec::new());
+    for m in reader.messages() {
+        match m {
+            Ok(LogMessage::Imu(s)) => imu.push(s),
+            Ok(LogMessage::Gps(g)) => gps.push(g),
+            _ => {}
+        }
+    }
+    Ok((imu, gps))
 }
 
 /// RMS horizontal distance (m) of the autopilot's estimate from the GPS fixes of the log, at the

@@ -409,4 +409,12 @@ fn a_static_drift_needs_a_still_imu_log_and_a_sane_levelling_window() {
     let p = write(&d, "garbage.ulg", &[0x17u8; 4096]);
     let out = orthonav(&["static-drift", &p, "--out", d.to_str().unwrap()]);
     assert_refused(&out, &["garbage.ulg"]);
+    // The default flight starts on a straight leg: still to its IMU, 25 m/s to its GPS.
+    let out = orthonav(&[
+        "static-drift",
+        "data/default.mcap",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert_refused(&out, &["default.mcap", "not at rest"]);
 }
