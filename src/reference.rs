@@ -86,13 +86,21 @@ pub fn write_imported(log: &ImportedLog, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The IMU samples and GPS fixes of a log, each in log order.
+pub struct ImuAndGps {
+    /// IMU samples.
+    pub imu: Vec<Stamped<ImuSample>>,
+    /// GPS fixes.
+    pub gps: Vec<Stamped<GpsFix>>,
+}
+
 /// IMU samples of a log: MCAP (ours), DataFlash or ULog.
 pub fn load_imu(path: &Path) -> Result<Vec<Stamped<ImuSample>>> {
-    Ok(load_imu_and_gps(path)?.0)
+    Ok(load_imu_and_gps(path)?.imu)
 }
 
 /// IMU samples and GPS fixes of a log: MCAP (ours), DataFlash or ULog.
-pub fn load_imu_and_gps(path: &Path) -> Result<(Vec<Stamped<ImuSample>>, Vec<Stamped<GpsFix>>)> {
+pub fn load_imu_and_gps(path: &Path) -> Result<ImuAndGps> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -101,7 +109,10 @@ pub fn load_imu_and_gps(path: &Path) -> Result<(Vec<Stamped<ImuSample>>, Vec<Sta
     if ext == "bin" || ext == "ulg" {
         let log = orthonav_replay::import::import_file(path, &mut |_| {})
             .map_err(|e| ServiceError::input(path, e))?;
-        return Ok((log.imu, log.gps));
+        return Ok(ImuAndGps {
+            imu: log.imu,
+            gps: log.gps,
+        });
     }
     let reader = LogReader::open(path).map_err(|e| ServiceError::input(path, e))?;
     let (mut imu, mut gps) = (Vec::new(), Vec::new());
@@ -112,7 +123,7 @@ pub fn load_imu_and_gps(path: &Path) -> Result<(Vec<Stamped<ImuSample>>, Vec<Sta
             _ => {}
         }
     }
-    Ok((imu, gps))
+    Ok(ImuAndGps { imu, gps })
 }
 
 /// RMS horizontal distance (m) of the autopilot's estimate from the GPS fixes of the log, at the

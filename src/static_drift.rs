@@ -26,7 +26,7 @@ use crate::cli::StaticDriftArgs;
 use crate::commands::load_config;
 use crate::error::{Result, ServiceError};
 use crate::plot;
-use crate::reference::load_imu_and_gps;
+use crate::reference::{ImuAndGps, load_imu_and_gps};
 use nalgebra::{UnitQuaternion, Vector3};
 use orthonav_filter::earth::{Geodetic, LocalFrame};
 use orthonav_filter::{FilterConfig, InitialState, Navigator, NominalState, TimeNs, coarse_level};
@@ -314,7 +314,7 @@ pub fn run(a: &StaticDriftArgs) -> Result<()> {
         return Err(ServiceError::Usage("--lat-deg must be within ±90°".into()));
     }
     let cfg = load_config(a.config.as_deref())?;
-    let (imu, gps) = load_imu_and_gps(&a.log)?;
+    let ImuAndGps { imu, gps } = load_imu_and_gps(&a.log)?;
     let first_fix = gps.iter().map(|g| g.msg.lat_deg).find(|l| l.is_finite());
     let (lat_deg, lat_source) = match (log_latitude(&a.log), first_fix) {
         (Some(lat), _) => (lat, "log origin"),
