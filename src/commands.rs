@@ -372,9 +372,10 @@ pub fn import(a: &ImportArgs) -> Result<()> {
 
 /// `orthonav noise`.
 pub fn noise(a: &NoiseArgs) -> Result<()> {
-    let imu = crate::reference::load_imu(&a.log)?;
-    let report = orthonav_replay::allan::imu_noise_report(&imu)
+    let log = crate::reference::load_imu_and_gps(&a.log)?;
+    let report = orthonav_replay::allan::imu_noise_report(&log.imu)
         .map_err(|e| ServiceError::input(&a.log, e))?;
+    crate::reference::check_at_rest(&a.log, &log.gps, [report.segment_s.0, report.segment_s.1])?;
     std::fs::create_dir_all(&a.out).map_err(|e| ServiceError::output(&a.out, e))?;
     crate::reference::plot_allan(&a.out.join("allan.png"), &report)?;
     let p = a.out.join("noise.json");

@@ -2,7 +2,7 @@
 //! reference (`/autopilot/location`, `foxglove.LocationFix`).
 
 use crate::error::{Result, ServiceError};
-use orthonav_filter::earth::Geodetic;
+use orthonav_filter::earth::{Geodetic, LocalFrame};
 use orthonav_replay::import::ImportedLog;
 use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter, schema_names, schema_text};
 use orthonav_replay::{GpsFix, ImuSample, LogOrigin, Stamped};
@@ -124,6 +124,54 @@ pub fn load_imu_and_gps(path: &Path) -> Result<ImuAndGps> {
         }
     }
     Ok(ImuAndGps { imu, gps })
+}
+
+/// Largest GPS speed (m/s) accepted inside a still stretch: a receiver at rest reports
+/// velocities of a few cm/s; any vehicle under way, far more.
+pub const MAX_GPS_SPEED_AT_REST_M_S: f64 = 1.0;
+
+/// The vehicle's horizontal speed by its GPS over a span of log time (s), `None` without two
+/// fixes in it: the largest reported velocity if the receiver gives one, else the net
+/// displacement over the span's duration (fix-to-fix differences would be mostly noise).
+pub fn gps_speed_m_s(gps: &[Stamped<GpsFix>], span_s: [f64; 2]) -> Option<f64> {
+    let inside: Vec<&GpsFix> = gps
+        .iter()
+        .filter(|g| (span_s[0]..=span_s[1]).contains(&g.t.as_secs_f64()))
+        .map(|g| &g.msg)
+        .collect();
+    let (first, last) = (inside.first()?, inside.last()?);
+    if inside.len() < 2 {
+        return None;
+    }
+    let reported = inside
+        .iter()
+        .filter_map(|g| g.vel_ned_m_s.map(|v| v[0].hypot(v[1])))
+        .filter(|v| v.is_finite())
+        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+    reported.or_else(|| {
+        let frame = LocalFrame::new(Geodetic::from_degrees(first.lat_deg, first.lon_deg, 0.0));
+        let p = frame.to_ned(&Geodetic::from_degrees(last.lat_deg, last.lon_deg, 0.0));
+        let dt = span_s[1] - span_s[0];
+        (dt > 0.0).then(|| p.x.hypot(p.y) / dt)
+    })
+}
+
+/// Refuses a log whose GPS shows the vehicle under way during a stretch its IMU calls still
+/// (`span_s`, log time): an IMU cannot tell steady straight flight from rest, and a static
+/// figure from a moving log would mean nothing.
+pub fn check_at_rest(path: &Path, gps: &[Stamped<GpsFix>], span_s: [f64; 2]) -> Result<()> {
+    match gps_speed_m_s(gps, span_s) {
+        Some(v) if v > MAX_GPS_SPEED_AT_REST_M_S => Err(ServiceError::input(
+            path,
+            format!(
+                "not at rest: its GPS moves at {v:.1} m/s within the still stretch {:.1}–{:.1} s \
+                 (an IMU cannot tell steady straight flight from rest); this needs a log \
+                 recorded at rest",
+                span_s[0], span_s[1]
+            ),
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// RMS horizontal distance (m) of the autopilot's estimate from the GPS fixes of the log, at the

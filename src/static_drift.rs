@@ -26,11 +26,11 @@ use crate::cli::StaticDriftArgs;
 use crate::commands::load_config;
 use crate::error::{Result, ServiceError};
 use crate::plot;
-use crate::reference::{ImuAndGps, load_imu_and_gps};
+use crate::reference::{ImuAndGps, check_at_rest, load_imu_and_gps};
 use nalgebra::{UnitQuaternion, Vector3};
 use orthonav_filter::earth::{Geodetic, LocalFrame};
 use orthonav_filter::{FilterConfig, InitialState, Navigator, NominalState, TimeNs, coarse_level};
-use orthonav_replay::{GpsFix, ImuSample, LogMessage, LogReader, Stamped};
+use orthonav_replay::{ImuSample, LogMessage, LogReader, Stamped};
 use plotters::style::RGBColor;
 use serde::Serialize;
 use std::path::Path;
@@ -151,36 +151,6 @@ pub struct StaticDriftReport {
     pub imu_gaps: u64,
     /// The two starts.
     pub runs: Vec<StaticRun>,
-}
-
-/// Largest GPS speed (m/s) accepted inside a still stretch: a receiver at rest reports
-/// velocities of a few cm/s; any vehicle under way, far more.
-pub const MAX_GPS_SPEED_AT_REST_M_S: f64 = 1.0;
-
-/// The vehicle's horizontal speed by its GPS over a span of log time (s), `None` without two
-/// fixes in it: the largest reported velocity if the receiver gives one, else the net
-/// displacement over the span's duration (fix-to-fix differences would be mostly noise).
-fn gps_speed_m_s(gps: &[Stamped<GpsFix>], span_s: [f64; 2]) -> Option<f64> {
-    let inside: Vec<&GpsFix> = gps
-        .iter()
-        .filter(|g| (span_s[0]..=span_s[1]).contains(&g.t.as_secs_f64()))
-        .map(|g| &g.msg)
-        .collect();
-    let (first, last) = (inside.first()?, inside.last()?);
-    if inside.len() < 2 {
-        return None;
-    }
-    let reported = inside
-        .iter()
-        .filter_map(|g| g.vel_ned_m_s.map(|v| v[0].hypot(v[1])))
-        .filter(|v| v.is_finite())
-        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
-    reported.or_else(|| {
-        let frame = LocalFrame::new(Geodetic::from_degrees(first.lat_deg, first.lon_deg, 0.0));
-        let p = frame.to_ned(&Geodetic::from_degrees(last.lat_deg, last.lon_deg, 0.0));
-        let dt = span_s[1] - span_s[0];
-        (dt > 0.0).then(|| p.x.hypot(p.y) / dt)
-    })
 }
 
 fn log_latitude(path: &Path) -> Option<f64> {
@@ -323,19 +293,7 @@ pub fn run(a: &StaticDriftArgs) -> Result<()> {
     };
     let (mut report, curves) = static_drift(&imu, a.level_s, lat_deg, cfg.filter)
         .map_err(|what| ServiceError::input(&a.log, what))?;
-    if let Some(v) = gps_speed_m_s(&gps, report.still_span_s)
-        && v > MAX_GPS_SPEED_AT_REST_M_S
-    {
-        return Err(ServiceError::input(
-            &a.log,
-            format!(
-                "not at rest: its GPS moves at {v:.1} m/s within the still stretch {:.1}–{:.1} s \
-                 (an IMU cannot tell steady straight flight from rest); static-drift needs a log \
-                 recorded at rest",
-                report.still_span_s[0], report.still_span_s[1]
-            ),
-        ));
-    }
+    check_at_rest(&a.log, &gps, report.still_span_s)?;
     report.log = a.log.display().to_string();
     report.lat_source = lat_source;
     std::fs::create_dir_all(&a.out).map_err(|e| ServiceError::output(&a.out, e))?;

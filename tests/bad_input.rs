@@ -402,7 +402,7 @@ fn a_frame_without_its_prior_is_a_usage_error() {
 }
 
 #[test]
-fn a_static_drift_needs_a_still_imu_log_and_a_sane_levelling_window() {
+fn static_drift_and_noise_need_a_log_at_rest_and_a_sane_levelling_window() {
     let out = orthonav(&["static-drift", "data/default.mcap", "--level-s", "0"]);
     assert_refused(&out, &["level-s"]);
     let d = scratch("static");
@@ -416,5 +416,7 @@ fn a_static_drift_needs_a_still_imu_log_and_a_sane_levelling_window() {
         "--out",
         d.to_str().unwrap(),
     ]);
+    assert_refused(&out, &["default.mcap", "not at rest"]);
+    let out = orthonav(&["noise", "data/default.mcap", "--out", d.to_str().unwrap()]);
     assert_refused(&out, &["default.mcap", "not at rest"]);
 }
