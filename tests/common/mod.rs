@@ -22,6 +22,7 @@ pub fn default_config() -> ServiceConfig {
 }
 
 /// Replays `data/default.mcap` with `config`, writing outputs to `out` when given.
+#[allow(dead_code)] // not every test binary that shares this module replays the default log
 pub fn replay_default(
     config: ServiceConfig,
     out: Option<&Path>,
