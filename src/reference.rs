@@ -134,24 +134,23 @@ pub const MAX_GPS_SPEED_AT_REST_M_S: f64 = 1.0;
 /// fixes in it: the largest reported velocity if the receiver gives one, else the net
 /// displacement over the span's duration (fix-to-fix differences would be mostly noise).
 pub fn gps_speed_m_s(gps: &[Stamped<GpsFix>], span_s: [f64; 2]) -> Option<f64> {
-    let inside: Vec<&GpsFix> = gps
+    let inside: Vec<&Stamped<GpsFix>> = gps
         .iter()
         .filter(|g| (span_s[0]..=span_s[1]).contains(&g.t.as_secs_f64()))
-        .map(|g| &g.msg)
         .collect();
-    let (first, last) = (inside.first()?, inside.last()?);
-    if inside.len() < 2 {
+    let [first, .., last] = inside.as_slice() else {
         return None;
-    }
+    };
     let reported = inside
         .iter()
-        .filter_map(|g| g.vel_ned_m_s.map(|v| v[0].hypot(v[1])))
+        .filter_map(|g| g.msg.vel_ned_m_s.map(|v| v[0].hypot(v[1])))
         .filter(|v| v.is_finite())
         .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
     reported.or_else(|| {
-        let frame = LocalFrame::new(Geodetic::from_degrees(first.lat_deg, first.lon_deg, 0.0));
-        let p = frame.to_ned(&Geodetic::from_degrees(last.lat_deg, last.lon_deg, 0.0));
-        let dt = span_s[1] - span_s[0];
+        let (a, b) = (&first.msg, &last.msg);
+        let frame = LocalFrame::new(Geodetic::from_degrees(a.lat_deg, a.lon_deg, 0.0));
+        let p = frame.to_ned(&Geodetic::from_degrees(b.lat_deg, b.lon_deg, 0.0));
+        let dt = (last.t - first.t).as_secs_f64();
         (dt > 0.0).then(|| p.x.hypot(p.y) / dt)
     })
 }
@@ -302,4 +301,40 @@ pub fn plot_allan(path: &Path, r: &orthonav_replay::allan::NoiseReport) -> Resul
     }
     root.present().map_err(|e| perr(&e))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use orthonav_filter::TimeNs;
+
+    fn fix(t_s: f64, lat_deg: f64, vel: Option<[f64; 3]>) -> Stamped<GpsFix> {
+        Stamped::new(
+            TimeNs::from_secs_f64(t_s),
+            GpsFix {
+                lat_deg,
+                lon_deg: 10.0,
+                alt_m: 0.0,
+                sigma_horizontal_m: 1.0,
+                sigma_vertical_m: 2.0,
+                vel_ned_m_s: vel,
+            },
+        )
+    }
+
+    #[test]
+    fn gps_speed_is_the_largest_reported_else_the_net_displacement_over_time() {
+        let moving = [
+            fix(1.0, 45.0, Some([0.1, 0.0, 0.0])),
+            fix(2.0, 45.0, Some([3.0, 4.0, 9.0])),
+            fix(9.0, 45.0, Some([0.0, 0.2, 0.0])),
+        ];
+        assert_eq!(gps_speed_m_s(&moving, [0.0, 10.0]), Some(5.0));
+        // Fixes outside the span do not count, and one fix inside gives no speed.
+        assert_eq!(gps_speed_m_s(&moving, [5.0, 10.0]), None);
+        // Without velocities: 1e-4° of latitude (about 11.1 m) in 10 s.
+        let drifting = [fix(0.0, 45.0, None), fix(10.0, 45.0001, None)];
+        let v = gps_speed_m_s(&drifting, [0.0, 20.0]).unwrap();
+        assert!((v - 1.111).abs() < 0.01, "{v}");
+    }
 }
