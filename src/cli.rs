@@ -154,7 +154,8 @@ pub struct MatchArgs {
     /// Search radius around the prior (m).
     #[arg(long, default_value_t = 100.0)]
     pub radius: f64,
-    /// Batch of queries (CSV: id,file,agl,roll_deg,pitch_deg,yaw_deg,prior_east,prior_north[,radius_m]).
+    /// Batch of queries: a CSV with columns id, file, agl, roll_deg, pitch_deg, yaw_deg,
+    /// prior_east, prior_north and, optionally, radius_m.
     #[arg(long)]
     pub queries: Option<PathBuf>,
     /// The matcher, to compare with the default (`go-tiles6`), e.g. `go`, `ncc` or `go-tilesN`

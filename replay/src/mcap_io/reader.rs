@@ -201,7 +201,7 @@ impl LogReader {
 
     /// All messages, raw, in log-time order (ties in file order).
     ///
-    /// With a summary, the chunks are merged as they are needed (see [`ChunkMerge`]); without
+    /// With a summary, the chunks are merged as they are needed (see `ChunkMerge`); without
     /// one, the file is scanned and its messages sorted.
     pub fn raw_messages(&self) -> RawMessages<'_> {
         let (inner, stop) = match (&self.summary, &self.source) {
