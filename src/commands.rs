@@ -290,7 +290,6 @@ fn map_info(a: &InfoArgs) -> Result<()> {
     let input = |e: MapError| ServiceError::input(&a.log, e);
     let crs = a.crs.map(Crs::from_epsg).transpose().map_err(input)?;
     let map = GeoMap::open(&a.log, crs).map_err(input)?;
-    let (e0, n0, e1, n1) = map.extent();
     let valid = map.valid_mask().map_or(1.0, |v| {
         v.iter().filter(|x| **x).count() as f64 / v.len().max(1) as f64
     });
@@ -302,8 +301,8 @@ fn map_info(a: &InfoArgs) -> Result<()> {
             map.transform.pixel_size_east,
             map.transform.pixel_size_north,
         ],
-        upper_left: [e0, n1],
-        centre: [(e0 + e1) / 2.0, (n0 + n1) / 2.0],
+        upper_left: map.world_of(0.0, 0.0).into(),
+        centre: map.centre().into(),
         valid_fraction: valid,
     };
     if a.json {

@@ -58,33 +58,26 @@ fn fly(k: usize, base: &Scenario, centre: (f64, f64)) -> (f64, f64) {
 fn eight_flights_over_different_ground_have_an_honest_horizontal_covariance() {
     let data = root().join("data");
     let base = Scenario::from_toml_file(&data.join("default.toml")).unwrap();
-    let map = GeoMap::open(&data.join(&base.camera_map), None).unwrap();
-    let (e0, n0, e1, n1) = map.extent();
-    let centre = ((e0 + e1) / 2.0, (n0 + n1) / 2.0);
-    // Two flights at a time: one per core.
+    let centre = GeoMap::open(&data.join(&base.camera_map), None)
+        .unwrap()
+        .centre();
+    // Two flights at a time, one per core: the even ones here, the odd ones beside.
+    let flights = |first: usize| -> Vec<(f64, f64)> {
+        (first..CENTRE_OFFSETS_M.len())
+            .step_by(2)
+            .map(|k| fly(k, &base, centre))
+            .collect()
+    };
     let per_flight: Vec<(f64, f64)> = std::thread::scope(|scope| {
-        let halves: Vec<_> = [0usize, 1]
-            .into_iter()
-            .map(|h| {
-                let base = &base;
-                scope.spawn(move || {
-                    (h..CENTRE_OFFSETS_M.len())
-                        .step_by(2)
-                        .map(|k| (k, fly(k, base, centre)))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        let mut all: Vec<(usize, (f64, f64))> =
-            halves.into_iter().flat_map(|h| h.join().unwrap()).collect();
-        all.sort_by_key(|(k, _)| *k);
-        all.into_iter().map(|(_, v)| v).collect()
+        let odd = scope.spawn(|| flights(1));
+        let even = flights(0);
+        even.into_iter().chain(odd.join().unwrap()).collect()
     });
     let n = per_flight.len() as f64;
     let mean_nees = per_flight.iter().map(|f| f.0).sum::<f64>() / n;
     let inside = per_flight.iter().map(|f| f.1).sum::<f64>() / n;
     println!(
-        "horizontal NEES per flight {:?}: mean {mean_nees:.2}, {inside:.3} of epochs inside the 95 % bound",
+        "horizontal NEES per flight (even, then odd) {:?}: mean {mean_nees:.2}, {inside:.3} of epochs inside the 95 % bound",
         per_flight
             .iter()
             .map(|f| (f.0 * 100.0).round() / 100.0)

@@ -477,7 +477,7 @@ impl GeoMap {
             return Ok(self);
         }
         let (e0, n0, e1, n1) = self.extent();
-        let (lon_c, lat_c) = ((e0 + e1) / 2.0, (n0 + n1) / 2.0);
+        let (lon_c, lat_c) = self.centre();
         if !(lon_c.abs() <= 180.0 && lat_c.abs() <= 84.0) {
             return Err(MapError::Invalid(format!(
                 "geographic map centred at longitude {lon_c:.4}°, latitude {lat_c:.4}°: outside the UTM zones"
@@ -627,6 +627,12 @@ impl GeoMap {
         let (e0, n0) = self.world_of(0.0, 0.0);
         let (e1, n1) = self.world_of(f64::from(self.width()), f64::from(self.height()));
         (e0, n1, e1, n0)
+    }
+
+    /// (east, north) of the raster's centre.
+    pub fn centre(&self) -> (f64, f64) {
+        let (e0, n0, e1, n1) = self.extent();
+        ((e0 + e1) / 2.0, (n0 + n1) / 2.0)
     }
 
     /// Whether a pixel holds data (not the file's no-data value). Out-of-range pixels: false.

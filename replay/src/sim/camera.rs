@@ -91,8 +91,8 @@ impl CameraSim {
     /// Geodetic (lat, lon in degrees) of a map point; missing coordinates default to the map
     /// centre's.
     pub fn center_geodetic_deg(&self, e: Option<f64>, n: Option<f64>) -> (f64, f64) {
-        let (e0, n0, e1, n1) = self.maps[0].extent();
-        self.geodetic_deg_of(e.unwrap_or((e0 + e1) / 2.0), n.unwrap_or((n0 + n1) / 2.0))
+        let (ec, nc) = self.maps[0].centre();
+        self.geodetic_deg_of(e.unwrap_or(ec), n.unwrap_or(nc))
     }
 
     /// Geodetic (lat, lon in degrees) of a map point.
