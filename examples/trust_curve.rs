@@ -11,8 +11,10 @@
 //! The evaluation must run with `--min-peak-z 0`, so that every fix the other rules accept is
 //! in the CSV with its `peak_z`; a threshold `t` then accepts the rows with `z ≥ t`. Precision
 //! is pooled over the seeds (right fixes / accepted fixes, right = error < 10 m), recall is
-//! right accepted fixes / frames. Prints the curve at a few thresholds and draws it into the PNG,
-//! with the acceptance bound and the default threshold marked.
+//! right accepted fixes / frames. Prints the curve at a few thresholds and the threshold the rule
+//! of `LocateConfig::min_peak_z` gives (the smallest from 3.5 in steps of 0.5 whose 95 %
+//! Clopper–Pearson lower bound of precision is at least the bound), and draws the curve into the
+//! PNG with the acceptance bound and the two default thresholds (large and small footprint) marked.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -45,6 +47,48 @@ fn curve_at(rows: &[Row], t: f64) -> (f64, f64, usize) {
         right as f64 / rows.len().max(1) as f64,
         acc.len(),
     )
+}
+
+/// One-sided 95 % Clopper–Pearson lower bound of a proportion, `right` of `n`: the `p` at
+/// which `right` or more successes have probability 0.05 (bisection on the binomial tail).
+fn clopper_pearson_lower_95(right: usize, n: usize) -> f64 {
+    if right == 0 || n == 0 {
+        return 0.0;
+    }
+    // P(X ≥ right | n, p), summed in log space from ln C(n, i).
+    let tail = |p: f64| -> f64 {
+        let (lp, lq) = (p.ln(), (1.0 - p).ln());
+        let mut ln_c = 0.0f64; // ln C(n, 0)
+        let mut sum = 0.0;
+        for i in 0..=n {
+            if i > 0 {
+                ln_c += ((n - i + 1) as f64).ln() - (i as f64).ln();
+            }
+            if i >= right {
+                sum += (ln_c + i as f64 * lp + (n - i) as f64 * lq).exp();
+            }
+        }
+        sum
+    };
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    if right == n {
+        return 0.05f64.powf(1.0 / n as f64);
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if tail(mid) < 0.05 { lo = mid } else { hi = mid }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The rule `min_peak_z` is chosen by: the smallest threshold from 3.5 in steps of 0.5 whose
+/// accepted fixes have a 95 % Clopper–Pearson lower bound of precision ≥ `bound`.
+fn rule_threshold(rows: &[Row], bound: f64) -> Option<f64> {
+    (0..=10).map(|k| 3.5 + 0.5 * k as f64).find(|&t| {
+        let acc: Vec<&Row> = rows.iter().filter(|r| r.accepted && r.z >= t).collect();
+        let right = acc.iter().filter(|r| r.right).count();
+        clopper_pearson_lower_95(right, acc.len()) >= bound
+    })
 }
 
 /// Reads every `YEAR-AGL-SEED.csv` of `dir`, grouped by (year, AGL), for one matcher.
@@ -111,7 +155,7 @@ fn plot(
     path: &Path,
     groups: &BTreeMap<(String, u32), Vec<Row>>,
     bound: f64,
-    default_z: f64,
+    default_z: [f64; 2],
 ) -> Result<(), String> {
     use plotters::prelude::*;
     orthonav::plot::ensure_font();
@@ -150,12 +194,14 @@ fn plot(
                 .label(format!("bound {bound}"))
                 .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.mix(0.5)));
         }
-        chart
-            .draw_series(LineSeries::new(
-                [(default_z, y_range.start), (default_z, y_range.end)],
-                BLACK.mix(0.3).stroke_width(1),
-            ))
-            .map_err(|x| err(&x))?;
+        for z in default_z {
+            chart
+                .draw_series(LineSeries::new(
+                    [(z, y_range.start), (z, y_range.end)],
+                    BLACK.mix(0.3).stroke_width(1),
+                ))
+                .map_err(|x| err(&x))?;
+        }
         for (((year, agl), rows), color) in groups.iter().zip(colors.iter().cycle()) {
             let color = *color;
             let pts: Vec<(f64, f64)> = thresholds()
@@ -220,9 +266,10 @@ fn main() -> Result<(), String> {
             .filter(|r| r.accepted)
             .map(|r| r.z)
             .fold(f64::INFINITY, f64::min);
-        if lowest >= default_z {
+        if lowest >= default_z[0].min(default_z[1]) {
             eprintln!(
-                "warning: {year} {agl} m: no accepted fix below peak_z {default_z}; was the evaluation run with --min-peak-z 0?"
+                "warning: {year} {agl} m: no accepted fix below peak_z {}; was the evaluation run with --min-peak-z 0?",
+                default_z[0].min(default_z[1])
             );
         }
         let cells: Vec<String> = [3.5, 4.0, 4.5, 5.0, 5.5]
@@ -232,8 +279,9 @@ fn main() -> Result<(), String> {
                 format!("z≥{t:.1}: {p:.3} / {r:.3} ({n})")
             })
             .collect();
+        let rule = rule_threshold(rows, bound).map_or("none".to_string(), |t| format!("{t:.1}"));
         println!(
-            "{year} {agl} m, {} frames, precision / recall (accepted): {}",
+            "{year} {agl} m, {} frames, precision / recall (accepted): {} | by the rule: {rule}",
             rows.len(),
             cells.join(" | ")
         );

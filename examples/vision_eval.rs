@@ -14,7 +14,7 @@
 //!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs]
 //!     [--null-offset-m D] [--dump-dir DIR]
 //!     [--bands luma|nir|bandN|rgb|rgbn|LIST] [--sensor [--vignetting V] [--no-flat-field]]
-//!     [--map-pixel-m M]
+//!     [--map-pixel-m M] [--structure-bands BANDS]
 //! ```
 //!
 //! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
@@ -33,6 +33,9 @@
 //! `rgbn` for a three- or four-band camera, or a comma-separated list such as `band2,nir`;
 //! `--gray` is the same option): both maps are opened in those bands, every frame is rendered
 //! in each, and the bands are matched together through their structure tensor;
+//! `--structure-bands` names the map bands whose structure the frames are matched against
+//! (default: every band of the map file; `--structure-bands luma` matches a luma camera
+//! against the map's luma alone, as before);
 //! `--sensor` passes every band of every frame through the simulator's default camera model (blur,
 //! vignetting, gain jitter, noise, gamma, JPEG at quality 80), as the flights' frames are;
 //! `--vignetting V` sets its corner brightness loss (default 0.2). The locator is told that
@@ -175,12 +178,13 @@ success, precision, recall and time per matcher.
       [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
       [--orient-eps E] [--orient-weight saturating|magnitude]
       [--bands luma|nir|bandN|rgb|rgbn|band1,band4,...] [--sensor [--vignetting V]
-      [--no-flat-field]] [--map-pixel-m M]
+      [--no-flat-field]] [--map-pixel-m M] [--structure-bands BANDS]
       [--pairs] [--null-offset-m D] [--dump-dir DIR]
 
 Heights in metres above ground; the told height errs within ±2 %, roll and pitch within ±0.3°,
 yaw within ±1° and the prior position by σ 20 m per axis. --bands: the bands the camera
-records, matched together (default luma; rgb, rgbn = NAIP bands 1-3 / 1-4). See the header of
+records, matched together (default luma; rgb, rgbn = NAIP bands 1-3 / 1-4), against the
+structure of --structure-bands of the map (default every band of the file). See the header of
 examples/vision_eval.rs for every option.";
 
 fn main() -> Result<(), String> {
@@ -279,6 +283,20 @@ fn main() -> Result<(), String> {
         .into_iter()
         .map(Arc::new)
         .collect();
+    // The map's structure: every band of the file unless `--structure-bands` names them.
+    let structure_bands: Option<BandSet> = match arg(&args, "--structure-bands") {
+        Some(b) => Some(b.parse().map_err(|e| format!("--structure-bands {e}"))?),
+        None => None,
+    };
+    let structure: Vec<Arc<GeoMap>> = orthonav::commands::open_structure_maps(
+        Path::new(&map_path),
+        structure_bands.as_ref(),
+        pixel_m,
+    )
+    .map_err(|e| e.to_string())?
+    .into_iter()
+    .map(Arc::new)
+    .collect();
     let map = maps[0].clone();
     let others = open(&frames_path, None)?;
     let other = &others[0];
@@ -424,7 +442,7 @@ fn main() -> Result<(), String> {
             cfg.max_peak_ratio = r;
         }
         if let Some(z) = min_z {
-            cfg.min_peak_z = z;
+            cfg.min_peak_z = [z, z];
         }
         if let Some(e) = arg(&args, "--exclusion-m") {
             cfg.exclusion_m = e.parse().map_err(|e| format!("--exclusion-m: {e}"))?;
@@ -442,7 +460,9 @@ fn main() -> Result<(), String> {
                 e.parse().map_err(|e| format!("--orient-eps: {e}"))?;
         }
         let stepped = step > 1;
-        let loc = Locator::new_bands(maps.clone(), cfg.clone()).map_err(|e| e.to_string())?;
+        let loc = Locator::new_bands(maps.clone(), cfg.clone())
+            .and_then(|l| l.with_structure(&structure))
+            .map_err(|e| e.to_string())?;
         let (mut ok, mut acc, mut acc_ok, mut before, mut in3) =
             (0usize, 0usize, 0usize, 0usize, 0usize);
         let mut acc_ok_att = 0usize;

@@ -9,13 +9,12 @@ use crate::bench_vision::{self, VisionBench, VisionCase};
 use crate::error::{Result, ServiceError};
 use crate::replay_cmd::DEFAULT_MAP;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use orthonav_vision::locate::{LocateConfig, Locator, SearchWindow};
+use orthonav_vision::locate::{LocateConfig, SearchWindow};
 use orthonav_vision::map::{BandSet, GeoMap, GrayConversion};
 use orthonav_vision::render::render_view;
 use rand_chacha::rand_core::SeedableRng;
 use serde::Serialize;
 use std::path::Path;
-use std::sync::Arc;
 
 /// The camera-source map of the benchmark frames.
 pub const CAMERA_MAP: &str = "data/naip_2020.tif";
@@ -93,17 +92,16 @@ pub fn vision_cases(
 
 /// Times the vision pipeline with the maps opened in `bands`.
 fn vision_in(bands: &BandSet) -> Result<VisionBench> {
-    let open = |path: &str| {
-        GeoMap::open_bands(Path::new(path), None, bands).map_err(|e| ServiceError::input(path, e))
-    };
-    let nav = open(DEFAULT_MAP)?;
-    let cam = open(CAMERA_MAP)?;
-    let cases = vision_cases(&nav[0], &cam, 40, 600.0);
-    let locator = Locator::new_bands(
-        nav.into_iter().map(Arc::new).collect(),
+    let cam = GeoMap::open_bands(Path::new(CAMERA_MAP), None, bands)
+        .map_err(|e| ServiceError::input(CAMERA_MAP, e))?;
+    let (locator, _) = crate::commands::nav_locator(
+        Path::new(DEFAULT_MAP),
+        bands,
+        None,
+        None,
         LocateConfig::default(),
-    )
-    .map_err(|e| ServiceError::input(DEFAULT_MAP, e))?;
+    )?;
+    let cases = vision_cases(locator.map(), &cam, 40, 600.0);
     Ok(bench_vision::run(&locator, &cases, 5))
 }
 

@@ -218,11 +218,14 @@ struct InsRun {
     minor_faults: i64,
 }
 
+/// The navigation map of a trial: its path, the map and the bands its structure comes from.
+type LoopMap<'a> = (&'a Path, &'a Arc<GeoMap>, &'a [Arc<GeoMap>]);
+
 /// `cores`: the cores the process may use, read once before any thread is pinned (the calling
 /// thread pins itself to the vision core, and the OS then reports only that one for it).
 fn trial(
     inputs: &[Input],
-    map: Option<(&Path, &Arc<GeoMap>)>,
+    map: Option<LoopMap>,
     cores: &[core_affinity::CoreId],
     o: TrialOptions,
 ) -> Result<Trial> {
@@ -245,13 +248,14 @@ fn trial(
     // This thread builds the next laps' filters: it does so beside the vision thread, off the INS
     // core.
     realtime::pin(vision_core);
-    let geometry = map.map(|(_, m)| MapGeometry {
+    let geometry = map.map(|(_, m, _)| MapGeometry {
         crs: m.crs,
         ground_alt_m: None,
     });
     let locator = match map {
-        Some((path, m)) => Some(
+        Some((path, m, structure)) => Some(
             Locator::new(m.clone(), crate::replay_cmd::service_locate_config())
+                .and_then(|l| l.with_structure(structure))
                 .map_err(|e| ServiceError::input(path, e))?,
         ),
         None => None,
@@ -593,7 +597,13 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
     let map = if has_frames {
         let path = nav_map_path(None, log.nav_map.as_deref());
         let m = GeoMap::open(&path, None).map_err(|e| ServiceError::input(&path, e))?;
-        Some((path, Arc::new(m)))
+        // The service's map structure: every band of the file.
+        let structure: Vec<Arc<GeoMap>> = GeoMap::open_every_band(&path, None)
+            .map_err(|e| ServiceError::input(&path, e))?
+            .into_iter()
+            .map(Arc::new)
+            .collect();
+        Some((path, Arc::new(m), structure))
     } else {
         None
     };
@@ -611,7 +621,7 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
         spin: a.spin_us.map(Duration::from_micros),
     };
     let cores = core_affinity::get_core_ids().unwrap_or_default();
-    let map = map.as_ref().map(|(p, m)| (p.as_path(), m));
+    let map: Option<LoopMap> = map.as_ref().map(|(p, m, s)| (p.as_path(), m, s.as_slice()));
     let mut t = trial(&inputs, map, &cores, opts(a.speed))?;
     if a.find_max_speed {
         // Bisection on a log scale between a speed that held and one that failed.

@@ -120,6 +120,10 @@ pub struct MatchArgs {
     /// `band2,nir`. With several, the frame's first channels are those bands, in order.
     #[arg(long, visible_alias = "gray", default_value = "luma")]
     pub bands: BandSet,
+    /// The map bands whose structure the frames are matched against (names as `--bands`);
+    /// default: every band of the map file.
+    #[arg(long, value_name = "BANDS")]
+    pub structure_bands: Option<BandSet>,
     /// Box-average the map to about this pixel size (m) before matching, by a whole factor of
     /// its own: for maps much finer than the frame's ground resolution (default: as it is).
     #[arg(long)]

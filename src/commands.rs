@@ -6,7 +6,7 @@ use crate::error::{Result, ServiceError};
 use crate::replay_cmd::{self, DEFAULT_LOG, ReplayOptions};
 use crate::service::Pacing;
 use orthonav_vision::crs::Crs;
-use orthonav_vision::locate::Locator;
+use orthonav_vision::locate::{LocateConfig, Locator, LocatorError};
 use orthonav_vision::map::{BandSet, GeoMap, MapError};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -40,8 +40,59 @@ pub fn open_nav_maps(
     bands: &BandSet,
     pixel_m: Option<f64>,
 ) -> Result<(Vec<GeoMap>, Crs)> {
+    let opened = GeoMap::open_bands(path, None, bands).map_err(|e| ServiceError::input(path, e))?;
+    onto_nav_grid(path, opened, pixel_m)
+}
+
+/// A locator on the navigation map at `path`: the frames matched in the camera's `bands`
+/// against the structure of `structure` bands of the map (`None`: every band of the file,
+/// [`Locator::with_structure`]), every band opened as [`open_nav_maps`] opens them. Also returns
+/// the CRS of the file.
+pub fn nav_locator(
+    path: &Path,
+    bands: &BandSet,
+    structure: Option<&BandSet>,
+    pixel_m: Option<f64>,
+    cfg: LocateConfig,
+) -> Result<(Locator, Crs)> {
+    let (maps, file_crs) = open_nav_maps(path, bands, pixel_m)?;
+    let structure = open_structure_maps(path, structure, pixel_m)?;
+    let arc = |m: Vec<GeoMap>| -> Vec<Arc<GeoMap>> { m.into_iter().map(Arc::new).collect() };
+    let locator = Locator::new_bands(arc(maps), cfg)
+        .and_then(|l| l.with_structure(&arc(structure)))
+        .map_err(|e| match e {
+            LocatorError::UnknownMatcher(name) => ServiceError::Usage(format!(
+                "--matcher {name}: unknown; one of {}",
+                orthonav_vision::matcher::MATCHER_NAMES.join(", ")
+            )),
+            other => ServiceError::input(path, other),
+        })?;
+    Ok((locator, file_crs))
+}
+
+/// The map bands whose structure the frames are matched against (`None`: every band of the
+/// file), opened as [`open_nav_maps`] opens them.
+pub fn open_structure_maps(
+    path: &Path,
+    structure: Option<&BandSet>,
+    pixel_m: Option<f64>,
+) -> Result<Vec<GeoMap>> {
+    let opened = match structure {
+        Some(b) => GeoMap::open_bands(path, None, b),
+        None => GeoMap::open_every_band(path, None),
+    }
+    .map_err(|e| ServiceError::input(path, e))?;
+    Ok(onto_nav_grid(path, opened, pixel_m)?.0)
+}
+
+/// The bands of one map file on a UTM grid, coarsened to about `pixel_m` when given; with the
+/// CRS of the file.
+fn onto_nav_grid(
+    path: &Path,
+    opened: Vec<GeoMap>,
+    pixel_m: Option<f64>,
+) -> Result<(Vec<GeoMap>, Crs)> {
     let input = |e: MapError| ServiceError::input(path, e);
-    let opened = GeoMap::open_bands(path, None, bands).map_err(input)?;
     let source = opened
         .first()
         .map(|m| m.crs)

@@ -96,6 +96,12 @@ pub struct VisionConfig {
     /// their channels, in order.
     #[serde(alias = "map_gray")]
     pub map_bands: BandSet,
+    /// The map bands whose structure (gradient orientation) the frames are matched against, in
+    /// the same names as `map_bands`; default: every band of the map file (NAIP: R, G, B and
+    /// near-infrared), which orients the boundaries that last across years more surely than the
+    /// camera's bands alone (`MapIndex::set_structure`). `map_bands` here gives the old
+    /// behaviour.
+    pub map_structure_bands: Option<BandSet>,
     /// Box-average the map to about this pixel size (m) when it is opened: a whole factor of its
     /// own (see `GeoMap::coarsened`). For maps much finer than the camera's ground resolution,
     /// whose derived rasters would cost memory and matching time; default: the map as it is.
@@ -131,6 +137,7 @@ impl Default for VisionConfig {
             enabled: true,
             map: None,
             map_bands: BandSet::default(),
+            map_structure_bands: None,
             map_pixel_m: None,
             ground_alt_m: None,
             search_k_sigma: 4.0,

@@ -1,15 +1,14 @@
 //! `orthonav match`: one frame, or a CSV batch of queries, against a geo-referenced map.
 
 use crate::cli::MatchArgs;
-use crate::commands::{log_map_memory, open_nav_maps};
+use crate::commands::{log_map_memory, nav_locator};
 use crate::error::{Result, ServiceError};
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::crs::Crs;
-use orthonav_vision::locate::{LocateConfig, Locator, LocatorError, SearchWindow};
+use orthonav_vision::locate::{LocateConfig, Locator, SearchWindow};
 use orthonav_vision::map::BandSet;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 /// One query: a frame and the pose the matcher is told.
@@ -273,23 +272,21 @@ pub fn run_query(
 /// `orthonav match`.
 pub fn run(a: &MatchArgs) -> Result<()> {
     let intr = read_camera(&a.camera)?;
-    let (maps, file_crs) = open_nav_maps(&a.map, &a.bands, a.map_pixel_m)?;
-    let positions = Positions {
-        file: file_crs,
-        grid: maps[0].crs,
-    };
-    let maps = maps.into_iter().map(Arc::new).collect();
     let mut cfg = LocateConfig::default();
     if let Some(name) = &a.matcher {
         cfg.matcher = name.clone();
     }
-    let locator = Locator::new_bands(maps, cfg).map_err(|e| match e {
-        LocatorError::UnknownMatcher(name) => ServiceError::Usage(format!(
-            "--matcher {name}: unknown; one of {}",
-            orthonav_vision::matcher::MATCHER_NAMES.join(", ")
-        )),
-        e => ServiceError::input(&a.map, e),
-    })?;
+    let (locator, file_crs) = nav_locator(
+        &a.map,
+        &a.bands,
+        a.structure_bands.as_ref(),
+        a.map_pixel_m,
+        cfg,
+    )?;
+    let positions = Positions {
+        file: file_crs,
+        grid: locator.map().crs,
+    };
     log_map_memory(&a.map, &locator);
     let queries = match (&a.queries, &a.frame) {
         (Some(q), _) => {

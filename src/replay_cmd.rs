@@ -1,6 +1,6 @@
 //! `orthonav replay`: a log through the three threads, then the report, the files and the plots.
 
-use crate::commands::{log_map_memory, open_nav_maps};
+use crate::commands::{log_map_memory, nav_locator};
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
 use crate::metrics::{ErrorReport, NeesAccumulator};
@@ -426,11 +426,14 @@ fn open_vision(
         return Ok(None);
     }
     let path = nav_map_path(cfg.vision.map.as_deref(), log_map);
-    let (maps, _) = open_nav_maps(&path, &cfg.vision.map_bands, cfg.vision.map_pixel_m)?;
-    let maps: Vec<Arc<GeoMap>> = maps.into_iter().map(Arc::new).collect();
-    let map = maps[0].clone();
-    let locator = Locator::new_bands(maps, service_locate_config())
-        .map_err(|e| ServiceError::input(&path, e))?;
+    let (locator, _) = nav_locator(
+        &path,
+        &cfg.vision.map_bands,
+        cfg.vision.map_structure_bands.as_ref(),
+        cfg.vision.map_pixel_m,
+        service_locate_config(),
+    )?;
+    let map = locator.map().clone();
     log_map_memory(&path, &locator);
     Ok(Some((path, map, locator)))
 }

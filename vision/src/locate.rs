@@ -61,12 +61,20 @@ pub struct LocateConfig {
     /// peak's height above the mean of the surface outside its neighbourhood, in standard
     /// deviations of that surface. `peak_ratio` compares the peak with its single best rival;
     /// this asks whether it stands out of the whole population of non-matching offsets, which
-    /// catches low, broad peaks over a busy surface. 4.0 is the smallest value, in steps of 0.5,
-    /// that keeps the pooled precision of accepted fixes on 2016 frames against the 2018 map at
-    /// 0.99 or more at both 600 m and 300 m (12 × 100 frames each). Not applied when the
-    /// surface is too small to have a spread (fewer than [`trust::MIN_Z_SAMPLES`] scores outside
-    /// the peak's neighbourhood).
-    pub min_peak_z: f64,
+    /// catches low, broad peaks over a busy surface. It depends on the footprint's size
+    /// ([`LocateConfig::min_peak_z_for`]): `min_peak_z[0]` for a template of
+    /// `min_peak_z_area_px[0]` covered map pixels or more, `min_peak_z[1]` for
+    /// `min_peak_z_area_px[1]` or fewer. A small footprint holds few structures, and one that
+    /// changed between the years can pull a distinct peak a few pixels off. Each value is the
+    /// smallest, in steps of 0.5 from 3.5, whose accepted fixes on 2016 frames against the 2018
+    /// map have a 95 % Clopper–Pearson lower bound of precision of 0.99 or more (12 × 100 frames
+    /// at 600 m and at 300 m, where the 360 × 288 camera covers 91 × 67 and 46 × 33 pixels of the
+    /// 5 m map: 6100 and 1520). Not
+    /// applied when the surface is too small to have a spread (fewer than
+    /// [`trust::MIN_Z_SAMPLES`] scores outside the peak's neighbourhood).
+    pub min_peak_z: [f64; 2],
+    /// Template sizes (covered map pixels) at which `min_peak_z` holds: large, small.
+    pub min_peak_z_area_px: [f64; 2],
     /// Smallest accepted best score (in the matcher's own units).
     pub min_score: f64,
     /// Smallest mean Sobel magnitude of the template, gray levels (0–255 frame) per map pixel.
@@ -89,12 +97,28 @@ impl Default for LocateConfig {
             tilt_sigma_rad: 0.3f64.to_radians(),
             exclusion_m: 15.0,
             max_peak_ratio: 0.8,
-            min_peak_z: 4.0,
+            min_peak_z: [3.5, 5.0],
+            min_peak_z_area_px: [6100.0, 1520.0],
             min_score: 0.0,
             min_texture: 0.5,
             min_on_map: 0.9,
             sigma_floor_m: 2.5,
         }
+    }
+}
+
+impl LocateConfig {
+    /// The `min_peak_z` for a template of `area_px` covered map pixels: `min_peak_z[0]` at
+    /// `min_peak_z_area_px[0]` or more, `min_peak_z[1]` at `min_peak_z_area_px[1]` or fewer,
+    /// linear in the logarithm of the area between.
+    pub fn min_peak_z_for(&self, area_px: f64) -> f64 {
+        let [z_large, z_small] = self.min_peak_z;
+        let [a_large, a_small] = self.min_peak_z_area_px;
+        if !(a_large > a_small && a_small > 0.0 && area_px > 0.0) {
+            return z_large.max(z_small);
+        }
+        let t = ((a_large / area_px).ln() / (a_large / a_small).ln()).clamp(0.0, 1.0);
+        z_large + t * (z_small - z_large)
     }
 }
 
@@ -339,6 +363,28 @@ impl Locator {
             matcher,
             cfg,
         })
+    }
+
+    /// Orients the map's structure by other bands of the same map (one [`GeoMap`] per band,
+    /// on the grid of the map located on), typically every band the map file holds
+    /// ([`GeoMap::open_every_band`]), while the frames are still matched in the camera's bands
+    /// ([`MapIndex::set_structure`] says why).
+    pub fn with_structure(mut self, bands: &[Arc<GeoMap>]) -> Result<Self, LocatorError> {
+        if bands.is_empty()
+            || bands.iter().any(|m| {
+                m.transform != self.map.transform
+                    || m.crs != self.map.crs
+                    || m.gray.dimensions() != self.map.gray.dimensions()
+            })
+        {
+            return Err(LocatorError::Config(
+                "the structure bands must share the map's grid and CRS",
+            ));
+        }
+        let rasters: Vec<Vec<f32>> = bands.iter().map(|m| m.gray_filled()).collect();
+        self.index
+            .set_structure(&rasters, self.map.valid_mask(), &self.cfg.features)?;
+        Ok(self)
     }
 
     /// The map located on (its first band).
@@ -652,6 +698,7 @@ impl Locator {
     ) -> Result<(Fix, Option<RejectReason>), Refusal> {
         let p = self.prepare_down(down, cam, prior, window, scale)?;
         let surface = self.score(&p)?;
+        let area_px = p.template.mask.iter().filter(|m| **m).count() as f64;
         let res = self.grid.pixel_m;
         let Some(pk) = trust::analyse(&surface, self.cfg.exclusion_m / res) else {
             return Err(Refusal::TooFlat {
@@ -688,7 +735,7 @@ impl Locator {
             Some(RejectReason::WeakPeak)
         } else if pk.peak_ratio > self.cfg.max_peak_ratio {
             Some(RejectReason::Ambiguous)
-        } else if pk.z_score > 0.0 && pk.z_score < self.cfg.min_peak_z {
+        } else if pk.z_score > 0.0 && pk.z_score < self.cfg.min_peak_z_for(area_px) {
             Some(RejectReason::Indistinct)
         } else {
             None
@@ -822,5 +869,36 @@ impl Downsampled {
             ax: (x - x0 as f64) as f32,
             ay: (y - y0 as f64) as f32,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_peak_z_threshold_rises_as_the_footprint_shrinks() {
+        let cfg = LocateConfig::default();
+        let [large, small] = cfg.min_peak_z;
+        let [a_large, a_small] = cfg.min_peak_z_area_px;
+        assert_eq!(cfg.min_peak_z_for(a_large), large);
+        assert_eq!(cfg.min_peak_z_for(4.0 * a_large), large);
+        assert!((cfg.min_peak_z_for(a_small) - small).abs() < 1e-12);
+        assert_eq!(cfg.min_peak_z_for(a_small / 4.0), small);
+        // Half-way in the logarithm of the area: half-way in z.
+        let mid = (a_large * a_small).sqrt();
+        assert!((cfg.min_peak_z_for(mid) - 0.5 * (large + small)).abs() < 1e-9);
+        let zs: Vec<f64> = (0..50)
+            .map(|k| cfg.min_peak_z_for(a_small + k as f64 * (a_large - a_small) / 49.0))
+            .collect();
+        assert!(zs.windows(2).all(|w| w[1] <= w[0]), "{zs:?}");
+        // A constant threshold, and areas that make no sense, give the stricter value.
+        let flat = LocateConfig {
+            min_peak_z: [4.0, 4.0],
+            ..LocateConfig::default()
+        };
+        assert_eq!(flat.min_peak_z_for(3000.0), 4.0);
+        assert_eq!(cfg.min_peak_z_for(0.0), small.max(large));
+        assert_eq!(cfg.min_peak_z_for(f64::NAN), small.max(large));
     }
 }

@@ -315,6 +315,9 @@ pub struct GeoMap {
     /// Per-pixel validity (false where every band equals the file's no-data value); `None`
     /// when every pixel is valid.
     valid: Option<Vec<bool>>,
+    /// Imagery bands of the file the map was read from (an alpha channel not counted); 1 for
+    /// a raster made in memory.
+    file_bands: u16,
 }
 
 impl GeoMap {
@@ -327,6 +330,31 @@ impl GeoMap {
                 gray: GrayConversion::Luma,
             },
         )
+    }
+
+    /// Opens every imagery band of the file as its own map on the file's grid, in order
+    /// (bands 1 to [`GeoMap::file_bands`]).
+    pub fn open_every_band(
+        path: &Path,
+        crs_override: Option<Crs>,
+    ) -> Result<Vec<GeoMap>, MapError> {
+        let first = GeoMap::open_with(
+            path,
+            &MapOptions {
+                crs_override,
+                gray: GrayConversion::Band(1),
+            },
+        )?;
+        let rest = BandSet((2..=first.file_bands).map(GrayConversion::Band).collect());
+        let mut maps = vec![first];
+        maps.extend(GeoMap::open_bands(path, crs_override, &rest)?);
+        Ok(maps)
+    }
+
+    /// Imagery bands of the file the map was read from (an alpha channel not counted); 1 for
+    /// a raster made in memory.
+    pub fn file_bands(&self) -> u16 {
+        self.file_bands
     }
 
     /// Opens every band of `bands` as its own map on the file's grid (the input of
@@ -402,6 +430,7 @@ impl GeoMap {
             transform,
             gray,
             valid: None,
+            file_bands: 1,
         })
     }
 
@@ -464,6 +493,7 @@ impl GeoMap {
             transform,
             gray,
             valid: valid.filter(|v| !v.iter().all(|b| *b)),
+            file_bands: self.file_bands,
         })
     }
 
@@ -555,6 +585,7 @@ impl GeoMap {
             transform,
             gray,
             valid: Some(valid).filter(|v| !v.iter().all(|b| *b)),
+            file_bands: self.file_bands,
         })
     }
 
@@ -1165,6 +1196,7 @@ fn build_gray(
         transform,
         gray: img,
         valid,
+        file_bands: bands,
     })
 }
 
@@ -1278,7 +1310,7 @@ fn open_with_world_file(path: &Path, options: &MapOptions) -> Result<GeoMap, Map
         3 => (3, img.to_rgb32f().into_raw()),
         _ => (4, img.to_rgba32f().into_raw()),
     };
-    build_gray(
+    let map = build_gray(
         path,
         w,
         h,
@@ -1288,7 +1320,14 @@ fn open_with_world_file(path: &Path, options: &MapOptions) -> Result<GeoMap, Map
         None,
         crs,
         transform,
-    )
+    )?;
+    // A PNG's second or fourth channel is its alpha, not imagery.
+    let file_bands = if img.color().has_alpha() {
+        bands - 1
+    } else {
+        bands
+    };
+    Ok(GeoMap { file_bands, ..map })
 }
 
 #[cfg(test)]

@@ -26,7 +26,8 @@ struct Tally {
 /// `n` places on a golden-angle spiral over the part of the map where the footprint and the
 /// search window stay on both maps; yaw, tilt and the told-pose errors vary from frame to frame
 /// within the evaluation's bounds (height ±2 %, roll and pitch ±0.3°, yaw ±1°, prior position
-/// 20 m off). Both maps are opened in `bands`: the bands the camera records.
+/// 20 m off). Both maps are opened in `bands`: the bands the camera records; the 2018 map's
+/// structure is that of all its bands, as in the service.
 fn run(agl: f64, n: usize, bands: &BandSet) -> Tally {
     let maps: Vec<Arc<GeoMap>> = bands
         .0
@@ -36,7 +37,15 @@ fn run(agl: f64, n: usize, bands: &BandSet) -> Tally {
     let others: Vec<GeoMap> = bands.0.iter().map(|g| open("naip_2020.tif", *g)).collect();
     let (map, other) = (&maps[0], &others[0]);
     let cam = Intrinsics::thesis_360x288();
-    let loc = Locator::new_bands(maps.clone(), LocateConfig::default()).unwrap();
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/naip_2018.tif");
+    let structure: Vec<Arc<GeoMap>> = GeoMap::open_every_band(&data, None)
+        .unwrap()
+        .into_iter()
+        .map(Arc::new)
+        .collect();
+    let loc = Locator::new_bands(maps.clone(), LocateConfig::default())
+        .and_then(|l| l.with_structure(&structure))
+        .unwrap();
     let margin = 0.6 * agl * (cam.width as f64 / cam.fx).hypot(cam.height as f64 / cam.fy) + 130.0;
     let (a, b) = (map.extent(), other.extent());
     let (e0, n0) = (a.0.max(b.0) + margin, a.1.max(b.1) + margin);
@@ -84,8 +93,8 @@ fn run(agl: f64, n: usize, bands: &BandSet) -> Tally {
 
 /// Runs 60 frames at `agl` in `bands` (a [`BandSet`] name) and holds them to floors (percent of frames found within 10 m and
 /// accepted) and a ceiling on the accepted wrong ones. The floors sit below what was measured
-/// (luma, 600 m: 57 found, 47 accepted, 0 wrong; 300 m: 44, 27, 1), which the trust test alone
-/// keeps: with it switched off, 3 and 16 wrong fixes pass.
+/// (luma, 600 m: 57 found, 53 accepted, 1 wrong; 300 m: 45, 19, 0). The ceiling is the trust
+/// test's to keep: the best peak of 3 frames at 600 m and of 15 at 300 m is more than 10 m off.
 fn check(agl: f64, bands: &str, found_pct: usize, accepted_pct: usize, max_wrong: usize) {
     let t = run(agl, 60, &bands.parse().unwrap());
     println!("{agl} m, {bands}: {t:?}");
@@ -96,16 +105,16 @@ fn check(agl: f64, bands: &str, found_pct: usize, accepted_pct: usize, max_wrong
 
 #[test]
 fn frames_of_2020_are_found_on_the_2018_map_at_600_m_and_wrong_ones_refused() {
-    check(600.0, "luma", 85, 65, 1);
+    check(600.0, "luma", 85, 75, 1);
 }
 
 #[test]
 fn frames_of_2020_are_found_on_the_2018_map_at_300_m_and_wrong_ones_refused() {
-    check(300.0, "luma", 55, 30, 2);
+    check(300.0, "luma", 55, 25, 1);
 }
 
 /// The same frames in the near-infrared band (NAIP band 4) on both sides, as a camera behind a
-/// long-pass filter sees them. Measured: 600 m 58 found, 50 accepted, 0 wrong; 300 m 46, 34, 2.
+/// long-pass filter sees them. Measured: 600 m 60 found, 56 accepted, 0 wrong; 300 m 47, 17, 0.
 #[test]
 fn near_infrared_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
     check(600.0, "nir", 85, 70, 1);
@@ -113,11 +122,11 @@ fn near_infrared_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
 
 #[test]
 fn near_infrared_frames_of_2020_are_found_on_the_2018_map_at_300_m() {
-    check(300.0, "nir", 60, 40, 3);
+    check(300.0, "nir", 60, 25, 1);
 }
 
 /// The same frames as an RGB camera records them, its three bands matched together through
-/// their structure tensor. Measured: 600 m 57 found, 48 accepted, 0 wrong; 300 m 48, 27, 1.
+/// their structure tensor. Measured: 600 m 57 found, 54 accepted, 1 wrong; 300 m 47, 22, 0.
 #[test]
 fn rgb_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
     check(600.0, "rgb", 85, 70, 1);
@@ -125,11 +134,11 @@ fn rgb_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
 
 #[test]
 fn rgb_frames_of_2020_are_found_on_the_2018_map_at_300_m() {
-    check(300.0, "rgb", 70, 35, 2);
+    check(300.0, "rgb", 70, 30, 1);
 }
 
 /// And with NAIP's four bands (RGB and near-infrared, as a four-band camera records them).
-/// Measured: 600 m 59 found, 52 accepted, 0 wrong; 300 m 50, 30, 0.
+/// Measured: 600 m 59 found, 54 accepted, 1 wrong; 300 m 50, 24, 0.
 #[test]
 fn four_band_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
     check(600.0, "rgbn", 90, 75, 1);
@@ -137,5 +146,41 @@ fn four_band_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
 
 #[test]
 fn four_band_frames_of_2020_are_found_on_the_2018_map_at_300_m() {
-    check(300.0, "rgbn", 75, 40, 2);
+    check(300.0, "rgbn", 75, 35, 1);
+}
+
+/// The map's structure from all four bands of the 2018 file; from the camera's own band it is
+/// the index the locator builds without it, bit for bit; from a map on another grid, refused.
+#[test]
+fn the_map_structure_comes_from_every_band_of_the_file() {
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/naip_2018.tif");
+    let every = GeoMap::open_every_band(&data, None).unwrap();
+    assert_eq!(every.len(), 4);
+    assert_eq!(every[0].file_bands(), 4);
+    let nir = open("naip_2018.tif", orthonav_vision::map::GrayConversion::Nir);
+    assert_eq!(every[3].gray, nir.gray);
+    let luma = Arc::new(open(
+        "naip_2018.tif",
+        orthonav_vision::map::GrayConversion::Luma,
+    ));
+    let plain = Locator::new(luma.clone(), LocateConfig::default()).unwrap();
+    let same = Locator::new(luma.clone(), LocateConfig::default())
+        .and_then(|l| l.with_structure(std::slice::from_ref(&luma)))
+        .unwrap();
+    assert_eq!(plain.index().orient, same.index().orient);
+    let all: Vec<Arc<GeoMap>> = every.into_iter().map(Arc::new).collect();
+    let rich = Locator::new(luma.clone(), LocateConfig::default())
+        .and_then(|l| l.with_structure(&all))
+        .unwrap();
+    assert_ne!(plain.index().orient, rich.index().orient);
+    assert_eq!(plain.index().gray, rich.index().gray);
+    let other = Arc::new(open(
+        "naip_2020.tif",
+        orthonav_vision::map::GrayConversion::Luma,
+    ));
+    assert!(
+        Locator::new(luma, LocateConfig::default())
+            .and_then(|l| l.with_structure(&[other]))
+            .is_err()
+    );
 }

@@ -268,12 +268,12 @@ fn a_peak_below_the_distinctiveness_floor_is_refused_as_indistinct() {
         .locate(&frame, &cam(), &prior, WINDOW)
         .expect("a clean rendered view is accepted");
     assert!(
-        fix.peak_z > LocateConfig::default().min_peak_z,
+        fix.peak_z > LocateConfig::default().min_peak_z[1],
         "z {}",
         fix.peak_z
     );
     let strict = LocateConfig {
-        min_peak_z: fix.peak_z + 1.0,
+        min_peak_z: [fix.peak_z + 1.0; 2],
         ..LocateConfig::default()
     };
     match Locator::new(map, strict)
