@@ -6,9 +6,9 @@
 //! "Consistency over many flights"); averaged over the eight, the horizontal NEES must be near
 //! the 2 of a consistent filter, and most epochs inside its 95 % bound.
 //!
-//! Measured: mean 2.57, 0.857 of epochs inside, a little overconfident, and alike in the first
-//! 30 s after denial and after them. The README's 16 flights of 200 s give 1.81 and 0.96; means
-//! of so few flights spread by about ±0.5. `KEEP=1` keeps the logs in
+//! Measured: mean 2.08, 0.922 of epochs inside (2.57 and 0.857 with the map's luma as the
+//! matcher's structure). The README's 16 flights of 200 s give 1.58 and 0.97; means of so few
+//! flights spread by about ±0.5. `KEEP=1` keeps the logs in
 //! `target/test-output/consistency_flights` for a look.
 
 mod common;
