@@ -41,7 +41,17 @@ pub fn open_nav_maps(
     pixel_m: Option<f64>,
 ) -> Result<(Vec<GeoMap>, Crs)> {
     let opened = GeoMap::open_bands(path, None, bands).map_err(|e| ServiceError::input(path, e))?;
-    onto_nav_grid(path, opened, pixel_m)
+    let (maps, source) = onto_nav_grid(path, opened, pixel_m)?;
+    if maps[0].crs != source {
+        tracing::info!(
+            "{}: geographic map (EPSG:{}) resampled onto EPSG:{} at {:.2} m",
+            path.display(),
+            source.epsg(),
+            maps[0].crs.epsg(),
+            maps[0].transform.pixel_size_east
+        );
+    }
+    Ok((maps, source))
 }
 
 /// A locator on the navigation map at `path`: the frames matched in the camera's `bands`
@@ -108,15 +118,6 @@ fn onto_nav_grid(
         })
         .collect::<std::result::Result<_, _>>()
         .map_err(input)?;
-    if maps[0].crs != source {
-        tracing::info!(
-            "{}: geographic map (EPSG:{}) resampled onto EPSG:{} at {:.2} m",
-            path.display(),
-            source.epsg(),
-            maps[0].crs.epsg(),
-            maps[0].transform.pixel_size_east
-        );
-    }
     Ok((maps, source))
 }
 
