@@ -154,6 +154,29 @@ fn config_with_a_value_out_of_range_is_refused() {
 }
 
 #[test]
+fn structure_bands_the_map_lacks_are_refused_naming_the_map_and_the_band() {
+    let d = scratch("structure_bands");
+    let c = write(
+        &d,
+        "cfg.toml",
+        b"[vision]\nmap_structure_bands = \"band7\"\n",
+    );
+    assert_refused(
+        &orthonav(&["replay", "--config", &c, "--out", "target/test-output/x"]),
+        &["naip_2018.tif", "band 7", "4 band(s)"],
+    );
+    let cam = thesis_camera(&d);
+    let out = match_one(
+        "data/naip_2018.tif",
+        &cam,
+        "x.png",
+        ("488000", "5207500"),
+        &["--structure-bands", "band9"],
+    );
+    assert_refused(&out, &["naip_2018.tif", "band 9"]);
+}
+
+#[test]
 fn config_that_is_not_toml_is_refused() {
     let d = scratch("cfg_syntax");
     let c = write(&d, "cfg.toml", b"[vision\nthis is = = not toml");
