@@ -4,8 +4,9 @@
 //!
 //! ```text
 //! OUT=out/trust scripts/vision_acceptance.sh "1 2 3 4 5 6 7 8 9 10 11 12" go-tiles6 -- --min-peak-z 0
+//! OUT=out/null scripts/vision_acceptance.sh "1 2 3 4 5 6 7 8 9 10 11 12" go-tiles6 -- --min-peak-z 0 --null-offset-m 300
 //! cargo run --release --example trust_curve -- out/trust [--png out/trust/trust_curve.png]
-//!     [--matcher go-tiles6] [--bound 0.99]
+//!     [--matcher go-tiles6] [--bound 0.99] [--null out/null]
 //! ```
 //!
 //! The evaluation must run with `--min-peak-z 0`, so that every fix the other rules accept is
@@ -13,7 +14,8 @@
 //! is pooled over the seeds (right fixes / accepted fixes, right = error < 10 m), recall is
 //! right accepted fixes / frames. Prints the curve at a few thresholds and the threshold the rule
 //! of `LocateConfig::min_peak_z` gives (the smallest from 3.5 in steps of 0.5 whose 95 %
-//! Clopper–Pearson lower bound of precision is at least the bound), and draws the curve into the
+//! Clopper–Pearson lower bound of precision is at least the bound and, with `--null`, that
+//! accepts at most 2 % of the frames told a place outside the window), and draws the curve into the
 //! PNG with the acceptance bound and the two default thresholds (large and small footprint) marked.
 
 use std::collections::BTreeMap;
@@ -81,13 +83,25 @@ fn clopper_pearson_lower_95(right: usize, n: usize) -> f64 {
     0.5 * (lo + hi)
 }
 
+/// Largest share of frames that may give a fix when the place is not in the search window.
+const MAX_FALSE_FIX_RATE: f64 = 0.02;
+
+/// Share of `null` frames (each told a place outside its window) that a threshold `t` still
+/// accepts: every one a false fix.
+fn false_fix_rate(null: &[Row], t: f64) -> f64 {
+    null.iter().filter(|r| r.accepted && r.z >= t).count() as f64 / null.len().max(1) as f64
+}
+
 /// The rule `min_peak_z` is chosen by: the smallest threshold from 3.5 in steps of 0.5 whose
-/// accepted fixes have a 95 % Clopper–Pearson lower bound of precision ≥ `bound`.
-fn rule_threshold(rows: &[Row], bound: f64) -> Option<f64> {
+/// accepted fixes have a 95 % Clopper–Pearson lower bound of precision ≥ `bound` and, given
+/// frames told a place outside the window (`null`), accepts at most [`MAX_FALSE_FIX_RATE`] of
+/// them.
+fn rule_threshold(rows: &[Row], null: Option<&[Row]>, bound: f64) -> Option<f64> {
     (0..=10).map(|k| 3.5 + 0.5 * k as f64).find(|&t| {
         let acc: Vec<&Row> = rows.iter().filter(|r| r.accepted && r.z >= t).collect();
         let right = acc.iter().filter(|r| r.right).count();
         clopper_pearson_lower_95(right, acc.len()) >= bound
+            && null.is_none_or(|n| false_fix_rate(n, t) <= MAX_FALSE_FIX_RATE)
     })
 }
 
@@ -241,9 +255,11 @@ fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.is_empty() || args.iter().any(|a| a == "--help" || a == "-h") {
         println!(
-            "trust_curve DIR [--png PATH] [--matcher go-tiles6] [--bound 0.99]\n\n\
+            "trust_curve DIR [--png PATH] [--matcher go-tiles6] [--bound 0.99] [--null NULL_DIR]\n\n\
              Precision and recall against min_peak_z from the per-frame CSVs (YEAR-AGL-SEED.csv)\n\
-             that scripts/vision_acceptance.sh writes; run it with `-- --min-peak-z 0`."
+             that scripts/vision_acceptance.sh writes; run it with `-- --min-peak-z 0`. NULL_DIR:\n\
+             the same run with `--null-offset-m 300` (every accepted fix false), whose false-fix\n\
+             rate the rule also bounds (at most 2 % of frames)."
         );
         return Ok(());
     }
@@ -259,6 +275,10 @@ fn main() -> Result<(), String> {
         .map_or(Ok(0.99), |s| s.parse())
         .map_err(|e| format!("--bound: {e}"))?;
     let groups = read_groups(&dir, &matcher)?;
+    let null = match value("--null") {
+        Some(d) => Some(read_groups(Path::new(&d), &matcher)?),
+        None => None,
+    };
     let default_z = LocateConfig::default().min_peak_z;
     for ((year, agl), rows) in &groups {
         let lowest = rows
@@ -279,9 +299,21 @@ fn main() -> Result<(), String> {
                 format!("z≥{t:.1}: {p:.3} / {r:.3} ({n})")
             })
             .collect();
-        let rule = rule_threshold(rows, bound).map_or("none".to_string(), |t| format!("{t:.1}"));
+        let null_rows = null
+            .as_ref()
+            .and_then(|n| n.get(&(year.clone(), *agl)))
+            .map(Vec::as_slice);
+        let rule = rule_threshold(rows, null_rows, bound)
+            .map_or("none".to_string(), |t| format!("{t:.1}"));
+        let false_fixes = null_rows.map_or(String::new(), |n| {
+            let rates: Vec<String> = [3.5, 4.0, 4.5, 5.0, 5.5]
+                .iter()
+                .map(|&t| format!("{:.1} %", 100.0 * false_fix_rate(n, t)))
+                .collect();
+            format!(" | false fixes: {}", rates.join(" / "))
+        });
         println!(
-            "{year} {agl} m, {} frames, precision / recall (accepted): {} | by the rule: {rule}",
+            "{year} {agl} m, {} frames, precision / recall (accepted): {}{false_fixes} | by the rule: {rule}",
             rows.len(),
             cells.join(" | ")
         );

@@ -6,8 +6,8 @@
 //! "Consistency over many flights"); averaged over the eight, the horizontal NEES must be near
 //! the 2 of a consistent filter, and most epochs inside its 95 % bound.
 //!
-//! Measured: mean 2.08, 0.922 of epochs inside (2.57 and 0.857 with the map's luma as the
-//! matcher's structure). The README's 16 flights of 200 s give 1.58 and 0.97; means of so few
+//! Measured: mean 2.11, 0.917 of epochs inside (2.57 and 0.857 with the map's luma as the
+//! matcher's structure). The README's 16 flights of 200 s give 1.50 and 0.97; means of so few
 //! flights spread by about ±0.5. `KEEP=1` keeps the logs in
 //! `target/test-output/consistency_flights` for a look.
 

@@ -67,9 +67,11 @@ pub struct LocateConfig {
     /// `min_peak_z_area_px[1]` or fewer. A small footprint holds few structures, and one that
     /// changed between the years can pull a distinct peak a few pixels off. Each value is the
     /// smallest, in steps of 0.5 from 3.5, whose accepted fixes on 2016 frames against the 2018
-    /// map have a 95 % Clopper–Pearson lower bound of precision of 0.99 or more (12 × 100 frames
-    /// at 600 m and at 300 m, where the 360 × 288 camera covers 91 × 67 and 46 × 33 pixels of the
-    /// 5 m map: 6100 and 1520). Not
+    /// map have a 95 % Clopper–Pearson lower bound of precision of 0.99 or more, and which
+    /// accepts at most 2 % of the same frames told a place 300 m off (outside the window, so
+    /// every fix is false): 12 × 100 frames at 600 m and at 300 m, where the 360 × 288 camera
+    /// covers 91 × 67 and 46 × 33 pixels of the 5 m map (6100 and 1520). Precision alone gives
+    /// 3.5 at 600 m, where 6 % of the frames without their place give a fix. Not
     /// applied when the surface is too small to have a spread (fewer than
     /// [`trust::MIN_Z_SAMPLES`] scores outside the peak's neighbourhood).
     pub min_peak_z: [f64; 2],
@@ -97,7 +99,7 @@ impl Default for LocateConfig {
             tilt_sigma_rad: 0.3f64.to_radians(),
             exclusion_m: 15.0,
             max_peak_ratio: 0.8,
-            min_peak_z: [3.5, 5.0],
+            min_peak_z: [4.0, 5.0],
             min_peak_z_area_px: [6100.0, 1520.0],
             min_score: 0.0,
             min_texture: 0.5,

@@ -93,7 +93,7 @@ fn run(agl: f64, n: usize, bands: &BandSet) -> Tally {
 
 /// Runs 60 frames at `agl` in `bands` (a [`BandSet`] name) and holds them to floors (percent of frames found within 10 m and
 /// accepted) and a ceiling on the accepted wrong ones. The floors sit below what was measured
-/// (luma, 600 m: 57 found, 53 accepted, 1 wrong; 300 m: 45, 19, 0). The ceiling is the trust
+/// (luma, 600 m: 57 found, 48 accepted, 0 wrong; 300 m: 45, 19, 0). The ceiling is the trust
 /// test's to keep: the best peak of 3 frames at 600 m and of 15 at 300 m is more than 10 m off.
 fn check(agl: f64, bands: &str, found_pct: usize, accepted_pct: usize, max_wrong: usize) {
     let t = run(agl, 60, &bands.parse().unwrap());
@@ -114,7 +114,7 @@ fn frames_of_2020_are_found_on_the_2018_map_at_300_m_and_wrong_ones_refused() {
 }
 
 /// The same frames in the near-infrared band (NAIP band 4) on both sides, as a camera behind a
-/// long-pass filter sees them. Measured: 600 m 60 found, 56 accepted, 0 wrong; 300 m 47, 17, 0.
+/// long-pass filter sees them. Measured: 600 m 60 found, 55 accepted, 0 wrong; 300 m 47, 17, 0.
 #[test]
 fn near_infrared_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
     check(600.0, "nir", 85, 70, 1);
@@ -126,7 +126,7 @@ fn near_infrared_frames_of_2020_are_found_on_the_2018_map_at_300_m() {
 }
 
 /// The same frames as an RGB camera records them, its three bands matched together through
-/// their structure tensor. Measured: 600 m 57 found, 54 accepted, 1 wrong; 300 m 47, 22, 0.
+/// their structure tensor. Measured: 600 m 57 found, 49 accepted, 0 wrong; 300 m 47, 22, 0.
 #[test]
 fn rgb_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
     check(600.0, "rgb", 85, 70, 1);
@@ -138,7 +138,7 @@ fn rgb_frames_of_2020_are_found_on_the_2018_map_at_300_m() {
 }
 
 /// And with NAIP's four bands (RGB and near-infrared, as a four-band camera records them).
-/// Measured: 600 m 59 found, 54 accepted, 1 wrong; 300 m 50, 24, 0.
+/// Measured: 600 m 59 found, 52 accepted, 0 wrong; 300 m 50, 24, 0.
 #[test]
 fn four_band_frames_of_2020_are_found_on_the_2018_map_at_600_m() {
     check(600.0, "rgbn", 90, 75, 1);
