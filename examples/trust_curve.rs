@@ -30,6 +30,9 @@ struct Row {
     right: bool,
 }
 
+/// Thresholds printed per cell.
+const PRINTED: [f64; 5] = [3.5, 4.0, 4.5, 5.0, 5.5];
+
 /// Thresholds scanned: 3.0 to 7.0 in steps of 0.1.
 fn thresholds() -> impl Iterator<Item = f64> {
     (30..=70).map(|k| k as f64 / 10.0)
@@ -72,10 +75,10 @@ fn clopper_pearson_lower_95(right: usize, n: usize) -> f64 {
         }
         sum
     };
-    let (mut lo, mut hi) = (0.0f64, 1.0f64);
     if right == n {
         return 0.05f64.powf(1.0 / n as f64);
     }
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
         if tail(mid) < 0.05 { lo = mid } else { hi = mid }
@@ -292,7 +295,7 @@ fn main() -> Result<(), String> {
                 default_z[0].min(default_z[1])
             );
         }
-        let cells: Vec<String> = [3.5, 4.0, 4.5, 5.0, 5.5]
+        let cells: Vec<String> = PRINTED
             .iter()
             .map(|&t| {
                 let (p, r, n) = curve_at(rows, t);
@@ -306,7 +309,7 @@ fn main() -> Result<(), String> {
         let rule = rule_threshold(rows, null_rows, bound)
             .map_or("none".to_string(), |t| format!("{t:.1}"));
         let false_fixes = null_rows.map_or(String::new(), |n| {
-            let rates: Vec<String> = [3.5, 4.0, 4.5, 5.0, 5.5]
+            let rates: Vec<String> = PRINTED
                 .iter()
                 .map(|&t| format!("{:.1} %", 100.0 * false_fix_rate(n, t)))
                 .collect();

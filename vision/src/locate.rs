@@ -291,11 +291,7 @@ impl Locator {
         let Some(map) = maps.first().cloned() else {
             return Err(LocatorError::Config("no map band given"));
         };
-        if maps.iter().any(|m| {
-            m.transform != map.transform
-                || m.crs != map.crs
-                || m.gray.dimensions() != map.gray.dimensions()
-        }) {
+        if maps.iter().any(|m| !m.same_grid(&map)) {
             return Err(LocatorError::Config(
                 "the map's bands must share one grid and CRS",
             ));
@@ -372,13 +368,7 @@ impl Locator {
     /// ([`GeoMap::open_every_band`]), while the frames are still matched in the camera's bands
     /// ([`MapIndex::set_structure`] says why).
     pub fn with_structure(mut self, bands: &[Arc<GeoMap>]) -> Result<Self, LocatorError> {
-        if bands.is_empty()
-            || bands.iter().any(|m| {
-                m.transform != self.map.transform
-                    || m.crs != self.map.crs
-                    || m.gray.dimensions() != self.map.gray.dimensions()
-            })
-        {
+        if bands.is_empty() || bands.iter().any(|m| !m.same_grid(&self.map)) {
             return Err(LocatorError::Config(
                 "the structure bands must share the map's grid and CRS",
             ));

@@ -357,6 +357,13 @@ impl GeoMap {
         self.file_bands
     }
 
+    /// Whether `other` lies on the same pixel grid: georeference, CRS and size.
+    pub fn same_grid(&self, other: &GeoMap) -> bool {
+        self.transform == other.transform
+            && self.crs == other.crs
+            && self.gray.dimensions() == other.gray.dimensions()
+    }
+
     /// Opens every band of `bands` as its own map on the file's grid (the input of
     /// [`crate::locate::Locator::new_bands`]).
     pub fn open_bands(
