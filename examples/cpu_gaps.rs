@@ -12,7 +12,7 @@
 //! This is what bounds `orthonav bench-loop`'s reader, which spins on the INS core the same way
 //! (at the same nice level, -20).
 
-use orthonav::realtime::SchedStat;
+use orthonav::bench::realtime::SchedStat;
 use std::time::{Duration, Instant};
 
 fn main() -> Result<(), String> {
@@ -26,7 +26,8 @@ fn main() -> Result<(), String> {
         .map_or(Ok(0), |s| s.parse())
         .map_err(|e| format!("CORE: {e}"))?;
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
-    let niced = orthonav::realtime::try_nice(orthonav::realtime::SPINNING_READER_NICE);
+    let niced =
+        orthonav::bench::realtime::try_nice(orthonav::bench::realtime::SPINNING_READER_NICE);
     println!("spinning {seconds} s on core {core} (pinned {pinned}, nice -20 {niced})");
     let stat = SchedStat::open().ok_or("no /proc/thread-self/schedstat on this kernel")?;
     let bounds_us = [50u64, 100, 250, 500, 1000, 5000, 20000];

@@ -175,12 +175,12 @@ fn plot(
     default_z: [f64; 2],
 ) -> Result<(), String> {
     use plotters::prelude::*;
-    orthonav::plot::ensure_font();
+    orthonav::report::plot::ensure_font();
     let err = |x: &dyn std::fmt::Display| format!("{}: {x}", path.display());
     let root = BitMapBackend::new(path, (1000, 420)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| err(&x))?;
     let panels = root.split_evenly((1, 2));
-    let colors = orthonav::plot::SERIES_COLORS;
+    let colors = orthonav::report::plot::SERIES_COLORS;
     let p_min = 0.95;
     for (panel, (title, y_range)) in panels.iter().zip([
         ("precision of accepted fixes", p_min..1.0005),

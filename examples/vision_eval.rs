@@ -275,7 +275,7 @@ fn main() -> Result<(), String> {
     };
     // One map per band the camera records, on one grid, opened as the service opens them.
     let open = |path: &str, pixel_m: Option<f64>| -> Result<Vec<GeoMap>, String> {
-        orthonav::commands::open_nav_maps(Path::new(path), &bands, pixel_m)
+        orthonav::navmap::open_nav_maps(Path::new(path), &bands, pixel_m)
             .map(|(maps, _)| maps)
             .map_err(|e| e.to_string())
     };
@@ -288,7 +288,7 @@ fn main() -> Result<(), String> {
         Some(b) => Some(b.parse().map_err(|e| format!("--structure-bands {e}"))?),
         None => None,
     };
-    let structure: Vec<Arc<GeoMap>> = orthonav::commands::open_structure_maps(
+    let structure: Vec<Arc<GeoMap>> = orthonav::navmap::open_structure_maps(
         Path::new(&map_path),
         structure_bands.as_ref(),
         pixel_m,
@@ -721,7 +721,7 @@ struct FrameError {
 /// its top.
 fn plot_errors(path: &Path, title: &str, n: usize, e: &[FrameError]) -> Result<(), String> {
     use plotters::prelude::*;
-    orthonav::plot::ensure_font();
+    orthonav::report::plot::ensure_font();
     let err = |x: &dyn std::fmt::Display| format!("{}: {x}", path.display());
     let (w, h) = (900u32, 380u32);
     let mut buf = vec![0u8; (w * h * 3) as usize];

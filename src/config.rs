@@ -189,6 +189,14 @@ pub struct FaultConfig {
 }
 
 impl ServiceConfig {
+    /// The configuration of `--config`, or the defaults without one.
+    pub fn load(path: Option<&Path>) -> Result<Self> {
+        match path {
+            Some(p) => Self::from_file(p),
+            None => Ok(Self::default()),
+        }
+    }
+
     /// Reads a TOML configuration; relative paths in it are resolved against its folder.
     pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)

@@ -1,8 +1,7 @@
 //! `orthonav`: the command line (see `orthonav --help`).
 
 use clap::Parser;
-use orthonav::cli::{Cli, Command};
-use orthonav::error::ServiceError;
+use orthonav::commands::Cli;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
@@ -22,26 +21,11 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    match run(cli.command) {
+    match orthonav::commands::run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::from(e.exit_code() as u8)
         }
-    }
-}
-
-fn run(command: Command) -> Result<(), ServiceError> {
-    match command {
-        Command::Simulate(a) => orthonav::commands::simulate(&a),
-        Command::Info(a) => orthonav::commands::info(&a),
-        Command::Replay(a) => orthonav::commands::replay(&a),
-        Command::Match(a) => orthonav::match_cmd::run(&a),
-        Command::Import(a) => orthonav::commands::import(&a),
-        Command::Drift(a) => orthonav::drift::run(&a),
-        Command::StaticDrift(a) => orthonav::static_drift::run(&a),
-        Command::Noise(a) => orthonav::commands::noise(&a),
-        Command::BenchLoop(a) => orthonav::bench_loop::run(&a),
-        Command::Bench(a) => orthonav::commands::bench(&a),
     }
 }

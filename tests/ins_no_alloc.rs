@@ -3,10 +3,11 @@
 //! default log after its start-up, with the vision thread matching every frame, as in
 //! `orthonav bench-loop`.
 
-use orthonav::bench_loop::lap_nav_loop;
-use orthonav::commands::load_config;
-use orthonav::replay_cmd::{load_log, service_locate_config};
+use orthonav::bench::loop_bench::lap_nav_loop;
+use orthonav::config::ServiceConfig;
+use orthonav::pipeline::load_log;
 use orthonav::service::ins::MapGeometry;
+use orthonav::service::vision::service_locate_config;
 use orthonav::service::vision::{self, ThreadLink, VisionLink, VisionRequest, VisionResult};
 use orthonav::service::{Input, Output, Pacing};
 use orthonav_filter::TimeNs;
@@ -166,7 +167,7 @@ fn run_ins(case: Case, count_from_s: f64, skip_s: Option<f64>) -> Run {
         ground_alt_m: None,
     };
     let locator = Locator::new(map.clone(), service_locate_config()).expect("a locator");
-    let mut cfg = load_config(None).expect("default config");
+    let mut cfg = ServiceConfig::load(None).expect("default config");
     if case == Case::WrongFixes {
         cfg.faults.wrong_fix_fraction = 0.3;
     }

@@ -1,9 +1,9 @@
 //! The service on real autopilot logs (`../shared/data/logs`): GPS-aided accuracy and
 //! GPS-denied drift windows on ArduPilot log 171, with the MEMS autopilot profile.
 
+use orthonav::analysis::drift::drift;
 use orthonav::config::ServiceConfig;
-use orthonav::drift::drift;
-use orthonav::replay_cmd::load_log;
+use orthonav::pipeline::load_log;
 use std::path::PathBuf;
 
 fn root() -> PathBuf {
@@ -15,7 +15,7 @@ fn log171_gps_aided_error_within_2_m_and_drift_windows_reported() {
     let bin = root().join("../shared/data/logs/ardupilot-copter-log171.bin");
     let imported = orthonav_replay::import::import_file(&bin, &mut |_| {}).expect("import");
     let mcap = std::env::temp_dir().join(format!("orthonav-log171-{}.mcap", std::process::id()));
-    orthonav::reference::write_imported(&imported, &mcap).expect("write");
+    orthonav::analysis::reference::write_imported(&imported, &mcap).expect("write");
     let cfg = ServiceConfig::from_file(&root().join("data/mems_autopilot.toml")).expect("profile");
     let log = load_log(&mcap).expect("load");
     let (report, curves) = drift(&cfg, &log, 30.0, 20.0).expect("drift");
@@ -39,14 +39,14 @@ fn log171_gps_aided_error_within_2_m_and_drift_windows_reported() {
 
 #[test]
 fn px4_static_log_drift_is_reported_from_its_still_stretch() {
-    use orthonav::static_drift::static_drift;
+    use orthonav::analysis::static_drift::static_drift;
     let ulg = root().join("../shared/data/logs/px4-sample-static.ulg");
-    let imu = orthonav::reference::load_imu(&ulg).expect("import");
+    let imu = orthonav::analysis::reference::load_imu(&ulg).expect("import");
     let (r, curves) =
         static_drift(&imu, 1.5, 45.0, Default::default()).expect("static drift of the log");
     let [a, b] = r.still_span_s;
     let calibrated = &r.runs[1];
-    let at = |run: &orthonav::static_drift::StaticRun, k: usize| {
+    let at = |run: &orthonav::analysis::static_drift::StaticRun, k: usize| {
         run.drift[k].horizontal_m.expect("horizon inside the log")
     };
     println!(

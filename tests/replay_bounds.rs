@@ -4,7 +4,7 @@
 mod common;
 
 use common::{default_config, replay_default, replay_log, root};
-use orthonav::replay_cmd::ReplayReport;
+use orthonav::pipeline::ReplayReport;
 use orthonav::service::Pacing;
 use std::path::{Path, PathBuf};
 

@@ -6,7 +6,7 @@ mod common;
 
 use common::{default_config, replay_default, replay_log, root};
 use orthonav::config::ServiceConfig;
-use orthonav::replay_cmd::ReplayReport;
+use orthonav::pipeline::ReplayReport;
 use orthonav::service::Pacing;
 use orthonav_replay::{LogMessage, read_all};
 use std::path::Path;

@@ -4,7 +4,7 @@
 use super::vision::{VisionLink, VisionOutcome, VisionRequest};
 use super::{Input, Output, Pacing};
 use crate::config::ServiceConfig;
-use crate::metrics::{Decimated, ErrorStats, NeesAccumulator, RunningError};
+use crate::report::metrics::{Decimated, ErrorStats, NeesAccumulator, RunningError};
 use crossbeam_channel::Sender;
 use nalgebra::{Matrix2, Matrix3, Rotation3, SMatrix, UnitQuaternion, Vector2, Vector3};
 use orthonav_filter::earth::{Geodetic, LocalFrame};

@@ -21,6 +21,7 @@
 
 pub mod ins;
 pub mod output;
+pub mod pacing;
 pub mod vision;
 
 use orthonav_filter::TimeNs;

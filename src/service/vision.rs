@@ -282,3 +282,12 @@ impl VisionLink for NoVision {
         None
     }
 }
+
+/// The matcher's configuration inside the service: the filter models how an attitude error moves
+/// a fix (`camera_fix_attitude_jacobian`), so the matcher must not add it to the fix covariance too.
+pub fn service_locate_config() -> orthonav_vision::locate::LocateConfig {
+    orthonav_vision::locate::LocateConfig {
+        tilt_sigma_rad: 0.0,
+        ..orthonav_vision::locate::LocateConfig::default()
+    }
+}

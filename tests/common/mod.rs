@@ -1,8 +1,7 @@
 //! Shared by the integration tests that replay the embedded default flight.
 
-use orthonav::commands::load_config;
 use orthonav::config::ServiceConfig;
-use orthonav::replay_cmd::{self, ReplayOptions, ReplayReport};
+use orthonav::pipeline::{self, ReplayOptions, ReplayReport};
 use orthonav::service::Pacing;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -15,7 +14,7 @@ pub fn root() -> PathBuf {
 
 /// The default configuration with the embedded map and no plots.
 pub fn default_config() -> ServiceConfig {
-    let mut c = load_config(None).expect("default config");
+    let mut c = ServiceConfig::load(None).expect("default config");
     c.vision.map = Some(root().join("data/naip_2018.tif"));
     c.output.plots = false;
     c
@@ -59,5 +58,5 @@ pub fn replay_log(
         stop: Arc::new(AtomicBool::new(false)),
         progress: false,
     };
-    replay_cmd::run(&opts).unwrap_or_else(|e| panic!("replay of {}: {e}", log.display()))
+    pipeline::run(&opts).unwrap_or_else(|e| panic!("replay of {}: {e}", log.display()))
 }

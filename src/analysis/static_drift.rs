@@ -22,16 +22,10 @@
 //! its first GPS fix, else `--lat-deg` (the report says which). A log whose GPS moves during the
 //! still stretch is refused: it was not recorded at rest.
 
-use crate::cli::StaticDriftArgs;
-use crate::commands::load_config;
-use crate::error::{Result, ServiceError};
-use crate::plot;
-use crate::reference::{ImuAndGps, check_at_rest, load_imu_and_gps};
 use nalgebra::{UnitQuaternion, Vector3};
 use orthonav_filter::earth::{Geodetic, LocalFrame};
 use orthonav_filter::{FilterConfig, InitialState, Navigator, NominalState, TimeNs, coarse_level};
 use orthonav_replay::{ImuSample, LogMessage, LogReader, Stamped};
-use plotters::style::RGBColor;
 use serde::Serialize;
 use std::path::Path;
 
@@ -153,7 +147,8 @@ pub struct StaticDriftReport {
     pub runs: Vec<StaticRun>,
 }
 
-fn log_latitude(path: &Path) -> Option<f64> {
+/// The latitude of the log's origin (degrees), if it records one.
+pub fn log_latitude(path: &Path) -> Option<f64> {
     let reader = LogReader::open(path).ok()?;
     reader.messages().find_map(|m| match m {
         Ok(LogMessage::Origin(o)) if o.msg.lat_deg.is_finite() => Some(o.msg.lat_deg),
@@ -273,84 +268,4 @@ pub fn static_drift(
         },
         curves,
     ))
-}
-
-/// `orthonav static-drift`.
-pub fn run(a: &StaticDriftArgs) -> Result<()> {
-    if !(a.level_s.is_finite() && a.level_s > 0.0) {
-        return Err(ServiceError::Usage("--level-s must be > 0 s".into()));
-    }
-    if !(a.lat_deg.is_finite() && a.lat_deg.abs() <= 90.0) {
-        return Err(ServiceError::Usage("--lat-deg must be within ±90°".into()));
-    }
-    let cfg = load_config(a.config.as_deref())?;
-    let ImuAndGps { imu, gps } = load_imu_and_gps(&a.log)?;
-    let first_fix = gps.iter().map(|g| g.msg.lat_deg).find(|l| l.is_finite());
-    let (lat_deg, lat_source) = match (log_latitude(&a.log), first_fix) {
-        (Some(lat), _) => (lat, "log origin"),
-        (None, Some(lat)) => (lat, "GPS"),
-        (None, None) => (a.lat_deg, "--lat-deg"),
-    };
-    let (mut report, curves) = static_drift(&imu, a.level_s, lat_deg, cfg.filter)
-        .map_err(|what| ServiceError::input(&a.log, what))?;
-    check_at_rest(&a.log, &gps, report.still_span_s)?;
-    report.log = a.log.display().to_string();
-    report.lat_source = lat_source;
-    std::fs::create_dir_all(&a.out).map_err(|e| ServiceError::output(&a.out, e))?;
-    let p = a.out.join("static_drift.json");
-    let text = serde_json::to_string_pretty(&report).unwrap_or_default();
-    std::fs::write(&p, text + "\n").map_err(|e| ServiceError::output(&p, e))?;
-    let colors = [RGBColor(214, 39, 40), RGBColor(31, 119, 180)];
-    let series: Vec<plot::Series<'_>> = report
-        .runs
-        .iter()
-        .zip(&curves)
-        .zip(colors)
-        .map(|((r, c), color)| plot::Series {
-            label: r.start,
-            points: c,
-            color,
-        })
-        .collect();
-    plot::error_vs_time(
-        &a.out.join("static_drift.png"),
-        "Free-INS drift at rest",
-        "horizontal distance from the start (m)",
-        &series,
-        &[],
-        &[],
-    )?;
-    if a.json {
-        println!("{}", serde_json::to_string(&report).unwrap_or_default());
-        return Ok(());
-    }
-    let fmt = |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{v:.2} m"));
-    println!("log          {}", report.log);
-    println!(
-        "IMU          {} samples at {:.1} Hz after {:.1} s of levelling, still from {:.1} to {:.1} s; \
-         latitude {:.3}° ({})",
-        report.imu_samples,
-        report.imu_rate_hz,
-        report.level_s,
-        report.still_span_s[0],
-        report.still_span_s[1],
-        report.lat_deg,
-        report.lat_source
-    );
-    for r in &report.runs {
-        let cells: Vec<String> = r
-            .drift
-            .iter()
-            .map(|d| format!("{:.0} s: {}", d.after_s, fmt(d.horizontal_m)))
-            .collect();
-        println!(
-            "{:<20} horizontal {}; end ({:.1} s): {}",
-            r.start,
-            cells.join(", "),
-            r.at_end.after_s,
-            fmt(r.at_end.horizontal_m)
-        );
-    }
-    println!("report and plot in {}", a.out.display());
-    Ok(())
 }

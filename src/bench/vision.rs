@@ -67,7 +67,7 @@ pub fn run(locator: &Locator, cases: &[VisionCase], repeats: usize) -> VisionBen
         }
     }
     let samples = pipe.len();
-    let (map_mb, map_derived_mb) = crate::commands::map_memory_mb(locator);
+    let (map_mb, map_derived_mb) = crate::navmap::map_memory_mb(locator);
     VisionBench {
         pipeline_ms: median(&mut pipe),
         match_ms: median(&mut mat),

@@ -28,13 +28,10 @@
 //! the reader at the lap boundary; finished laps are dropped on the calling thread; the vision link
 //! never blocks on a full request queue ([`ThreadLink::real_time`]).
 
-use crate::cli::{BenchLoopArgs, ReleaseWait};
-use crate::commands::{load_config, stop_flag};
+use crate::bench::realtime;
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
-use crate::plot;
-use crate::realtime;
-use crate::replay_cmd::{DEFAULT_LOG, load_log, nav_map_path};
+use crate::interrupt::stop_flag;
 use crate::service::ins::{InsSummary, MapGeometry, NavLoop};
 use crate::service::vision::{self, ThreadLink, VisionLink, VisionRequest, VisionResult};
 use crate::service::{Input, Output, Pacing};
@@ -45,7 +42,7 @@ use orthonav_replay::Stamped;
 use orthonav_vision::locate::Locator;
 use orthonav_vision::map::GeoMap;
 use serde::Serialize;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -140,7 +137,7 @@ enum Item {
 
 /// Copies frames to reach `rate_hz`: each added frame is the nearest earlier frame re-stamped
 /// (a load test: its content lags the pose by at most one original frame period).
-fn resample_frames(inputs: Vec<Input>, rate_hz: f64) -> Vec<Input> {
+pub fn resample_frames(inputs: Vec<Input>, rate_hz: f64) -> Vec<Input> {
     let period = TimeNs::from_secs_f64(1.0 / rate_hz);
     let mut out = Vec::with_capacity(inputs.len() * 2);
     let mut last_frame: Option<Stamped<orthonav_replay::CameraFrame>> = None;
@@ -187,19 +184,27 @@ pub fn lap_nav_loop(
     nav
 }
 
-/// Options of one trial.
+/// Options of one trial of the loop bench.
 #[derive(Debug, Clone, Copy)]
-struct TrialOptions {
-    speed: f64,
-    seconds: f64,
-    hog_vision_core: bool,
-    release_wait: ReleaseWait,
-    spin: Option<Duration>,
+pub struct TrialOptions {
+    /// Speed factor against the wall clock.
+    pub speed: f64,
+    /// Wall-clock length of the trial (s).
+    pub seconds: f64,
+    /// Whether a busy loop holds the vision core at a real-time priority above the vision thread.
+    pub hog_vision_core: bool,
+    /// How the reader waits for each release.
+    pub release_wait: ReleaseWait,
+    /// With [`ReleaseWait::Sleep`]: how long before each release the reader spins.
+    pub spin: Option<Duration>,
 }
 
-struct Trial {
-    report: LoopReport,
-    imu_latencies_us: Vec<f64>,
+/// One trial's report and its IMU step latencies (µs), for the histogram.
+pub struct Trial {
+    /// The report.
+    pub report: LoopReport,
+    /// Latency of every IMU step from release to published state (µs).
+    pub imu_latencies_us: Vec<f64>,
 }
 
 /// What the INS thread hands back.
@@ -219,11 +224,11 @@ struct InsRun {
 }
 
 /// The navigation map of a trial: its path, the map and the bands its structure comes from.
-type LoopMap<'a> = (&'a Path, &'a Arc<GeoMap>, &'a [Arc<GeoMap>]);
+pub type LoopMap<'a> = (&'a Path, &'a Arc<GeoMap>, &'a [Arc<GeoMap>]);
 
 /// `cores`: the cores the process may use, read once before any thread is pinned (the calling
 /// thread pins itself to the vision core, and the OS then reports only that one for it).
-fn trial(
+pub fn trial(
     inputs: &[Input],
     map: Option<LoopMap>,
     cores: &[core_affinity::CoreId],
@@ -236,7 +241,7 @@ fn trial(
         release_wait,
         spin,
     } = o;
-    let cfg = load_config(None)?;
+    let cfg = ServiceConfig::load(None)?;
     let stop = stop_flag();
     let (ins_core, vision_core) = (cores.first().copied(), cores.get(1).copied());
     if cores.len() < 2 {
@@ -254,7 +259,7 @@ fn trial(
     });
     let locator = match map {
         Some((path, m, structure)) => Some(
-            Locator::new(m.clone(), crate::replay_cmd::service_locate_config())
+            Locator::new(m.clone(), vision::service_locate_config())
                 .and_then(|l| l.with_structure(structure))
                 .map_err(|e| ServiceError::input(path, e))?,
         ),
@@ -414,9 +419,9 @@ fn trial(
                 ReleaseWait::Sleep => {
                     let rt = realtime::try_fifo(realtime::READER_PRIORITY);
                     let default = if rt {
-                        crate::pacing::SPIN_BEFORE_REALTIME
+                        crate::service::pacing::SPIN_BEFORE_REALTIME
                     } else {
-                        crate::pacing::SPIN_BEFORE
+                        crate::service::pacing::SPIN_BEFORE
                     };
                     (rt, spin.unwrap_or(default))
                 }
@@ -444,7 +449,7 @@ fn trial(
                     // Copied before the wait: a frame's bytes are allocated off the release path.
                     let msg = input.clone();
                     let before = trace.as_ref().and_then(realtime::SchedStat::read);
-                    crate::pacing::wait_until_spinning(start, due, spin);
+                    crate::service::pacing::wait_until_spinning(start, due, spin);
                     let late = Instant::now() - (start + due);
                     if let Some(h) = release_late.as_mut() {
                         let _ = h.record((late.as_micros() as u64).max(1));
@@ -532,7 +537,7 @@ fn trial(
     };
     let mut vl = ins.vision_latencies_ms;
     vl.sort_by(f64::total_cmp);
-    let pct = |v: &[f64], q: f64| crate::metrics::percentile_sorted(v, q);
+    let pct = |v: &[f64], q: f64| crate::report::metrics::percentile_sorted(v, q);
     let micro = |h: Option<&Histogram<u64>>| {
         h.map_or(MicroPercentiles::default(), |h| MicroPercentiles {
             p50: h.value_at_quantile(0.5) as f64,
@@ -575,146 +580,13 @@ fn trial(
     })
 }
 
-/// `orthonav bench-loop`.
-pub fn run(a: &BenchLoopArgs) -> Result<()> {
-    if !(a.seconds.is_finite() && a.seconds > 0.0 && a.speed.is_finite() && a.speed > 0.0) {
-        return Err(ServiceError::Usage(
-            "--seconds and --speed must be > 0".into(),
-        ));
-    }
-    if a.camera_rate.is_some_and(|r| !(r > 0.0 && r <= 25.0)) {
-        return Err(ServiceError::Usage(
-            "--camera-rate must be in (0, 25] Hz".into(),
-        ));
-    }
-    let log_path = a.log.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_LOG));
-    let log = load_log(&log_path)?;
-    let mut inputs = log.inputs;
-    if let Some(r) = a.camera_rate {
-        inputs = resample_frames(inputs, r);
-    }
-    let has_frames = inputs.iter().any(|i| matches!(i, Input::Frame(_)));
-    let map = if has_frames {
-        let path = nav_map_path(None, log.nav_map.as_deref());
-        let m = GeoMap::open(&path, None).map_err(|e| ServiceError::input(&path, e))?;
-        // The service's map structure: every band of the file.
-        let structure: Vec<Arc<GeoMap>> = GeoMap::open_every_band(&path, None)
-            .map_err(|e| ServiceError::input(&path, e))?
-            .into_iter()
-            .map(Arc::new)
-            .collect();
-        Some((path, Arc::new(m), structure))
-    } else {
-        None
-    };
-    let heap_resident = realtime::keep_heap_resident();
-    if !heap_resident {
-        tracing::warn!(
-            "cannot keep the heap resident (mallopt/mlockall): page faults may stall steps"
-        );
-    }
-    let opts = |speed: f64| TrialOptions {
-        speed,
-        seconds: a.seconds,
-        hog_vision_core: a.hog_vision_core,
-        release_wait: a.release_wait,
-        spin: a.spin_us.map(Duration::from_micros),
-    };
-    let cores = core_affinity::get_core_ids().unwrap_or_default();
-    let map: Option<LoopMap> = map.as_ref().map(|(p, m, s)| (p.as_path(), m, s.as_slice()));
-    let mut t = trial(&inputs, map, &cores, opts(a.speed))?;
-    if a.find_max_speed {
-        // Bisection on a log scale between a speed that held and one that failed.
-        let ok = |r: &LoopReport| r.deadline_misses == 0 && r.dropped_late == 0;
-        let mut lo = if ok(&t.report) { a.speed } else { 0.0 };
-        let mut hi = f64::INFINITY;
-        let mut s = a.speed.max(1.0) * 2.0;
-        for _ in 0..8 {
-            let r = trial(&inputs, map, &cores, opts(s))?.report;
-            tracing::info!(
-                "speed {s:.1}×: {} misses, {} late",
-                r.deadline_misses,
-                r.dropped_late
-            );
-            if ok(&r) {
-                lo = lo.max(s);
-            } else {
-                hi = hi.min(s);
-            }
-            s = if hi.is_finite() {
-                (lo.max(1.0) * hi).sqrt()
-            } else {
-                s * 2.0
-            };
-            if hi.is_finite() && hi / lo.max(1e-9) < 1.15 {
-                break;
-            }
-        }
-        t.report.max_speed = Some(lo);
-    }
-    std::fs::create_dir_all(&a.out).map_err(|e| ServiceError::output(&a.out, e))?;
-    plot::histogram(
-        &a.out.join("imu_latency.png"),
-        "IMU step latency (release → published state)",
-        "latency (µs)",
-        &t.imu_latencies_us,
-        60,
-        Some((t.report.deadline_us, "deadline (next sample due)")),
-    )?;
-    let p = a.out.join("bench_loop.json");
-    let text = serde_json::to_string_pretty(&t.report).unwrap_or_default();
-    std::fs::write(&p, text + "\n").map_err(|e| ServiceError::output(&p, e))?;
-    let r = &t.report;
-    if a.json {
-        println!("{}", serde_json::to_string(r).unwrap_or_default());
-    } else {
-        println!(
-            "speed {:.1}× for {:.0} s ({} laps), pinned {}, priorities granted {}, reader {}",
-            r.speed,
-            r.seconds,
-            r.laps,
-            r.pinned,
-            r.realtime_priority,
-            match a.release_wait {
-                ReleaseWait::Spin => "spinning",
-                ReleaseWait::Sleep => "sleeping",
-            }
-        );
-        println!(
-            "IMU steps {}: {} deadline misses; latency p50 {:.0} µs p99 {:.0} µs p99.9 {:.0} µs max {:.0} µs",
-            r.imu_steps,
-            r.deadline_misses,
-            r.imu_latency_us.p50,
-            r.imu_latency_us.p99,
-            r.imu_latency_us.p999,
-            r.imu_latency_us.max
-        );
-        println!(
-            "  of which the step: p99 {:.0} µs max {:.0} µs; the release's lateness: p99 {:.0} µs max {:.0} µs; INS page faults {}",
-            r.imu_step_us.p99,
-            r.imu_step_us.max,
-            r.release_late_us.p99,
-            r.release_late_us.max,
-            r.ins_minor_faults
-        );
-        if let Some(granted) = r.hog_vision_core {
-            println!("CPU hog on the vision core (real-time priority granted: {granted})");
-        }
-        println!(
-            "frames {}: {} late; vision latency p50 {:.1} ms p99 {:.1} ms max {:.1} ms",
-            r.frames,
-            r.dropped_late,
-            r.vision_latency_ms.p50,
-            r.vision_latency_ms.p99,
-            r.vision_latency_ms.max
-        );
-        println!(
-            "CPU: INS thread {:.1} %, vision thread {:.1} %, reader {:.1} %",
-            r.cpu.ins_thread_pct, r.cpu.vision_thread_pct, r.cpu.reader_thread_pct
-        );
-        if let Some(m) = r.max_speed {
-            println!("max speed {m:.1}× with no deadline miss and no late fix");
-        }
-    }
-    Ok(())
+/// How the bench's reader waits for the release time of each message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReleaseWait {
+    /// Busy-wait on the INS core as a normal thread at the highest nice level: the core never
+    /// idles, so no release waits for a timer interrupt or for the hypervisor to wake the vCPU.
+    Spin,
+    /// Sleep on a timer as a SCHED_FIFO thread, spinning only for the last `--spin-us`.
+    Sleep,
 }

@@ -1,8 +1,8 @@
 //! `orthonav match`: one frame, or a CSV batch of queries, against a geo-referenced map.
 
-use crate::cli::MatchArgs;
-use crate::commands::{log_map_memory, nav_locator};
 use crate::error::{Result, ServiceError};
+use crate::navmap::{log_map_memory, nav_locator};
+use clap::Args;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::crs::Crs;
 use orthonav_vision::locate::{LocateConfig, Locator, SearchWindow};
@@ -10,6 +10,69 @@ use orthonav_vision::map::BandSet;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// `orthonav match`.
+#[derive(Debug, Args)]
+pub struct MatchArgs {
+    /// The geo-referenced map (GeoTIFF).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// The bands the camera records, as bands of the map: `luma` (R, G, B as one gray; a
+    /// visible-light camera), `nir` (band 4; behind a near-infrared long-pass filter), `bandN`,
+    /// or several matched together: `rgb` (bands 1-3), `rgbn` (1-4), or a list such as
+    /// `band2,nir`. With several, the frame's first channels are those bands, in order.
+    #[arg(long, visible_alias = "gray", default_value = "luma")]
+    pub bands: BandSet,
+    /// The map bands whose structure the frames are matched against (names as `--bands`);
+    /// default: every band of the map file.
+    #[arg(long, value_name = "BANDS")]
+    pub structure_bands: Option<BandSet>,
+    /// Box-average the map to about this pixel size (m) before matching, by a whole factor of
+    /// its own: for maps much finer than the frame's ground resolution (default: as it is).
+    #[arg(long)]
+    pub map_pixel_m: Option<f64>,
+    /// Camera intrinsics (TOML: width, height, fx, fy, cx, cy in pixels; optional k1, k2; optional
+    /// vignetting, the share of light lost at the corners in `1 − v·r²`, and the frames' gamma,
+    /// divided out before matching).
+    #[arg(long)]
+    pub camera: PathBuf,
+    /// One camera frame (PNG/JPEG).
+    #[arg(long, conflicts_with = "queries", requires_all = ["prior_east", "prior_north", "agl"])]
+    pub frame: Option<PathBuf>,
+    /// Prior east in the map file's CRS (m; degrees of longitude for a geographic map, which is
+    /// matched on UTM and answered in degrees).
+    #[arg(long, allow_negative_numbers = true)]
+    pub prior_east: Option<f64>,
+    /// Prior north in the map file's CRS (m; degrees of latitude for a geographic map).
+    #[arg(long, allow_negative_numbers = true)]
+    pub prior_north: Option<f64>,
+    /// Height above ground (m).
+    #[arg(long)]
+    pub agl: Option<f64>,
+    /// Roll (degrees).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub roll: f64,
+    /// Pitch (degrees).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub pitch: f64,
+    /// Yaw from the map file's grid north (true north for a geographic map), clockwise (degrees).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub yaw: f64,
+    /// Search radius around the prior (m).
+    #[arg(long, default_value_t = 100.0)]
+    pub radius: f64,
+    /// Batch of queries: a CSV with columns id, file, agl, roll_deg, pitch_deg, yaw_deg,
+    /// prior_east, prior_north and, optionally, radius_m.
+    #[arg(long)]
+    pub queries: Option<PathBuf>,
+    /// The matcher, to compare with the default (`go-tiles6`), e.g. `go`, `ncc` or `go-tilesN`
+    /// (N = 1–8 tiles per side); an unknown name is refused with the list of known ones.
+    #[arg(long)]
+    pub matcher: Option<String>,
+    /// One JSON object per line.
+    #[arg(long)]
+    pub json: bool,
+}
 
 /// One query: a frame and the pose the matcher is told.
 #[derive(Debug, Clone)]

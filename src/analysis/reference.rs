@@ -231,7 +231,7 @@ pub fn plot_allan(path: &Path, r: &orthonav_replay::allan::NoiseReport) -> Resul
     let perr = |e: &dyn std::fmt::Display| {
         ServiceError::output(path, std::io::Error::other(e.to_string()))
     };
-    crate::plot::ensure_font();
+    crate::report::plot::ensure_font();
     let root = BitMapBackend::new(path, (1200, 550)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| perr(&e))?;
     let (left, right) = root.split_horizontally(600);

@@ -5,13 +5,10 @@
 //! and without GPS from `w` on; its horizontal error against the (unused) GPS at `w + 10 s`,
 //! `w + 30 s` and `w + S` is the drift. Baro aids height throughout.
 
-use crate::cli::DriftArgs;
-use crate::commands::load_config;
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
-use crate::metrics::percentile_sorted;
-use crate::plot;
-use crate::replay_cmd::{LoadedLog, load_log};
+use crate::pipeline::LoadedLog;
+use crate::report::metrics::percentile_sorted;
 use crate::service::ins::{InsSummary, NavLoop};
 use crate::service::vision::NoVision;
 use crate::service::{Input, Pacing};
@@ -190,85 +187,4 @@ pub fn drift(
         per_window,
     };
     Ok((report, curves))
-}
-
-/// `orthonav drift`.
-pub fn run(a: &DriftArgs) -> Result<()> {
-    if !(a.deny_for.is_finite() && a.deny_for > 0.0 && a.every.is_finite() && a.every > 0.0) {
-        return Err(ServiceError::Usage(
-            "--deny-for and --every must be > 0 s".into(),
-        ));
-    }
-    let cfg = load_config(a.config.as_deref())?;
-    let log = load_log(&a.log)?;
-    let (mut report, curves) = drift(&cfg, &log, a.deny_for, a.every).map_err(|e| match e {
-        ServiceError::Usage(what) => ServiceError::input(&a.log, what),
-        other => other,
-    })?;
-    report.log = a.log.display().to_string();
-    report.autopilot_vs_gps_m = crate::reference::autopilot_vs_gps(&a.log)?.map(|rms| Rms { rms });
-    std::fs::create_dir_all(&a.out).map_err(|e| ServiceError::output(&a.out, e))?;
-    let p = a.out.join("drift.json");
-    let text = serde_json::to_string_pretty(&report).unwrap_or_default();
-    std::fs::write(&p, text + "\n").map_err(|e| ServiceError::output(&p, e))?;
-    let palette = crate::plot::SERIES_COLORS;
-    let labels: Vec<String> = report
-        .per_window
-        .iter()
-        .map(|w| format!("from {:.0} s", w.start_s))
-        .collect();
-    let series: Vec<plot::Series<'_>> = curves
-        .iter()
-        .zip(&labels)
-        .enumerate()
-        .map(|(i, (c, l))| plot::Series {
-            label: l,
-            points: c,
-            color: palette[i % palette.len()],
-        })
-        .collect();
-    plot::error_vs_time(
-        &a.out.join("drift.png"),
-        "GPS-denied drift per window (against GPS)",
-        "horizontal error (m)",
-        &series,
-        &[],
-        &[],
-    )?;
-    if a.json {
-        println!("{}", serde_json::to_string(&report).unwrap_or_default());
-    } else {
-        println!("log                 {}", report.log);
-        println!(
-            "windows             {} × {:.0} s",
-            report.windows, report.deny_for_s
-        );
-        let d = |x: &Spread| {
-            format!(
-                "median {:.2} m  p95 {:.2} m  max {:.2} m",
-                x.median, x.p95, x.max
-            )
-        };
-        // The marks inside the windows; the window's end has its own line.
-        if report.deny_for_s > 10.0 {
-            println!("drift at 10 s       {}", d(&report.horizontal_drift_10s_m));
-        }
-        if report.deny_for_s > 30.0 {
-            println!("drift at 30 s       {}", d(&report.horizontal_drift_30s_m));
-        }
-        println!(
-            "drift at end ({:.0} s) {}",
-            report.deny_for_s,
-            d(&report.horizontal_drift_m)
-        );
-        println!(
-            "aided vs GPS        rms {:.2} m",
-            report.aided_horizontal_error_m.rms
-        );
-        if let Some(r) = report.autopilot_vs_gps_m {
-            println!("autopilot vs GPS    rms {:.2} m", r.rms);
-        }
-        println!("outputs             {}", a.out.display());
-    }
-    Ok(())
 }

@@ -1,13 +1,14 @@
-//! `orthonav bench`: filter and vision micro-benchmarks, side by side with their peers.
+//! `orthonav bench`: the vision pipeline's micro-benchmarks.
 //!
 //! Vision frames are rendered from the 2020 orthophoto at seeded random poses 600 m above
 //! ground and matched against the 2018 navigation map, as the service does: in one gray band
 //! (luma, what the service's cameras record), and in NAIP's four bands matched together (a
 //! four-band camera), on the same poses.
 
-use crate::bench_vision::{self, VisionBench, VisionCase};
+use super::vision::{self as bench_vision, VisionBench, VisionCase};
 use crate::error::{Result, ServiceError};
-use crate::replay_cmd::DEFAULT_MAP;
+use crate::navmap::nav_locator;
+use crate::pipeline::DEFAULT_MAP;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{LocateConfig, SearchWindow};
 use orthonav_vision::map::{BandSet, GeoMap, GrayConversion};
@@ -22,8 +23,6 @@ pub const CAMERA_MAP: &str = "data/naip_2020.tif";
 /// `orthonav bench --json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchReport {
-    /// Filter figures (ours and the `eskf` crate's on identical inputs).
-    pub filter: crate::bench_filter::FilterBench,
     /// Vision figures, one gray band (luma).
     pub vision: VisionBench,
     /// Vision figures on the same frames in four bands (`rgbn`), side by side.
@@ -94,7 +93,7 @@ pub fn vision_cases(
 fn vision_in(bands: &BandSet) -> Result<VisionBench> {
     let cam = GeoMap::open_bands(Path::new(CAMERA_MAP), None, bands)
         .map_err(|e| ServiceError::input(CAMERA_MAP, e))?;
-    let (locator, _) = crate::commands::nav_locator(
+    let (locator, _) = nav_locator(
         Path::new(DEFAULT_MAP),
         bands,
         None,
@@ -109,9 +108,7 @@ fn vision_in(bands: &BandSet) -> Result<VisionBench> {
 pub fn run() -> Result<BenchReport> {
     let vision = vision_in(&BandSet::default())?;
     let vision_rgbn = vision_in(&BandSet((1..=4).map(GrayConversion::Band).collect()))?;
-    let filter = crate::bench_filter::run(20_000);
     Ok(BenchReport {
-        filter,
         vision,
         vision_rgbn,
     })
