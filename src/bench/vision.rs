@@ -3,6 +3,7 @@
 
 use std::time::Instant;
 
+use crate::report::metrics::percentile_sorted;
 use orthonav_vision::camera::{CameraPose, Intrinsics};
 use orthonav_vision::locate::{Locator, SearchWindow};
 use orthonav_vision::matcher::trust;
@@ -36,11 +37,8 @@ pub struct VisionBench {
 }
 
 fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
+    v.sort_by(f64::total_cmp);
+    percentile_sorted(v, 0.5)
 }
 
 /// Times `repeats` passes over `cases` (refused frames are timed too: refusing is work).
