@@ -7,21 +7,10 @@
 //! is not finished before the next sample is due. Per frame: latency from release (exposure) to the
 //! answer of the vision thread, and fixes dropped late at their fusion time.
 //!
-//! # Why the reader spins on the INS core
-//!
-//! The rare millisecond IMU steps were not the step: timed in phases, the step itself (INS thread
-//! receiving the sample → published state) stayed under 20 µs on every slow step, with no page
-//! fault. The delay was the release. A reader sleeping on a timer, even at SCHED_FIFO, woke up to
-//! 8–27 ms late on an otherwise idle machine: its core was idle, so the vCPU was halted, and on
-//! this `PREEMPT_NONE` kernel in a VM the wake-up waited for the hypervisor or for kernel work on
-//! the core. A thread that never sleeps is never woken: pinned to the INS core and busy-waiting,
-//! it saw gaps of at most 0.3–0.8 ms in 20 s on the idle machine. It is a normal thread at the
-//! highest nice level, not a real-time one: a real-time thread that never sleeps is throttled by
-//! the kernel for 50 ms of every second. The INS thread, at SCHED_FIFO on the same core, preempts
-//! it at every message, so its spin never delays a step. The price is that core's CPU, reported
-//! (`cpu.reader_thread_pct`); `--release-wait sleep` is the timer-driven reader, for comparison.
-//! What remains is what the guest cannot control: tasks of other processes on the INS core (moved
-//! away by `scripts/shield_core.sh`) and time the host takes the vCPU away.
+//! The reader busy-waits on the INS core as a normal thread at the highest nice level, so that
+//! core never idles and no release waits for a timer or for the hypervisor to wake the vCPU; the
+//! INS thread (SCHED_FIFO, same core) preempts it at every message. `--release-wait sleep` is the
+//! timer-driven reader, for comparison (why: `docs/decisions/release-wait-spin.md`).
 //!
 //! The INS thread does not allocate while it runs the log: the summary series of each lap are
 //! reserved with the filter for that lap, which is built on the calling thread and handed over by

@@ -99,12 +99,9 @@ pub fn prefault_thread_heap(bytes: usize) {
 
 /// How long the hog of `--hog-vision-core` spins in each cycle.
 pub const HOG_BUSY: Duration = Duration::from_millis(800);
-/// How long it then sleeps: the hog spins 800 ms of every second, so that with the vision
-/// thread beside it (1–4 % of the core) the real-time load of the vision core stays well under
-/// the kernel's real-time limit (`sched_rt_runtime_us`, 950 ms per second by default), in any
-/// one-second period. Over that limit the vision core borrows real-time runtime from the INS
-/// core, and there the INS thread is throttled: measured, a 100 % hog gave steps 11 ms late on
-/// the INS core.
+/// How long it then sleeps: at 800 ms of every second the vision core's real-time load stays under
+/// the kernel's real-time limit (`sched_rt_runtime_us`), so it never borrows runtime from the INS
+/// core (why: `docs/decisions/release-wait-spin.md`).
 pub const HOG_IDLE: Duration = Duration::from_millis(200);
 
 /// A CPU hog: spins for [`HOG_BUSY`], sleeps for [`HOG_IDLE`], until `stop` is set. Pinned to the
