@@ -21,6 +21,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use clap::Parser;
 use orthonav_vision::locate::LocateConfig;
 
 /// One frame's outcome under the evaluation's rules other than `min_peak_z`.
@@ -254,32 +255,41 @@ fn plot(
     root.present().map_err(|x| err(&x))
 }
 
+/// The command line; `--help` prints it.
+#[derive(Parser)]
+#[command(
+    name = "trust_curve",
+    about = "Precision and recall against min_peak_z from the per-frame CSVs (YEAR-AGL-SEED.csv) \
+             that scripts/vision_acceptance.sh writes; run it with `-- --min-peak-z 0`"
+)]
+struct Args {
+    /// Folder of the evaluation's per-frame CSVs.
+    dir: PathBuf,
+    /// The plot (default DIR/trust_curve.png).
+    #[arg(long, value_name = "PATH")]
+    png: Option<PathBuf>,
+    /// Matcher whose rows are read (default: LocateConfig's default matcher).
+    #[arg(long)]
+    matcher: Option<String>,
+    /// Lower bound of precision the rule asks for.
+    #[arg(long, default_value_t = 0.99)]
+    bound: f64,
+    /// The same run with `--null-offset-m 300`, whose false-fix rate the rule bounds (≤ 2 %).
+    #[arg(long, value_name = "NULL_DIR")]
+    null: Option<PathBuf>,
+}
+
 fn main() -> Result<(), String> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    if args.is_empty() || args.iter().any(|a| a == "--help" || a == "-h") {
-        println!(
-            "trust_curve DIR [--png PATH] [--matcher go-tiles6] [--bound 0.99] [--null NULL_DIR]\n\n\
-             Precision and recall against min_peak_z from the per-frame CSVs (YEAR-AGL-SEED.csv)\n\
-             that scripts/vision_acceptance.sh writes; run it with `-- --min-peak-z 0`. NULL_DIR:\n\
-             the same run with `--null-offset-m 300` (every accepted fix false), whose false-fix\n\
-             rate the rule also bounds (at most 2 % of frames)."
-        );
-        return Ok(());
-    }
-    let value = |k: &str| {
-        args.iter()
-            .position(|a| a == k)
-            .and_then(|i| args.get(i + 1).cloned())
-    };
-    let dir = PathBuf::from(&args[0]);
-    let png = value("--png").map_or_else(|| dir.join("trust_curve.png"), PathBuf::from);
-    let matcher = value("--matcher").unwrap_or_else(|| LocateConfig::default().matcher);
-    let bound: f64 = value("--bound")
-        .map_or(Ok(0.99), |s| s.parse())
-        .map_err(|e| format!("--bound: {e}"))?;
+    let args = Args::parse();
+    let dir = args.dir;
+    let png = args.png.unwrap_or_else(|| dir.join("trust_curve.png"));
+    let matcher = args
+        .matcher
+        .unwrap_or_else(|| LocateConfig::default().matcher);
+    let bound = args.bound;
     let groups = read_groups(&dir, &matcher)?;
-    let null = match value("--null") {
-        Some(d) => Some(read_groups(Path::new(&d), &matcher)?),
+    let null = match &args.null {
+        Some(d) => Some(read_groups(d, &matcher)?),
         None => None,
     };
     let default_z = LocateConfig::default().min_peak_z;

@@ -6,53 +6,47 @@
 //! cargo run --release --example vision_eval -- \
 //!     --map ../shared/data/naip/m_4709963_se_14_1_20180716.tif \
 //!     --frames ../shared/data/naip/m_4709963_se_14_1_20160816.tif \
-//!     --agl 600 --n 100 --seed 1 [--matchers go,ncc,...] [--json out.json] [--csv per_frame.csv]
-//!     [--height-offset ±0.17] [--scales 0.8,0.9,1,1.1,1.2] [--step 10]
-//!     [--max-peak-ratio 0.8] [--min-peak-z 4.0] [--plot PREFIX]
-//!     [--attitude-error uniform|gauss] [--no-pose-error]
-//!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
-//!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs]
-//!     [--null-offset-m D] [--dump-dir DIR]
-//!     [--bands luma|nir|bandN|rgb|rgbn|LIST] [--sensor [--vignetting V] [--no-flat-field]]
-//!     [--map-pixel-m M] [--structure-bands BANDS]
+//!     --agl 600 --n 100 --seed 1 [--matchers go-tiles6,ncc,...] [--json out.json]
+//!     [--csv per_frame.csv] [--plot PREFIX] [--locate-config overlay.toml] ...
 //! ```
 //!
-//! `--height-offset X` tells every frame a height of `agl·(1 + X)` (the thesis' pressure
-//! offset; otherwise the told height errs uniformly within ±2 %). The told roll and pitch err by
-//! up to ±0.3° and the yaw by up to ±1°, uniformly (`--attitude-error uniform`, the default), or
-//! with those sizes as σ (`--attitude-error gauss`, a stress case with tails); the prior position
-//! errs by σ 20 m per axis. `--plot PREFIX` draws the error per frame of each matcher into
-//! `PREFIX_<matcher>.png`, as the thesis' figures 5.1–5.9
-//! (`scripts/thesis_parity.sh` reruns them all). The `--*-error-scale` multipliers scale one
-//! component of the told-pose error (1 = as above, 0 = exact), for diagnosis. `--pairs` makes
-//! every odd frame look at the place of the frame before with its own pose (do two views of one
-//! place err alike?); `--null-offset-m D` tells every frame a position D metres from its own
-//! (towards the maps' centre), so that each accepted fix is a false alarm; `--dump-dir` writes
-//! each frame, its template and map window as PGM.
-//! `--bands` names the bands the camera records (default `luma`, one gray band; `rgb` and
-//! `rgbn` for a three- or four-band camera, or a comma-separated list such as `band2,nir`;
-//! `--gray` is the same option): both maps are opened in those bands, every frame is rendered
-//! in each, and the bands are matched together through their structure tensor;
-//! `--structure-bands` names the map bands whose structure the frames are matched against
-//! (default: every band of the map file; `--structure-bands luma` matches a luma camera
-//! against the map's luma alone, as before);
-//! `--sensor` passes every band of every frame through the simulator's default camera model (blur,
-//! vignetting, gain jitter, noise, gamma, JPEG at quality 80), as the flights' frames are;
-//! `--vignetting V` sets its corner brightness loss (default 0.2). The locator is told that
-//! vignetting and the model's gamma and divides them out, as the service does with a flight's
-//! calibration; `--no-flat-field` matches the frames as recorded.
+//! `--help` lists every option. The told height errs uniformly within ±2 % (`--height-offset X`
+//! tells every frame `agl·(1 + X)` instead, the thesis' pressure offset), the told roll and pitch
+//! by up to ±0.3° and the yaw by up to ±1° (uniformly, or with those sizes as σ under
+//! `--attitude-error gauss`), the prior position by σ 20 m per axis. `--plot PREFIX` draws the
+//! error per frame of each matcher into `PREFIX_<matcher>.png`, as the thesis' figures 5.1–5.9
+//! (`scripts/thesis_parity.sh` reruns them all).
+//!
+//! The locator's configuration is `LocateConfig::default()`, overlaid by `--locate-config
+//! FILE.toml`, whose keys are `LocateConfig`'s field names (a `[features]` table for
+//! `edge_quantile` and `orientation_eps_rel`); an unknown key is an error. For example:
+//!
+//! ```toml
+//! max_peak_ratio = 0.7
+//! exclusion_m = 10.0
+//! yaw_offsets_rad = [-0.017, 0.0, 0.017]
+//! [features]
+//! orientation_eps_rel = 2.0
+//! ```
+//!
+//! `--scales` and `--min-peak-z` (both thresholds at once) override the overlay, and
+//! `--matchers` its `matcher`.
 //!
 //! The per-frame CSV also carries the peak's z-score and, as diagnostics of a second cue, the
-//! distance between the go peak and the peaks of `ncc` and `ncc-grad` on the same template and
-//! window with their own ratio and z-score (at height multiplier 1); then the told-pose errors
-//! and `tilt_de_m, tilt_dn_m`, the fix offset the told attitude error alone implies (where the
-//! optical axis meets the ground under the true attitude minus under the told one), the
-//! template's texture and whether the window was clipped.
+//! distance between the default's peak and the peaks of `ncc` and `ncc-grad` (empty when that
+//! matcher is not built in) on the same template and window with their own ratio and z-score
+//! (at height multiplier 1); then the told-pose errors and `tilt_de_m, tilt_dn_m`, the fix
+//! offset the told attitude error alone implies (where the optical axis meets the ground under
+//! the true attitude minus under the told one), the template's texture and whether the window
+//! was clipped.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
+use clap::builder::PossibleValuesParser;
+use clap::error::ErrorKind;
+use clap::{CommandFactory, Parser, ValueEnum};
 use orthonav_replay::scenario::CameraModel;
 use orthonav_replay::sim::camera::degrade;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
@@ -62,6 +56,7 @@ use orthonav_vision::matcher::{MATCHER_NAMES, TileGoMatcher, trust};
 use orthonav_vision::render::render_view;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
 
 /// Two uniform draws in (0, 1): the input of [`box_muller`].
 fn two_draws(rng: &mut ChaCha8Rng) -> (f64, f64) {
@@ -78,7 +73,7 @@ fn gauss(rng: &mut ChaCha8Rng) -> f64 {
 }
 
 /// How a told-attitude error is drawn, in units of its stated size (0.3° roll/pitch, 1° yaw).
-#[derive(Clone, Copy, PartialEq)]
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
 enum ErrorDist {
     /// Uniform within ± the stated size, as the told height's ±2 %.
     Uniform,
@@ -136,12 +131,6 @@ struct Row {
     refusals_before_match: usize,
 }
 
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
-}
-
 /// A clean render through the simulator's camera model (blur, vignetting, gain, noise, gamma)
 /// and its JPEG encoding, decoded again as the service would.
 fn sensor_frame(
@@ -164,155 +153,308 @@ fn sensor_frame(
         .map_err(|e| format!("JPEG decoding: {e}"))
 }
 
-/// The usage (`--help`); the header of this file says more.
-const USAGE: &str =
-    "Cross-year evaluation of the matchers: render camera frames from one NAIP year (--frames),
-locate them on another year's map (--map) with INS-like errors in the told pose, and report
-success, precision, recall and time per matcher.
+/// The command line; `--help` prints it.
+#[derive(Parser)]
+#[command(
+    name = "vision_eval",
+    about = "Cross-year evaluation of the matchers: frames rendered from one NAIP year (--frames), \
+             located on another year's map (--map) with INS-like errors in the told pose",
+    after_help = "The header of examples/vision_eval.rs says more."
+)]
+struct Args {
+    /// The map the frames are located on (GeoTIFF).
+    #[arg(long, value_name = "MAP.tif")]
+    map: PathBuf,
+    /// The map of another year the frames are rendered from.
+    #[arg(long, value_name = "OTHER_YEAR.tif")]
+    frames: PathBuf,
+    /// Height above ground, metres.
+    #[arg(long, default_value_t = 600.0, value_parser = positive)]
+    agl: f64,
+    /// Number of frames.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
+    n: u64,
+    /// Seed of the frames' places and pose errors.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Matchers evaluated, comma separated (default: every built-in one, or the overlay's `matcher`).
+    #[arg(long, value_delimiter = ',', value_parser = PossibleValuesParser::new(MATCHER_NAMES))]
+    matchers: Vec<String>,
+    /// Writes one JSON row per matcher.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Writes one CSV row per matcher and frame.
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+    /// Draws the error per frame of each matcher into PREFIX_<matcher>.png.
+    #[arg(long, value_name = "PREFIX")]
+    plot: Option<String>,
+    /// Overlays LocateConfig::default() with the keys of this TOML file (its field names).
+    #[arg(long, value_name = "FILE.toml")]
+    locate_config: Option<PathBuf>,
+    /// Tells every frame a height of agl·(1 + X) instead of the ±2 % error.
+    #[arg(
+        long,
+        value_name = "X",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    height_offset: f64,
+    /// Height multipliers tried, comma separated (LocateConfig::scales).
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    scales: Option<Vec<f64>>,
+    /// The thesis' coarse search: only every STEP-th pixel offset, no sub-pixel refinement.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    step: u64,
+    /// Both thresholds of LocateConfig::min_peak_z (0 keeps every fix for trust_curve).
+    #[arg(long, value_name = "Z", allow_negative_numbers = true)]
+    min_peak_z: Option<f64>,
+    /// How the told attitude errs: uniform within its size, or with its size as σ.
+    #[arg(long, value_enum, default_value_t = ErrorDist::Uniform)]
+    attitude_error: ErrorDist,
+    /// Tells every frame its true attitude and height.
+    #[arg(long)]
+    no_pose_error: bool,
+    /// Multiplier of the told roll and pitch error (for diagnosis).
+    #[arg(
+        long,
+        value_name = "K",
+        default_value_t = 1.0,
+        allow_negative_numbers = true
+    )]
+    tilt_error_scale: f64,
+    /// Multiplier of the told yaw error (for diagnosis).
+    #[arg(
+        long,
+        value_name = "K",
+        default_value_t = 1.0,
+        allow_negative_numbers = true
+    )]
+    yaw_error_scale: f64,
+    /// Multiplier of the told height error (for diagnosis).
+    #[arg(
+        long,
+        value_name = "K",
+        default_value_t = 1.0,
+        allow_negative_numbers = true
+    )]
+    height_error_scale: f64,
+    /// Every odd frame looks at the place of the frame before with its own pose.
+    #[arg(long)]
+    pairs: bool,
+    /// Tells every frame a position D metres towards the maps' centre: each accepted fix is false.
+    #[arg(long, value_name = "D")]
+    null_offset_m: Option<f64>,
+    /// Writes each frame, its template and map window as PGM into DIR.
+    #[arg(long, value_name = "DIR")]
+    dump_dir: Option<PathBuf>,
+    /// Bands the camera records, matched together: luma, nir, bandN, rgb, rgbn or a list.
+    #[arg(long, alias = "gray", default_value = "luma")]
+    bands: BandSet,
+    /// Map bands whose structure the frames are matched against (default: every band of the file).
+    #[arg(long, value_name = "BANDS")]
+    structure_bands: Option<BandSet>,
+    /// Passes every frame through the simulator's camera model (blur, vignetting, noise, JPEG).
+    #[arg(long)]
+    sensor: bool,
+    /// Corner brightness loss of --sensor (default: the camera model's).
+    #[arg(long, value_name = "V", requires = "sensor")]
+    vignetting: Option<f64>,
+    /// Matches the --sensor frames as recorded, without dividing out vignetting and gamma.
+    #[arg(long, requires = "sensor")]
+    no_flat_field: bool,
+    /// Resamples both maps to this pixel size, metres.
+    #[arg(long, value_name = "M", value_parser = positive)]
+    map_pixel_m: Option<f64>,
+}
 
-  vision_eval --map MAP.tif --frames OTHER_YEAR.tif [--agl 600] [--n 100] [--seed 1]
-      [--matchers go-tiles6,ncc,...] [--json out.json] [--csv per_frame.csv] [--plot PREFIX]
-      [--height-offset X] [--scales 0.9,1,1.1] [--yaws-deg -1,0,1] [--step PX]
-      [--max-peak-ratio R] [--min-peak-z Z] [--exclusion-m M]
-      [--attitude-error uniform|gauss] [--no-pose-error]
-      [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
-      [--orient-eps E] [--orient-weight saturating|magnitude]
-      [--bands luma|nir|bandN|rgb|rgbn|band1,band4,...] [--sensor [--vignetting V]
-      [--no-flat-field]] [--map-pixel-m M] [--structure-bands BANDS]
-      [--pairs] [--null-offset-m D] [--dump-dir DIR]
-
-Heights in metres above ground; the told height errs within ±2 %, roll and pitch within ±0.3°,
-yaw within ±1° and the prior position by σ 20 m per axis. --bands: the bands the camera
-records, matched together (default luma; rgb, rgbn = NAIP bands 1-3 / 1-4), against the
-structure of --structure-bands of the map (default every band of the file). See the header of
-examples/vision_eval.rs for every option.";
-
-fn main() -> Result<(), String> {
-    let args: Vec<String> = std::env::args().collect();
-    if args.iter().any(|a| a == "--help" || a == "-h") {
-        println!("{USAGE}");
-        return Ok(());
+/// A strictly positive, finite number.
+fn positive(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("{v} is not a positive number")),
+        Err(e) => Err(e.to_string()),
     }
-    let map_path = arg(&args, "--map").ok_or("--map MAP.tif")?;
-    let frames_path = arg(&args, "--frames").ok_or("--frames OTHER_YEAR.tif")?;
-    let agl: f64 = arg(&args, "--agl")
-        .unwrap_or("600".into())
-        .parse()
-        .map_err(|e| format!("{e}"))?;
-    let n: usize = arg(&args, "--n")
-        .unwrap_or("100".into())
-        .parse()
-        .map_err(|e| format!("{e}"))?;
-    let seed: u64 = arg(&args, "--seed")
-        .unwrap_or("1".into())
-        .parse()
-        .map_err(|e| format!("{e}"))?;
-    let h_off: f64 = arg(&args, "--height-offset")
-        .unwrap_or("0".into())
-        .parse()
-        .map_err(|e| format!("{e}"))?;
-    let step: usize = arg(&args, "--step")
-        .unwrap_or("1".into())
-        .parse()
-        .map_err(|e| format!("{e}"))?;
-    let scales: Vec<f64> = match arg(&args, "--scales") {
-        Some(s) => s
-            .split(',')
-            .map(|x| x.parse().map_err(|e| format!("{e}")))
-            .collect::<Result<_, _>>()?,
-        None => vec![1.0],
-    };
-    let yaws: Vec<f64> = match arg(&args, "--yaws-deg") {
-        Some(s) => s
-            .split(',')
-            .map(|x| {
-                x.parse::<f64>()
-                    .map(f64::to_radians)
-                    .map_err(|e| format!("{e}"))
-            })
-            .collect::<Result<_, _>>()?,
-        None => vec![0.0],
-    };
-    let names: Vec<String> = match arg(&args, "--matchers") {
-        Some(s) => s.split(',').map(str::to_string).collect(),
-        None => MATCHER_NAMES.iter().map(|s| s.to_string()).collect(),
-    };
-    let pose_err = if args.iter().any(|a| a == "--no-pose-error") {
-        0.0
-    } else {
-        1.0
-    };
-    // Multipliers of the told-pose error components (1 = the INS-like errors; for diagnosis).
-    let part = |name: &str| -> Result<f64, String> {
-        arg(&args, name)
-            .unwrap_or("1".into())
-            .parse()
-            .map_err(|e| format!("{name}: {e}"))
-    };
-    let (tilt_k, yaw_k, height_k) = (
-        part("--tilt-error-scale")?,
-        part("--yaw-error-scale")?,
-        part("--height-error-scale")?,
-    );
-    let dist = match arg(&args, "--attitude-error").as_deref() {
-        None | Some("uniform") => ErrorDist::Uniform,
-        Some("gauss") => ErrorDist::Gauss,
-        Some(other) => {
+}
+
+/// `--locate-config`: every key a `LocateConfig` field, each left at its default when absent.
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct LocateOverlay {
+    matcher: Option<String>,
+    features: Option<FeaturesOverlay>,
+    k_sigma: Option<f64>,
+    min_search_m: Option<f64>,
+    scales: Option<Vec<f64>>,
+    yaw_offsets_rad: Option<Vec<f64>>,
+    tilt_sigma_rad: Option<f64>,
+    exclusion_m: Option<f64>,
+    max_peak_ratio: Option<f64>,
+    min_peak_z: Option<[f64; 2]>,
+    min_peak_z_area_px: Option<[f64; 2]>,
+    min_score: Option<f64>,
+    min_texture: Option<f64>,
+    min_on_map: Option<f64>,
+    sigma_floor_m: Option<f64>,
+}
+
+/// The `[features]` table of [`LocateOverlay`].
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FeaturesOverlay {
+    edge_quantile: Option<f64>,
+    orientation_eps_rel: Option<f32>,
+}
+
+impl LocateOverlay {
+    /// Reads `path`; a missing file, bad TOML, an unknown key or a matcher not built in is an error.
+    fn read(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let overlay: Self =
+            toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        if let Some(m) = &overlay.matcher
+            && !MATCHER_NAMES.contains(&m.as_str())
+        {
             return Err(format!(
-                "--attitude-error {other}: expected uniform or gauss"
+                "{}: matcher {m:?} is not one of {}",
+                path.display(),
+                MATCHER_NAMES.join(", ")
             ));
         }
+        Ok(overlay)
+    }
+
+    /// `base` with every key of the overlay set.
+    fn apply(self, base: LocateConfig) -> LocateConfig {
+        // Destructured without `..`: a field added to LocateConfig must be added here too.
+        let LocateConfig {
+            mut matcher,
+            mut features,
+            mut k_sigma,
+            mut min_search_m,
+            mut scales,
+            mut yaw_offsets_rad,
+            mut tilt_sigma_rad,
+            mut exclusion_m,
+            mut max_peak_ratio,
+            mut min_peak_z,
+            mut min_peak_z_area_px,
+            mut min_score,
+            mut min_texture,
+            mut min_on_map,
+            mut sigma_floor_m,
+        } = base;
+        fn set<T>(field: &mut T, value: Option<T>) {
+            if let Some(v) = value {
+                *field = v;
+            }
+        }
+        set(&mut matcher, self.matcher);
+        if let Some(f) = self.features {
+            set(&mut features.edge_quantile, f.edge_quantile);
+            set(&mut features.orientation_eps_rel, f.orientation_eps_rel);
+        }
+        set(&mut k_sigma, self.k_sigma);
+        set(&mut min_search_m, self.min_search_m);
+        set(&mut scales, self.scales);
+        set(&mut yaw_offsets_rad, self.yaw_offsets_rad);
+        set(&mut tilt_sigma_rad, self.tilt_sigma_rad);
+        set(&mut exclusion_m, self.exclusion_m);
+        set(&mut max_peak_ratio, self.max_peak_ratio);
+        set(&mut min_peak_z, self.min_peak_z);
+        set(&mut min_peak_z_area_px, self.min_peak_z_area_px);
+        set(&mut min_score, self.min_score);
+        set(&mut min_texture, self.min_texture);
+        set(&mut min_on_map, self.min_on_map);
+        set(&mut sigma_floor_m, self.sigma_floor_m);
+        LocateConfig {
+            matcher,
+            features,
+            k_sigma,
+            min_search_m,
+            scales,
+            yaw_offsets_rad,
+            tilt_sigma_rad,
+            exclusion_m,
+            max_peak_ratio,
+            min_peak_z,
+            min_peak_z_area_px,
+            min_score,
+            min_texture,
+            min_on_map,
+            sigma_floor_m,
+        }
+    }
+}
+
+/// The locator's configuration of a run (its matcher set per matcher) and the matchers evaluated.
+fn locate_config(args: &Args) -> Result<(LocateConfig, Vec<String>), String> {
+    let overlay = match &args.locate_config {
+        Some(p) => LocateOverlay::read(p)?,
+        None => LocateOverlay::default(),
     };
-    let max_ratio: Option<f64> = arg(&args, "--max-peak-ratio").map(|s| s.parse().unwrap_or(1.0));
-    let min_z: Option<f64> = arg(&args, "--min-peak-z").map(|s| s.parse().unwrap_or(0.0));
-    let bands: BandSet = match arg(&args, "--bands").or_else(|| arg(&args, "--gray")) {
-        Some(g) => g.parse().map_err(|e| format!("--bands {e}"))?,
-        None => BandSet::default(),
+    let overlay_matcher = overlay.matcher.clone();
+    let mut cfg = overlay.apply(LocateConfig::default());
+    if let Some(s) = &args.scales {
+        cfg.scales = s.clone();
+    }
+    if let Some(z) = args.min_peak_z {
+        cfg.min_peak_z = [z, z];
+    }
+    let names = match (&args.matchers[..], overlay_matcher) {
+        ([], Some(m)) => vec![m],
+        ([], None) => MATCHER_NAMES.iter().map(|s| s.to_string()).collect(),
+        (names, _) => names.to_vec(),
     };
-    let pixel_m: Option<f64> = match arg(&args, "--map-pixel-m") {
-        Some(m) => Some(m.parse().map_err(|e| format!("--map-pixel-m: {e}"))?),
-        None => None,
-    };
+    Ok((cfg, names))
+}
+
+fn main() -> Result<(), String> {
+    let args = Args::parse();
+    let (base_cfg, names) = locate_config(&args)
+        .unwrap_or_else(|e| Args::command().error(ErrorKind::ValueValidation, e).exit());
+    let (agl, seed, h_off) = (args.agl, args.seed, args.height_offset);
+    let n = args.n as usize;
+    let step = args.step as usize;
+    let bands = &args.bands;
+    let pixel_m = args.map_pixel_m;
+    let pose_err = if args.no_pose_error { 0.0 } else { 1.0 };
+    // Multipliers of the told-pose error components (1 = the INS-like errors; for diagnosis).
+    let (tilt_k, yaw_k, height_k) = (
+        args.tilt_error_scale,
+        args.yaw_error_scale,
+        args.height_error_scale,
+    );
+    let dist = args.attitude_error;
     // One map per band the camera records, on one grid, opened as the service opens them.
-    let open = |path: &str, pixel_m: Option<f64>| -> Result<Vec<GeoMap>, String> {
-        orthonav::commands::open_nav_maps(Path::new(path), &bands, pixel_m)
+    let open = |path: &Path, pixel_m: Option<f64>| -> Result<Vec<GeoMap>, String> {
+        orthonav::commands::open_nav_maps(path, bands, pixel_m)
             .map(|(maps, _)| maps)
             .map_err(|e| e.to_string())
     };
-    let maps: Vec<Arc<GeoMap>> = open(&map_path, pixel_m)?
+    let maps: Vec<Arc<GeoMap>> = open(&args.map, pixel_m)?
         .into_iter()
         .map(Arc::new)
         .collect();
     // The map's structure: every band of the file unless `--structure-bands` names them.
-    let structure_bands: Option<BandSet> = match arg(&args, "--structure-bands") {
-        Some(b) => Some(b.parse().map_err(|e| format!("--structure-bands {e}"))?),
-        None => None,
-    };
-    let structure: Vec<Arc<GeoMap>> = orthonav::commands::open_structure_maps(
-        Path::new(&map_path),
-        structure_bands.as_ref(),
-        pixel_m,
-    )
-    .map_err(|e| e.to_string())?
-    .into_iter()
-    .map(Arc::new)
-    .collect();
+    let structure: Vec<Arc<GeoMap>> =
+        orthonav::commands::open_structure_maps(&args.map, args.structure_bands.as_ref(), pixel_m)
+            .map_err(|e| e.to_string())?
+            .into_iter()
+            .map(Arc::new)
+            .collect();
     let map = maps[0].clone();
-    let others = open(&frames_path, None)?;
+    let others = open(&args.frames, None)?;
     let other = &others[0];
     let mut cam = Intrinsics::thesis_360x288();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // `--sensor`: the simulator's camera model on every frame, from its own random stream so
     // the frames' places and poses stay those of the run without it.
-    let vignetting: Option<f64> = match arg(&args, "--vignetting") {
-        Some(v) => Some(v.parse().map_err(|e| format!("--vignetting: {e}"))?),
-        None => None,
-    };
-    let sensor = args.iter().any(|a| a == "--sensor").then(|| {
+    let sensor = args.sensor.then(|| {
         let default = CameraModel::default();
         (
             CameraModel {
-                vignetting: vignetting.unwrap_or(default.vignetting),
+                vignetting: args.vignetting.unwrap_or(default.vignetting),
                 ..default
             },
             std::cell::RefCell::new(rand_chacha::ChaCha20Rng::seed_from_u64(seed)),
@@ -321,7 +463,7 @@ fn main() -> Result<(), String> {
     // The locator is told the camera's vignetting, as the calibration of a flight tells the
     // service, unless `--no-flat-field`; the render itself is geometric and ignores it.
     if let Some((model, _)) = &sensor
-        && !args.iter().any(|a| a == "--no-flat-field")
+        && !args.no_flat_field
     {
         cam.vignetting = model.vignetting;
         cam.gamma = model.gamma;
@@ -330,11 +472,8 @@ fn main() -> Result<(), String> {
     let margin = 0.6 * agl * (cam.width as f64 / cam.fx).hypot(cam.height as f64 / cam.fy) + 130.0;
     let mut frames = Vec::with_capacity(n);
     let (a, b) = (map.extent(), other.extent());
-    let pairs = args.iter().any(|a| a == "--pairs");
-    let null_offset_m: Option<f64> = match arg(&args, "--null-offset-m") {
-        Some(m) => Some(m.parse().map_err(|e| format!("--null-offset-m: {e}"))?),
-        None => None,
-    };
+    let pairs = args.pairs;
+    let null_offset_m = args.null_offset_m;
     let mut last_place = (0.0, 0.0);
     for k in 0..n {
         let e0 = a.0.max(b.0) + margin;
@@ -432,33 +571,10 @@ fn main() -> Result<(), String> {
         "matcher,frame,truth_e_m,truth_n_m,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,tiles,tiles_agree,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m,texture,clipped,on_edge\n",
     );
     for name in &names {
-        let mut cfg = LocateConfig {
+        let cfg = LocateConfig {
             matcher: name.clone(),
-            scales: scales.clone(),
-            yaw_offsets_rad: yaws.clone(),
-            ..LocateConfig::default()
+            ..base_cfg.clone()
         };
-        if let Some(r) = max_ratio {
-            cfg.max_peak_ratio = r;
-        }
-        if let Some(z) = min_z {
-            cfg.min_peak_z = [z, z];
-        }
-        if let Some(e) = arg(&args, "--exclusion-m") {
-            cfg.exclusion_m = e.parse().map_err(|e| format!("--exclusion-m: {e}"))?;
-        }
-        match arg(&args, "--orient-weight").as_deref() {
-            None | Some("saturating") => {}
-            Some("magnitude") => {
-                cfg.features.orientation_weight =
-                    orthonav_vision::matcher::features::OrientationWeight::Magnitude
-            }
-            Some(o) => return Err(format!("--orient-weight {o}: magnitude or saturating")),
-        }
-        if let Some(e) = arg(&args, "--orient-eps") {
-            cfg.features.orientation_eps_rel =
-                e.parse().map_err(|e| format!("--orient-eps: {e}"))?;
-        }
         let stepped = step > 1;
         let loc = Locator::new_bands(maps.clone(), cfg.clone())
             .and_then(|l| l.with_structure(&structure))
@@ -488,8 +604,8 @@ fn main() -> Result<(), String> {
             t_pipe.push(t0.elapsed().as_secs_f64() * 1e3);
             let mut diag = String::from(",,,,,,");
             if let Ok(p) = loc.prepare_bands(&img, &cam, &f.told, window, 1.0) {
-                if let Some(dir) = arg(&args, "--dump-dir") {
-                    dump(Path::new(&dir), k, &p, loc.index(), img[0])?;
+                if let Some(dir) = &args.dump_dir {
+                    dump(dir, k, &p, loc.index(), img[0])?;
                 }
                 let t1 = Instant::now();
                 let s = loc.score(&p);
@@ -499,11 +615,9 @@ fn main() -> Result<(), String> {
                 if let Some(pa) = pa {
                     diag = format!("{:.3}", pa.z_score);
                     for other in ["ncc", "ncc-grad"] {
-                        let m =
-                            orthonav_vision::matcher::matcher_by_name(other).ok_or("matcher")?;
-                        let q = m
-                            .score_surface(&p.template, loc.index(), p.window)
-                            .ok()
+                        // A matcher that is not built in leaves its columns empty.
+                        let q = orthonav_vision::matcher::matcher_by_name(other)
+                            .and_then(|m| m.score_surface(&p.template, loc.index(), p.window).ok())
                             .and_then(|s| trust::analyse(&s, ex));
                         match q {
                             Some(q) => diag.push_str(&format!(
@@ -591,7 +705,7 @@ fn main() -> Result<(), String> {
         } else {
             loc.matcher_name().to_string()
         };
-        if let Some(prefix) = arg(&args, "--plot") {
+        if let Some(prefix) = &args.plot {
             let path = format!("{prefix}_{}.png", label.replace('@', "_"));
             let title = format!(
                 "{label}, {agl:.0} m AGL, told height {:+.0} %: success {:.2}, median error of successes {:.1} m",
@@ -660,15 +774,15 @@ fn main() -> Result<(), String> {
             r.precision_given_attitude
         );
     }
-    if let Some(p) = arg(&args, "--json") {
+    if let Some(p) = &args.json {
         std::fs::write(
-            &p,
+            p,
             serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?,
         )
         .map_err(|e| e.to_string())?;
     }
-    if let Some(p) = arg(&args, "--csv") {
-        std::fs::write(&p, csv).map_err(|e| e.to_string())?;
+    if let Some(p) = &args.csv {
+        std::fs::write(p, csv).map_err(|e| e.to_string())?;
     }
     Ok(())
 }

@@ -29,7 +29,8 @@ run() { # name, extra args...
     shift
     echo "== $name: $*" | tee -a "$SUMMARY"
     $RUN "$EVAL" --map "$MAP" --frames "$FRAMES" --agl "$AGL" --n "$N" --seed "$SEED" \
-        --plot "$OUT/$name" "$@" 2>/dev/null | tee -a "$SUMMARY"
+        --plot "$OUT/$name" "$@" 2>"$OUT/eval.log" | tee -a "$SUMMARY" ||
+        { status=$?; cat "$OUT/eval.log" >&2; exit $status; }
 }
 # Figures 5.1–5.3 (Hausdorff) and 5.4–5.6 (search process): told height exact, +17 %, −17 %.
 for m in hausdorff search-count; do

@@ -8,7 +8,10 @@
 #
 #   SEEDS     default "1 2 3 4 5 6"
 #   MATCHERS  default go-tiles6, the default matcher (comma separated, as --matchers)
-#   e.g. scripts/vision_acceptance.sh "1 2 3" go,go-tiles6 -- --attitude-error gauss
+#   e.g. scripts/vision_acceptance.sh "1 2 3" go-tiles6,ncc -- --attitude-error gauss
+#        scripts/vision_acceptance.sh "1 2 3" go-tiles6 -- --locate-config overlay.toml
+#   (an overlay of LocateConfig's fields, see examples/vision_eval.rs; a bad argument stops the
+#   grid with vision_eval's message)
 #
 # Raw JSON rows and per-frame CSVs (YEAR-AGL-SEED.csv, for examples/trust_curve.rs) go to OUT
 # (default out/vision_acceptance). Last, each matcher's cells are held
@@ -36,7 +39,8 @@ for frames in "$DATA"/m_*.tif; do
         for seed in $SEEDS; do
             $RUN "$EVAL" --map "$MAP" --frames "$frames" --agl "$agl" --n "$N" --seed "$seed" \
                 --matchers "$MATCHERS" --json "$OUT/$year-$agl-$seed.json" \
-                --csv "$OUT/$year-$agl-$seed.csv" "$@" >/dev/null 2>&1
+                --csv "$OUT/$year-$agl-$seed.csv" "$@" >/dev/null 2>"$OUT/eval.log" ||
+                { status=$?; cat "$OUT/eval.log" >&2; exit $status; }
             jq -c --arg year "$year" --argjson seed "$seed" \
                 '.[] | . + {year: $year, seed: $seed}' "$OUT/$year-$agl-$seed.json" >>"$OUT/rows.jsonl"
         done
