@@ -169,7 +169,7 @@ struct Args {
     #[arg(long, value_name = "OTHER_YEAR.tif")]
     frames: PathBuf,
     /// Height above ground, metres.
-    #[arg(long, default_value_t = 600.0, value_parser = positive)]
+    #[arg(long, default_value_t = 600.0, value_parser = positive, allow_negative_numbers = true)]
     agl: f64,
     /// Number of frames.
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
