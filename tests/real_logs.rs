@@ -1,5 +1,10 @@
-//! The service on real autopilot logs (`../shared/data/logs`): GPS-aided accuracy and
-//! GPS-denied drift windows on ArduPilot log 171, with the MEMS autopilot profile.
+//! The service on real autopilot logs (`../shared/data/logs`, skipped when absent): GPS-aided
+//! accuracy and GPS-denied drift windows on ArduPilot log 171, with the MEMS autopilot profile.
+
+#[path = "common/shared.rs"]
+mod shared;
+#[path = "common/temp.rs"]
+mod temp;
 
 use orthonav::config::ServiceConfig;
 use orthonav::drift::drift;
@@ -12,9 +17,12 @@ fn root() -> PathBuf {
 
 #[test]
 fn log171_gps_aided_error_within_2_m_and_drift_windows_reported() {
-    let bin = root().join("../shared/data/logs/ardupilot-copter-log171.bin");
+    let Some(bin) = shared::shared_file("data/logs/ardupilot-copter-log171.bin") else {
+        return;
+    };
     let imported = orthonav_replay::import::import_file(&bin, &mut |_| {}).expect("import");
-    let mcap = std::env::temp_dir().join(format!("orthonav-log171-{}.mcap", std::process::id()));
+    let tmp = temp::temp_dir("log171");
+    let mcap = tmp.path().join("log171.mcap");
     orthonav::reference::write_imported(&imported, &mcap).expect("write");
     let cfg = ServiceConfig::from_file(&root().join("data/mems_autopilot.toml")).expect("profile");
     let log = load_log(&mcap).expect("load");
@@ -34,13 +42,14 @@ fn log171_gps_aided_error_within_2_m_and_drift_windows_reported() {
         "median 30 s drift only {:.2} m",
         report.horizontal_drift_30s_m.median
     );
-    let _ = std::fs::remove_file(&mcap);
 }
 
 #[test]
 fn px4_static_log_drift_is_reported_from_its_still_stretch() {
     use orthonav::static_drift::static_drift;
-    let ulg = root().join("../shared/data/logs/px4-sample-static.ulg");
+    let Some(ulg) = shared::shared_file("data/logs/px4-sample-static.ulg") else {
+        return;
+    };
     let imu = orthonav::reference::load_imu(&ulg).expect("import");
     let (r, curves) =
         static_drift(&imu, 1.5, 45.0, Default::default()).expect("static drift of the log");

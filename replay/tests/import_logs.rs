@@ -1,5 +1,9 @@
 //! Imports of the real sample logs (`shared/data/logs/`), their damaged variants, and the Allan
-//! deviation of the static PX4 log. Each test prints a note and passes if the log is absent.
+//! deviation of the static PX4 log. Each test skips with the reason when the log is absent
+//! (and fails under `CI=true`).
+
+#[path = "../../tests/common/shared.rs"]
+mod shared;
 
 use orthonav_filter::TimeNs;
 use orthonav_filter::earth::{Geodetic, LocalFrame};
@@ -8,26 +12,14 @@ use orthonav_replay::import::{ImportedLog, import_dataflash, import_file, import
 use orthonav_replay::messages::Stamped;
 use proptest::prelude::*;
 
-/// The sample logs live in `shared/` beside the repository (`ORTHONAV_SHARED` overrides).
+/// `../shared/data/logs/<name>`, or `None` (the test skips) when it is absent.
 fn path(name: &str) -> Option<std::path::PathBuf> {
-    let mut paths = vec![format!(
-        "{}/../../shared/data/logs/{name}",
-        env!("CARGO_MANIFEST_DIR")
-    )];
-    if let Ok(s) = std::env::var("ORTHONAV_SHARED") {
-        paths.push(format!("{s}/data/logs/{name}"));
-    }
-    for p in &paths {
-        if std::path::Path::new(p).is_file() {
-            return Some(p.into());
-        }
-    }
-    println!("skipping: {name} not found in {paths:?}");
-    None
+    shared::shared_file(&format!("data/logs/{name}"))
 }
 
 fn read(name: &str) -> Option<Vec<u8>> {
-    std::fs::read(path(name)?).ok()
+    let p = path(name)?;
+    Some(std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
 }
 
 fn strictly_increasing<T>(v: &[Stamped<T>]) -> bool {

@@ -1,5 +1,8 @@
 //! Shared by the integration tests that replay the embedded default flight.
 
+pub mod shared;
+pub mod temp;
+
 use orthonav::commands::load_config;
 use orthonav::config::ServiceConfig;
 use orthonav::replay_cmd::{self, ReplayOptions, ReplayReport};

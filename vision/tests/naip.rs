@@ -1,6 +1,9 @@
 //! Real NAIP GeoTIFFs: georeference read back exactly, and frames rendered from a map compared
 //! with the same map resampled independently at the true footprint.
 
+#[path = "../../tests/common/shared.rs"]
+mod shared;
+
 use std::path::PathBuf;
 
 use image::Luma;
@@ -10,21 +13,9 @@ use orthonav_vision::crs::Crs;
 use orthonav_vision::map::{GeoMap, GrayConversion, GrayF32, MapOptions};
 use orthonav_vision::render::{RenderOptions, render_view, render_view_f32};
 
-/// The shared data folder: beside the repository in CI (`../shared/data`), or two levels up
-/// from a worktree.
+/// `../shared/data/naip/<file>`, or `None` (the test skips) when it is absent.
 fn naip(file: &str) -> Option<PathBuf> {
-    let candidates = [
-        concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/naip/"),
-        concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/naip/"),
-    ];
-    let found = candidates
-        .iter()
-        .map(|c| PathBuf::from(c).join(file))
-        .find(|p| p.is_file());
-    if found.is_none() {
-        println!("note: {file} not found under ../shared/data/naip; test skipped");
-    }
-    found
+    shared::shared_file(&format!("data/naip/{file}"))
 }
 
 /// The truth read with a TIFF tag dump (tiffdump, full-precision doubles of tags 33550/33922):
