@@ -42,7 +42,8 @@ fn thirty_percent_wrong_fixes_are_rejected_and_the_error_stays_near_the_clean_ru
 fn after_a_60_s_camera_outage_the_matcher_reacquires_within_10_s_and_the_error_recovers() {
     let (start_s, len_s) = (100.0, 60.0);
     let back_s = start_s + len_s;
-    let out = std::env::temp_dir().join(format!("orthonav-outage-{}", std::process::id()));
+    let tmp = common::temp::temp_dir("outage");
+    let out = tmp.path().join("out");
     let mut c = default_config();
     c.faults.camera_outage_start_s = Some(start_s);
     c.faults.camera_outage_s = len_s;
@@ -114,13 +115,12 @@ fn after_a_60_s_camera_outage_the_matcher_reacquires_within_10_s_and_the_error_r
         worst_after < 10.0,
         "error {worst_after:.1} m after recovery"
     );
-    let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
 fn a_calibration_with_an_impossible_vignetting_skips_the_frames_and_the_run_completes() {
     let (log, _) = read_all(&root().join("data/default.mcap")).expect("default log");
-    let path = std::env::temp_dir().join(format!("orthonav-bad-cal-{}.mcap", std::process::id()));
+    let path = common::temp::temp_file("bad-cal", "bad-cal.mcap");
     let mut w = orthonav_replay::LogWriter::create(&path).expect("temporary log");
     let mut calibrations = 0;
     for mut m in log.into_iter().filter(|m| m.t().as_secs_f64() <= 80.0) {
@@ -133,7 +133,6 @@ fn a_calibration_with_an_impossible_vignetting_skips_the_frames_and_the_run_comp
     w.finish().expect("finish");
     assert!(calibrations > 0, "the default log has no calibration");
     let r = replay_log(&path, default_config(), None, Pacing::Replay, 1.0, None);
-    let _ = std::fs::remove_file(&path);
     let k = &r.counters;
     println!(
         "{} frames skipped, {} matched, {} fixes accepted",

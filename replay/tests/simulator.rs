@@ -1,5 +1,8 @@
 //! Simulator properties: kinematic self-consistency of its IMU with its truth, and determinism.
 
+#[path = "../../tests/common/temp.rs"]
+mod temp;
+
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use orthonav_filter::earth::{Geodetic, LocalFrame};
 use orthonav_replay::{LogMessage, Scenario, Stamped, TruthPose, read_all, simulate};
@@ -9,10 +12,8 @@ fn data_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../data")
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("orthonav-sim-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+fn tmp(name: &str) -> temp::TempFile {
+    temp::temp_file("sim", name)
 }
 
 /// The default scenario's flight, without camera and map (centre pinned near the map's).

@@ -1,7 +1,10 @@
 //! GeoTIFF variants written with the `tiff` encoder: each georeference form, each refusal.
 
+#[path = "../../tests/common/temp.rs"]
+mod temp;
+
 use std::fs::File;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use orthonav_vision::crs::Crs;
 use orthonav_vision::map::{GeoMap, MapError};
@@ -15,10 +18,8 @@ struct Tags<'a> {
     keys: Option<&'a [u16]>,
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("orthonav-geotiff-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+fn tmp(name: &str) -> temp::TempFile {
+    temp::temp_file("geotiff", name)
 }
 
 fn write_rgb(path: &Path, w: u32, h: u32, tags: &Tags) {
