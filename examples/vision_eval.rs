@@ -387,7 +387,7 @@ impl LocateOverlay {
     }
 }
 
-/// The locator's configuration of a run (its matcher set per matcher) and the matchers evaluated.
+/// The locator's configuration (default, then the overlay, then the flags) and the matchers run.
 fn locate_config(args: &Args) -> Result<(LocateConfig, Vec<String>), String> {
     let overlay = match &args.locate_config {
         Some(p) => LocateOverlay::read(p)?,
