@@ -1,5 +1,8 @@
 //! Shared by the integration tests that replay the embedded default flight.
 
+pub mod shared;
+pub mod temp;
+
 use orthonav::config::ServiceConfig;
 use orthonav::pipeline::{self, ReplayOptions, ReplayReport};
 use orthonav::service::Pacing;
