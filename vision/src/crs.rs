@@ -12,7 +12,7 @@
 //! (Karney 2011, "Transverse Mercator with an accuracy of a few nanometers"): well under a
 //! millimetre inside a UTM zone, checked against PROJ in the tests.
 
-use crate::map::MapError;
+use crate::map::error::MapError;
 
 /// WGS84 semi-major axis (m).
 const WGS84_A_M: f64 = 6_378_137.0;
