@@ -6,7 +6,7 @@
 //! Scores are negated distances in pixels (higher is better); the search count is the fraction
 //! of template edge pixels that land on a map edge pixel.
 
-use super::{MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
+use super::types::{MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
 
 /// Which edge score.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -245,9 +245,9 @@ pub fn naive_edge(t: &Template, map: &MapIndex, win: WindowRect, score: EdgeScor
 
 #[cfg(test)]
 mod tests {
-    use super::super::FeatureConfig;
-    use super::super::test_util::lcg;
     use super::*;
+    use crate::matcher::test_util::lcg;
+    use crate::matcher::types::FeatureConfig;
 
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(16))]

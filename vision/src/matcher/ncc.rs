@@ -8,7 +8,7 @@
 use rustfft::num_complex::Complex32;
 
 use super::fft::{next_fast_even_len, next_fast_len, with_fft2, with_real_corr};
-use super::{MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
+use super::types::{MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
 
 /// Which raster the NCC correlates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -378,9 +378,9 @@ pub fn naive_go(t: &Template, map: &MapIndex, win: WindowRect) -> ScoreSurface {
 
 #[cfg(test)]
 mod tests {
-    use super::super::FeatureConfig;
-    use super::super::test_util::lcg;
     use super::*;
+    use crate::matcher::test_util::lcg;
+    use crate::matcher::types::FeatureConfig;
 
     fn setup(
         seed: u64,

@@ -21,7 +21,8 @@
 //! the FFTs are small; 6 × 6 tiles cost about 2.3× one whole-frame correlation (1.4 ms per
 //! frame at 600 m for the whole pipeline).
 
-use super::{GoMatcher, MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
+use super::ncc::GoMatcher;
+use super::types::{MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
 
 /// The tile matcher (`go-tilesN`, N = tiles per side).
 #[derive(Debug, Clone)]
@@ -206,9 +207,9 @@ impl Matcher for TileGoMatcher {
 
 #[cfg(test)]
 mod tests {
-    use super::super::FeatureConfig;
-    use super::super::test_util::lcg;
     use super::*;
+    use crate::matcher::test_util::lcg;
+    use crate::matcher::types::FeatureConfig;
     use rustfft::num_complex::Complex32;
 
     /// A random map, and the template cut from it at `(ox, oy)` with noise of amplitude

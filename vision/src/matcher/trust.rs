@@ -1,7 +1,7 @@
 //! What a score surface says about its own fix: the sub-pixel peak, its uniqueness against the
 //! best score outside the peak's neighbourhood, and a covariance from the near-peak mass.
 
-use super::ScoreSurface;
+use super::types::ScoreSurface;
 
 /// The peak of a surface and how much to believe it.
 #[derive(Debug, Clone, Copy, PartialEq)]
