@@ -10,5 +10,6 @@ pub mod crs;
 pub mod locate;
 pub mod map;
 pub mod matcher;
+pub mod nav_map;
 pub mod preprocess;
 pub mod render;

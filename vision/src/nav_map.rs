@@ -1,0 +1,216 @@
+//! Opening a navigation map: the one way the service and the tools open a map file to locate
+//! frames on.
+//!
+//! A map file is opened once per band the camera records, in three steps:
+//! - the band conversion ([`crate::map::GrayConversion`]);
+//! - a geographic map resampled onto its UTM zone ([`GeoMap::to_utm`]): matching needs square
+//!   pixels in metres;
+//! - optionally a box-average to a working pixel size ([`GeoMap::coarsened`]): memory and
+//!   matching time grow with the square of the map's resolution.
+//!
+//! [`nav_locator`] builds the [`Locator`] on those bands, its structure taken from the bands of
+//! the same file opened the same way.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use crate::crs::Crs;
+use crate::locate::{LocateConfig, Locator, LocatorError};
+use crate::map::{BandSet, GeoMap, MapError};
+use crate::matcher::{MATCHER_NAMES, matcher_by_name};
+
+/// Why a navigation map could not be opened, or no locator built on it.
+#[derive(Debug, thiserror::Error)]
+pub enum NavMapError {
+    /// The map file could not be opened, or not brought onto its working grid.
+    #[error("navigation map {}: {source}", path.display())]
+    Map {
+        /// The map file.
+        path: PathBuf,
+        /// Cause.
+        source: MapError,
+    },
+    /// An empty set of bands was asked for.
+    #[error("navigation map {}: no band given", path.display())]
+    NoBand {
+        /// The map file.
+        path: PathBuf,
+    },
+    /// The configuration names no known matcher.
+    #[error("unknown matcher {name:?}; one of {}", known.join(", "))]
+    UnknownMatcher {
+        /// The name given.
+        name: String,
+        /// The names known ([`MATCHER_NAMES`]).
+        known: &'static [&'static str],
+    },
+    /// The locator refused the map or the configuration.
+    #[error("navigation map {}: {source}", path.display())]
+    Locator {
+        /// The map file.
+        path: PathBuf,
+        /// Cause.
+        source: LocatorError,
+    },
+}
+
+impl NavMapError {
+    fn map(path: &Path) -> impl FnOnce(MapError) -> NavMapError + '_ {
+        move |source| NavMapError::Map {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+
+    fn unknown_matcher(name: &str) -> NavMapError {
+        NavMapError::UnknownMatcher {
+            name: name.to_string(),
+            known: MATCHER_NAMES,
+        }
+    }
+}
+
+/// The bands of one map file on the navigation grid.
+#[derive(Debug, Clone)]
+pub struct NavMaps {
+    /// One map per band, in the order asked for, all on one grid.
+    pub maps: Vec<GeoMap>,
+    /// The CRS of the file, in which a user gives positions (the maps' own is UTM).
+    pub file_crs: Crs,
+}
+
+/// A locator on a navigation map.
+pub struct NavLocator {
+    /// The locator.
+    pub locator: Locator,
+    /// The CRS of the map file, in which a user gives positions.
+    pub file_crs: Crs,
+}
+
+/// Memory of a locator's map, MiB.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapMemory {
+    /// The map raster and its no-data mask.
+    pub raster_mb: f64,
+    /// The matcher's rasters derived from it (computed once per map).
+    pub derived_mb: f64,
+}
+
+/// Opens the map file at `path` in the bands the camera records, one map per band (for
+/// [`Locator::new_bands`]), on a UTM grid and coarsened to about `pixel_m` metres when given.
+pub fn open_nav_maps(
+    path: &Path,
+    bands: &BandSet,
+    pixel_m: Option<f64>,
+) -> Result<NavMaps, NavMapError> {
+    let opened = GeoMap::open_bands(path, None, bands).map_err(NavMapError::map(path))?;
+    let nav = onto_nav_grid(path, opened, pixel_m)?;
+    let first = &nav.maps[0];
+    if first.crs != nav.file_crs {
+        tracing::info!(
+            "{}: geographic map (EPSG:{}) resampled onto EPSG:{} at {:.2} m",
+            path.display(),
+            nav.file_crs.epsg(),
+            first.crs.epsg(),
+            first.transform.pixel_size_east
+        );
+    }
+    Ok(nav)
+}
+
+/// The bands of the map file whose structure the frames are matched against (`None`: every
+/// band of the file), opened as [`open_nav_maps`] opens them.
+pub fn open_structure_maps(
+    path: &Path,
+    structure: Option<&BandSet>,
+    pixel_m: Option<f64>,
+) -> Result<Vec<GeoMap>, NavMapError> {
+    let opened = match structure {
+        Some(b) => GeoMap::open_bands(path, None, b),
+        None => GeoMap::open_every_band(path, None),
+    }
+    .map_err(NavMapError::map(path))?;
+    Ok(onto_nav_grid(path, opened, pixel_m)?.maps)
+}
+
+/// A locator on the map file at `path`: frames matched in the camera's `bands` against the
+/// structure of the `structure` bands of the map (`None`: every band of the file,
+/// [`Locator::with_structure`]), every band opened as [`open_nav_maps`] opens them. An unknown
+/// matcher in `cfg` is refused before the map is read.
+pub fn nav_locator(
+    path: &Path,
+    bands: &BandSet,
+    structure: Option<&BandSet>,
+    pixel_m: Option<f64>,
+    cfg: LocateConfig,
+) -> Result<NavLocator, NavMapError> {
+    if matcher_by_name(&cfg.matcher).is_none() {
+        return Err(NavMapError::unknown_matcher(&cfg.matcher));
+    }
+    let NavMaps { maps, file_crs } = open_nav_maps(path, bands, pixel_m)?;
+    let structure = open_structure_maps(path, structure, pixel_m)?;
+    let arc = |m: Vec<GeoMap>| -> Vec<Arc<GeoMap>> { m.into_iter().map(Arc::new).collect() };
+    let locator = Locator::new_bands(arc(maps), cfg)
+        .and_then(|l| l.with_structure(&arc(structure)))
+        .map_err(|e| match e {
+            LocatorError::UnknownMatcher(name) => NavMapError::unknown_matcher(&name),
+            source => NavMapError::Locator {
+                path: path.to_path_buf(),
+                source,
+            },
+        })?;
+    Ok(NavLocator { locator, file_crs })
+}
+
+/// The bands of one map file on a UTM grid, coarsened to about `pixel_m` when given.
+fn onto_nav_grid(
+    path: &Path,
+    opened: Vec<GeoMap>,
+    pixel_m: Option<f64>,
+) -> Result<NavMaps, NavMapError> {
+    let file_crs = opened
+        .first()
+        .map(|m| m.crs)
+        .ok_or_else(|| NavMapError::NoBand {
+            path: path.to_path_buf(),
+        })?;
+    let maps = opened
+        .into_iter()
+        .map(|m| {
+            let m = m.to_utm()?;
+            match pixel_m {
+                Some(px) => m.coarsened(px),
+                None => Ok(m),
+            }
+        })
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(NavMapError::map(path))?;
+    Ok(NavMaps { maps, file_crs })
+}
+
+/// Memory of a locator's map raster (with its mask) and of the matcher's rasters derived
+/// from it.
+pub fn map_memory_mb(locator: &Locator) -> MapMemory {
+    const MB: f64 = 1024.0 * 1024.0;
+    MapMemory {
+        raster_mb: locator.map().memory_bytes() as f64 / MB,
+        derived_mb: locator.index().derived_bytes() as f64 / MB,
+    }
+}
+
+/// Logs the size of the map at `path` and the memory of its raster and of the matcher's
+/// derived rasters.
+pub fn log_map_memory(path: &Path, locator: &Locator) {
+    let map = locator.map();
+    let MapMemory {
+        raster_mb,
+        derived_mb,
+    } = map_memory_mb(locator);
+    tracing::info!(
+        "{}: {}×{} px at {:.2} m, raster {raster_mb:.1} MB, derived rasters {derived_mb:.1} MB",
+        path.display(),
+        map.width(),
+        map.height(),
+        map.transform.pixel_size_east,
+    );
+}
