@@ -9,7 +9,7 @@
 use std::time::Instant;
 
 use orthonav_vision::matcher::{
-    Channel, FeatureConfig, MapIndex, Matcher, NccMatcher, Template, WindowRect,
+    FeatureConfig, MapIndex, Matcher, NccMatcher, Template, WindowRect,
 };
 
 fn read_f32(path: &str, n: usize) -> Result<Vec<f32>, String> {
@@ -34,9 +34,7 @@ fn main() -> Result<(), String> {
     let cfg = FeatureConfig::default();
     let map = MapIndex::new(img, w, h, &cfg).map_err(|e| e.to_string())?;
     let t = Template::new(tpl, vec![true; tw * th], tw, th, &cfg).map_err(|e| e.to_string())?;
-    let m = NccMatcher {
-        channel: Channel::Gray,
-    };
+    let m = NccMatcher;
     let win = WindowRect {
         x0: 0,
         y0: 0,

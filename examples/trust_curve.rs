@@ -282,7 +282,8 @@ fn main() -> Result<(), String> {
         Some(d) => Some(read_groups(Path::new(&d), &matcher)?),
         None => None,
     };
-    let default_z = LocateConfig::default().min_peak_z;
+    let rule = LocateConfig::default().min_peak_z;
+    let default_z = [rule.large, rule.small];
     for ((year, agl), rows) in &groups {
         let lowest = rows
             .iter()

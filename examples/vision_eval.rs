@@ -11,7 +11,7 @@
 //!     [--max-peak-ratio 0.8] [--min-peak-z 4.0] [--plot PREFIX]
 //!     [--attitude-error uniform|gauss] [--no-pose-error]
 //!     [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
-//!     [--exclusion-m 15] [--orient-eps 4] [--orient-weight saturating|magnitude] [--pairs]
+//!     [--exclusion-m 15] [--orient-eps 4] [--pairs]
 //!     [--null-offset-m D] [--dump-dir DIR]
 //!     [--bands luma|nir|bandN|rgb|rgbn|LIST] [--sensor [--vignetting V] [--no-flat-field]]
 //!     [--map-pixel-m M] [--structure-bands BANDS]
@@ -43,8 +43,8 @@
 //! calibration; `--no-flat-field` matches the frames as recorded.
 //!
 //! The per-frame CSV also carries the peak's z-score and, as diagnostics of a second cue, the
-//! distance between the go peak and the peaks of `ncc` and `ncc-grad` on the same template and
-//! window with their own ratio and z-score (at height multiplier 1); then the told-pose errors
+//! distance between the matcher's peak and the peak of `ncc` on the same template and
+//! window with its own ratio and z-score (at height multiplier 1); then the told-pose errors
 //! and `tilt_de_m, tilt_dn_m`, the fix offset the told attitude error alone implies (where the
 //! optical axis meets the ground under the true attitude minus under the told one), the
 //! template's texture and whether the window was clipped.
@@ -56,9 +56,9 @@ use std::time::Instant;
 use orthonav_replay::scenario::CameraModel;
 use orthonav_replay::sim::camera::degrade;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use orthonav_vision::locate::{Fix, LocateConfig, Locator, Refusal, SearchWindow};
+use orthonav_vision::locate::{Fix, LocateConfig, Locator, PeakZRule, Refusal, SearchWindow};
 use orthonav_vision::map::{BandSet, GeoMap};
-use orthonav_vision::matcher::{MATCHER_NAMES, TileGoMatcher, trust};
+use orthonav_vision::matcher::{MATCHER_NAMES, Matcher, NccMatcher, TileGoMatcher, trust};
 use orthonav_vision::render::render_view;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -176,7 +176,7 @@ success, precision, recall and time per matcher.
       [--max-peak-ratio R] [--min-peak-z Z] [--exclusion-m M]
       [--attitude-error uniform|gauss] [--no-pose-error]
       [--tilt-error-scale K] [--yaw-error-scale K] [--height-error-scale K]
-      [--orient-eps E] [--orient-weight saturating|magnitude]
+      [--orient-eps E]
       [--bands luma|nir|bandN|rgb|rgbn|band1,band4,...] [--sensor [--vignetting V]
       [--no-flat-field]] [--map-pixel-m M] [--structure-bands BANDS]
       [--pairs] [--null-offset-m D] [--dump-dir DIR]
@@ -429,7 +429,7 @@ fn main() -> Result<(), String> {
     };
     let mut rows = Vec::new();
     let mut csv = String::from(
-        "matcher,frame,truth_e_m,truth_n_m,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,tiles,tiles_agree,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m,texture,clipped,on_edge\n",
+        "matcher,frame,truth_e_m,truth_n_m,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,tiles,tiles_agree,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m,texture,clipped,on_edge\n",
     );
     for name in &names {
         let mut cfg = LocateConfig {
@@ -442,18 +442,10 @@ fn main() -> Result<(), String> {
             cfg.max_peak_ratio = r;
         }
         if let Some(z) = min_z {
-            cfg.min_peak_z = [z, z];
+            cfg.min_peak_z = PeakZRule::constant(z);
         }
         if let Some(e) = arg(&args, "--exclusion-m") {
             cfg.exclusion_m = e.parse().map_err(|e| format!("--exclusion-m: {e}"))?;
-        }
-        match arg(&args, "--orient-weight").as_deref() {
-            None | Some("saturating") => {}
-            Some("magnitude") => {
-                cfg.features.orientation_weight =
-                    orthonav_vision::matcher::features::OrientationWeight::Magnitude
-            }
-            Some(o) => return Err(format!("--orient-weight {o}: magnitude or saturating")),
         }
         if let Some(e) = arg(&args, "--orient-eps") {
             cfg.features.orientation_eps_rel =
@@ -486,7 +478,7 @@ fn main() -> Result<(), String> {
                 loc.locate_bands(&img, &cam, &f.told, window)
             };
             t_pipe.push(t0.elapsed().as_secs_f64() * 1e3);
-            let mut diag = String::from(",,,,,,");
+            let mut diag = String::from(",,,");
             if let Ok(p) = loc.prepare_bands(&img, &cam, &f.told, window, 1.0) {
                 if let Some(dir) = arg(&args, "--dump-dir") {
                     dump(Path::new(&dir), k, &p, loc.index(), img[0])?;
@@ -498,22 +490,18 @@ fn main() -> Result<(), String> {
                 t_match.push(t1.elapsed().as_secs_f64() * 1e3);
                 if let Some(pa) = pa {
                     diag = format!("{:.3}", pa.z_score);
-                    for other in ["ncc", "ncc-grad"] {
-                        let m =
-                            orthonav_vision::matcher::matcher_by_name(other).ok_or("matcher")?;
-                        let q = m
-                            .score_surface(&p.template, loc.index(), p.window)
-                            .ok()
-                            .and_then(|s| trust::analyse(&s, ex));
-                        match q {
-                            Some(q) => diag.push_str(&format!(
-                                ",{:.2},{:.4},{:.3}",
-                                (q.x_sub - pa.x_sub).hypot(q.y_sub - pa.y_sub) * loc.pixel_m(),
-                                q.peak_ratio,
-                                q.z_score
-                            )),
-                            None => diag.push_str(",,,"),
-                        }
+                    let q = NccMatcher
+                        .score_surface(&p.template, loc.index(), p.window)
+                        .ok()
+                        .and_then(|s| trust::analyse(&s, ex));
+                    match q {
+                        Some(q) => diag.push_str(&format!(
+                            ",{:.2},{:.4},{:.3}",
+                            (q.x_sub - pa.x_sub).hypot(q.y_sub - pa.y_sub) * loc.pixel_m(),
+                            q.peak_ratio,
+                            q.z_score
+                        )),
+                        None => diag.push_str(",,,"),
                     }
                     // Tile agreement (the default's 6 × 6 tiles): how many tiles peak within
                     // 1.5 px of this peak.

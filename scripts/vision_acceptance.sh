@@ -8,7 +8,7 @@
 #
 #   SEEDS     default "1 2 3 4 5 6"
 #   MATCHERS  default go-tiles6, the default matcher (comma separated, as --matchers)
-#   e.g. scripts/vision_acceptance.sh "1 2 3" go,go-tiles6 -- --attitude-error gauss
+#   e.g. scripts/vision_acceptance.sh "1 2 3" ncc,go-tiles6 -- --attitude-error gauss
 #
 # Raw JSON rows and per-frame CSVs (YEAR-AGL-SEED.csv, for examples/trust_curve.rs) go to OUT
 # (default out/vision_acceptance). Last, each matcher's cells are held

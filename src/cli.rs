@@ -162,8 +162,8 @@ pub struct MatchArgs {
     /// prior_east, prior_north and, optionally, radius_m.
     #[arg(long)]
     pub queries: Option<PathBuf>,
-    /// The matcher, to compare with the default (`go-tiles6`), e.g. `go`, `ncc` or `go-tilesN`
-    /// (N = 1–8 tiles per side); an unknown name is refused with the list of known ones.
+    /// The matcher, to compare with the default (`go-tiles6`), e.g. `ncc` or `hausdorff`; an
+    /// unknown name is refused with the list of known ones.
     #[arg(long)]
     pub matcher: Option<String>,
     /// One JSON object per line.

@@ -66,7 +66,7 @@ fn match_finds_a_rendered_frame_with_the_default_and_a_named_matcher() {
         .save(&frame)
         .unwrap();
     let mut scores = Vec::new();
-    for matcher in [None, Some("go")] {
+    for matcher in [None, Some("ncc")] {
         let mut args = vec![
             "match".to_string(),
             "--map".into(),
@@ -103,7 +103,7 @@ fn match_finds_a_rendered_frame_with_the_default_and_a_named_matcher() {
         scores.push(line["score"].as_f64().unwrap());
     }
     // The named matcher is the one used: the default's score is a mean of standardised tile
-    // surfaces (standard deviations), `go`'s a correlation in [-1, 1].
+    // surfaces (standard deviations), `ncc`'s a correlation in [-1, 1].
     assert!(scores[0] > 1.0 && scores[1] <= 1.0, "scores {scores:?}");
 }
 

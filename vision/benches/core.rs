@@ -1,16 +1,13 @@
-//! Speed of the renderer and the thesis preprocessing at the thesis frame size (360×288).
+//! Speed of the renderer at the thesis frame size (360×288).
 //! `cargo bench -p orthonav-vision --bench core`
 
 use std::path::PathBuf;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use image::{GrayImage, Luma};
+use image::Luma;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::crs::Crs;
 use orthonav_vision::map::{GeoMap, GeoTransform, GrayF32};
-use orthonav_vision::preprocess::{
-    EdgeThreshold, THESIS_MEDIAN_RADIUS, edges, median_filter_u8, sobel_f32, u8_to_f32,
-};
 use orthonav_vision::render::render_view;
 
 /// The 2018 NAIP map when present, else a synthetic texture of the same size.
@@ -55,22 +52,6 @@ fn bench(c: &mut Criterion) {
             b.iter(|| render_view(&map, &intr, &pose).expect("inside the map"))
         });
     }
-    let pose = CameraPose::from_body(e, n, 600.0, 0.03, -0.02, 0.6, nadir_mount());
-    let frame: GrayImage = render_view(&map, &intr, &pose).expect("inside the map");
-    c.bench_function("median_filter_u8 11x11 (r 5) 360x288", |b| {
-        b.iter(|| median_filter_u8(&frame, THESIS_MEDIAN_RADIUS, THESIS_MEDIAN_RADIUS).expect("ok"))
-    });
-    c.bench_function("median_filter_u8 3x3 (r 1) 360x288", |b| {
-        b.iter(|| median_filter_u8(&frame, 1, 1).expect("ok"))
-    });
-    let f = u8_to_f32(&frame);
-    c.bench_function("sobel_f32 360x288", |b| {
-        b.iter(|| sobel_f32(&f).expect("ok"))
-    });
-    let mag = sobel_f32(&f).expect("ok").magnitude();
-    c.bench_function("edges top 10% 360x288", |b| {
-        b.iter(|| edges(&mag, EdgeThreshold::default()).expect("ok"))
-    });
 }
 
 criterion_group! {

@@ -73,6 +73,18 @@ fn linear_gamma() -> f64 {
     1.0
 }
 
+/// Evenly spaced frame pixel coordinates along one image axis: `first_px + i · step_px` for
+/// `i < count`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridAxis {
+    /// The first coordinate, frame pixels.
+    pub first_px: f64,
+    /// The spacing, frame pixels.
+    pub step_px: f64,
+    /// How many coordinates.
+    pub count: usize,
+}
+
 impl Intrinsics {
     /// The thesis camera at 360×288: fx 472.8, fy 518.1 px (945.67/1036.19 at 720×576, halved),
     /// principal point at (180, 144), no distortion.
@@ -99,17 +111,23 @@ impl Intrinsics {
         self.gain_at_r2(((u - cx).powi(2) + (v - cy).powi(2)) / r2max)
     }
 
-    /// [`Intrinsics::flat_field_gain`] on the grid of frame pixels `(x0 + i·dx, y0 + j·dy)`,
-    /// `i < nx`, `j < ny`, row by row. The gain depends on r² alone and is smooth, so it is
-    /// tabulated over r² and interpolated (within 1e-5 of the exact gain at the default
-    /// scenario's vignetting): one `powf` per pixel cost as much as the rest of the
+    /// [`Intrinsics::flat_field_gain`] on the grid of frame pixels `(x.at(i), y.at(j))`,
+    /// `i < x.count`, `j < y.count`, row by row. The gain depends on r² alone and is smooth, so
+    /// it is tabulated over r² and interpolated (within 1e-5 of the exact gain at the default
+    /// scenario's vignetting): one `powf` per pixel would cost as much as the rest of the
     /// downsampling.
-    pub fn flat_field_grid(
-        &self,
-        (x0, dx, nx): (f64, f64, usize),
-        (y0, dy, ny): (f64, f64, usize),
-    ) -> Vec<f32> {
+    pub fn flat_field_grid(&self, x: GridAxis, y: GridAxis) -> Vec<f32> {
         const STEPS: usize = 1024;
+        let GridAxis {
+            first_px: x0,
+            step_px: dx,
+            count: nx,
+        } = x;
+        let GridAxis {
+            first_px: y0,
+            step_px: dy,
+            count: ny,
+        } = y;
         let (cx, cy, r2max) = self.vignetting_centre();
         let col: Vec<f64> = (0..nx)
             .map(|i| (x0 + i as f64 * dx - cx).powi(2) / r2max)
@@ -498,47 +516,6 @@ pub fn map_to_image_homography(
     Ok(g.after(&px_to_ground))
 }
 
-/// The thesis' simple mode: the frame is only scaled by height over focal length and rotated by
-/// the grid heading, as if the camera looked straight down (roll, pitch and mount ignored;
-/// nadir mount assumed: image top = heading direction).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SimpleMode {
-    /// Camera easting (m).
-    pub east_m: f64,
-    /// Camera northing (m).
-    pub north_m: f64,
-    /// Height above ground (m).
-    pub height_agl_m: f64,
-    /// Grid heading of the body x axis (rad, clockwise from grid north).
-    pub yaw_grid: f64,
-}
-
-impl SimpleMode {
-    /// Ground (east, north) of a pixel (distortion ignored, as in the thesis).
-    pub fn pixel_to_ground(&self, intr: &Intrinsics, u: f64, v: f64) -> (f64, f64) {
-        let x = (u - intr.cx) / intr.fx * self.height_agl_m;
-        let y = (v - intr.cy) / intr.fy * self.height_agl_m;
-        let (s, c) = self.yaw_grid.sin_cos();
-        // Image right = body right, image down = body backward.
-        let dn = -x * s - y * c;
-        let de = x * c - y * s;
-        (self.east_m + de, self.north_m + dn)
-    }
-
-    /// Pixel of a ground point (inverse of [`Self::pixel_to_ground`]).
-    pub fn ground_to_pixel(&self, intr: &Intrinsics, east: f64, north: f64) -> (f64, f64) {
-        let de = east - self.east_m;
-        let dn = north - self.north_m;
-        let (s, c) = self.yaw_grid.sin_cos();
-        let x = -dn * s + de * c;
-        let y = -dn * c - de * s;
-        (
-            x / self.height_agl_m * intr.fx + intr.cx,
-            y / self.height_agl_m * intr.fy + intr.cy,
-        )
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -644,40 +621,6 @@ mod tests {
     }
 
     #[test]
-    fn simple_mode_equals_full_model_when_level_and_differs_when_tilted() {
-        let intr = Intrinsics::thesis_360x288();
-        let yaw = 0.7;
-        let level = CameraPose::from_body(10.0, 20.0, 300.0, 0.0, 0.0, yaw, nadir_mount());
-        let simple = SimpleMode {
-            east_m: 10.0,
-            north_m: 20.0,
-            height_agl_m: 300.0,
-            yaw_grid: yaw,
-        };
-        for (u, v) in [(0.0, 0.0), (359.0, 287.0), (200.0, 30.0)] {
-            let a = level.pixel_to_ground(&intr, u, v).unwrap();
-            let b = simple.pixel_to_ground(&intr, u, v);
-            assert!((a.0 - b.0).hypot(a.1 - b.1) < 1e-9);
-            let (u2, v2) = simple.ground_to_pixel(&intr, b.0, b.1);
-            assert!((u2 - u).hypot(v2 - v) < 1e-9);
-        }
-        // 2° of roll at 300 m moves the image centre by about 300·tan 2° = 10.5 m.
-        let rolled = CameraPose::from_body(
-            10.0,
-            20.0,
-            300.0,
-            2f64.to_radians(),
-            0.0,
-            yaw,
-            nadir_mount(),
-        );
-        let a = rolled.pixel_to_ground(&intr, intr.cx, intr.cy).unwrap();
-        let b = simple.pixel_to_ground(&intr, intr.cx, intr.cy);
-        let d = (a.0 - b.0).hypot(a.1 - b.1);
-        assert!((d - 300.0 * 2f64.to_radians().tan()).abs() < 1e-6, "{d}");
-    }
-
-    #[test]
     fn ned_attitude_with_convergence() {
         // Heading 10° true with γ = +1° is 9° grid.
         let q = UnitQuaternion::from_euler_angles(0.0, 0.0, 10f64.to_radians());
@@ -752,7 +695,12 @@ mod tests {
         assert!((corner - 1.0).abs() < 1e-12, "{corner}");
         assert_eq!(Intrinsics::thesis_360x288().flat_field_gain(0.0, 0.0), 1.0);
         // The tabulated grid against the exact gain, over the whole image.
-        let grid = i.flat_field_grid((0.5, 4.5, 80), (0.5, 3.6, 80));
+        let axis = |step_px| GridAxis {
+            first_px: 0.5,
+            step_px,
+            count: 80,
+        };
+        let grid = i.flat_field_grid(axis(4.5), axis(3.6));
         assert_eq!(grid.len(), 80 * 80);
         for (k, g) in grid.iter().enumerate() {
             let (u, v) = (0.5 + (k % 80) as f64 * 4.5, 0.5 + (k / 80) as f64 * 3.6);

@@ -1,4 +1,4 @@
-//! Geo-referenced orthophoto maps, the camera model, preprocessing and matchers of orthonav.
+//! Geo-referenced orthophoto maps, the camera model and the matchers of orthonav.
 //!
 //! Frames: map coordinates are (east, north) in the map's CRS (metres for UTM); the "grid NED"
 //! frame has x along grid north, y along grid east, z down; the camera frame has x right, y down,
@@ -11,5 +11,5 @@ pub mod locate;
 pub mod map;
 pub mod matcher;
 pub mod nav_map;
-pub mod preprocess;
 pub mod render;
+mod stats;

@@ -15,10 +15,11 @@ use std::sync::Arc;
 
 use nalgebra::Vector3;
 
-use crate::camera::{CameraPose, Intrinsics};
+use crate::camera::{CameraPose, GridAxis, Intrinsics};
 use crate::map::GeoMap;
 use crate::matcher::{
-    FeatureConfig, MapIndex, MatchError, Matcher, Template, WindowRect, matcher_by_name, trust,
+    FeatureConfig, MATCHER_NAMES, MapIndex, MatchError, Matcher, Template, WindowRect,
+    matcher_by_name, trust,
 };
 
 /// Where to search: the prior's standard deviations and a hard radius.
@@ -32,10 +33,8 @@ pub struct SearchWindow {
     pub radius_m: f64,
 }
 
-/// Configuration of the pipeline. The default matcher (gradient orientation voted over 6 × 6
-/// tiles, [`crate::matcher::TileGoMatcher`]), its features, `max_peak_ratio` and `min_peak_z`
-/// were chosen on 2016 frames against the 2018 map (see the evaluation example and
-/// `scripts/vision_acceptance.sh`) and checked on 2020 frames.
+/// Configuration of the pipeline. The default matcher is gradient orientation voted over 6 × 6
+/// tiles ([`crate::matcher::TileGoMatcher`]; why: `docs/decisions/matcher-tile-vote.md`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LocateConfig {
     /// Matcher name (see [`crate::matcher::MATCHER_NAMES`]).
@@ -51,32 +50,19 @@ pub struct LocateConfig {
     /// Yaw offsets tried about grid down (radians; 0 = the told yaw).
     pub yaw_offsets_rad: Vec<f64>,
     /// 1-σ roll/pitch error of the told attitude (radians): a tilt error shifts the fix by
-    /// `height · tilt` and cannot be seen in the score surface, so it is added to the covariance.
+    /// `height · tilt` and cannot be seen in the score surface, so it is added to the covariance
+    /// (0 when the filter models it: `docs/decisions/tilt-in-filter-not-matcher.md`).
     pub tilt_sigma_rad: f64,
     /// Radius around the peak outside which the runner-up is sought, metres.
     pub exclusion_m: f64,
     /// Largest accepted `peak_ratio` (0 unique … 1 ambiguous).
     pub max_peak_ratio: f64,
-    /// Smallest accepted distinctiveness of the peak, [`trust::PeakAnalysis::z_score`]: the
-    /// peak's height above the mean of the surface outside its neighbourhood, in standard
-    /// deviations of that surface. `peak_ratio` compares the peak with its single best rival;
-    /// this asks whether it stands out of the whole population of non-matching offsets, which
-    /// catches low, broad peaks over a busy surface. It depends on the footprint's size
-    /// ([`LocateConfig::min_peak_z_for`]): `min_peak_z[0]` for a template of
-    /// `min_peak_z_area_px[0]` covered map pixels or more, `min_peak_z[1]` for
-    /// `min_peak_z_area_px[1]` or fewer. A small footprint holds few structures, and one that
-    /// changed between the years can pull a distinct peak a few pixels off. Each value is the
-    /// smallest, in steps of 0.5 from 3.5, whose accepted fixes on 2016 frames against the 2018
-    /// map have a 95 % Clopper–Pearson lower bound of precision of 0.99 or more, and which
-    /// accepts at most 2 % of the same frames told a place 300 m off (outside the window, so
-    /// every fix is false): 12 × 100 frames at 600 m and at 300 m, where the 360 × 288 camera
-    /// covers 91 × 67 and 46 × 33 pixels of the 5 m map (6100 and 1520). Precision alone gives
-    /// 3.5 at 600 m, where 6 % of the frames without their place give a fix. Not
-    /// applied when the surface is too small to have a spread (fewer than
-    /// [`trust::MIN_Z_SAMPLES`] scores outside the peak's neighbourhood).
-    pub min_peak_z: [f64; 2],
-    /// Template sizes (covered map pixels) at which `min_peak_z` holds: large, small.
-    pub min_peak_z_area_px: [f64; 2],
+    /// Smallest accepted distinctiveness of the peak ([`trust::PeakAnalysis::z_score`], in
+    /// standard deviations of the surface outside the peak's neighbourhood), by footprint size
+    /// ([`LocateConfig::min_peak_z_for`]): a small footprint holds few structures, so it asks
+    /// more. Not applied when fewer than [`trust::MIN_Z_SAMPLES`] scores lie outside the
+    /// peak's neighbourhood (why these values: `docs/decisions/trust-threshold-rule.md`).
+    pub min_peak_z: PeakZRule,
     /// Smallest accepted best score (in the matcher's own units).
     pub min_score: f64,
     /// Smallest mean Sobel magnitude of the template, gray levels (0–255 frame) per map pixel.
@@ -99,8 +85,12 @@ impl Default for LocateConfig {
             tilt_sigma_rad: 0.3f64.to_radians(),
             exclusion_m: 15.0,
             max_peak_ratio: 0.8,
-            min_peak_z: [4.0, 5.0],
-            min_peak_z_area_px: [6100.0, 1520.0],
+            min_peak_z: PeakZRule {
+                large: 4.0,
+                large_area_px: 6100.0,
+                small: 5.0,
+                small_area_px: 1520.0,
+            },
             min_score: 0.0,
             min_texture: 0.5,
             min_on_map: 0.9,
@@ -109,18 +99,49 @@ impl Default for LocateConfig {
     }
 }
 
-impl LocateConfig {
-    /// The `min_peak_z` for a template of `area_px` covered map pixels: `min_peak_z[0]` at
-    /// `min_peak_z_area_px[0]` or more, `min_peak_z[1]` at `min_peak_z_area_px[1]` or fewer,
-    /// linear in the logarithm of the area between.
-    pub fn min_peak_z_for(&self, area_px: f64) -> f64 {
-        let [z_large, z_small] = self.min_peak_z;
-        let [a_large, a_small] = self.min_peak_z_area_px;
+/// The smallest accepted peak z-score by footprint size: `large` for a template of
+/// `large_area_px` covered map pixels or more, `small` for `small_area_px` or fewer, linear in
+/// the logarithm of the area between (6100 and 1520 px: the 360 × 288 camera at 600 m and
+/// 300 m over the 5 m map).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeakZRule {
+    /// Threshold for a large footprint, standard deviations.
+    pub large: f64,
+    /// Covered map pixels from which `large` holds.
+    pub large_area_px: f64,
+    /// Threshold for a small footprint, standard deviations.
+    pub small: f64,
+    /// Covered map pixels up to which `small` holds.
+    pub small_area_px: f64,
+}
+
+impl PeakZRule {
+    /// One threshold whatever the footprint.
+    pub fn constant(z: f64) -> Self {
+        Self {
+            large: z,
+            small: z,
+            ..LocateConfig::default().min_peak_z
+        }
+    }
+
+    /// The threshold for a template of `area_px` covered map pixels; the stricter of the two
+    /// when the areas make no sense.
+    pub fn at(&self, area_px: f64) -> f64 {
+        let (z_large, z_small) = (self.large, self.small);
+        let (a_large, a_small) = (self.large_area_px, self.small_area_px);
         if !(a_large > a_small && a_small > 0.0 && area_px > 0.0) {
             return z_large.max(z_small);
         }
         let t = ((a_large / area_px).ln() / (a_large / a_small).ln()).clamp(0.0, 1.0);
         z_large + t * (z_small - z_large)
+    }
+}
+
+impl LocateConfig {
+    /// The `min_peak_z` for a template of `area_px` covered map pixels ([`PeakZRule::at`]).
+    pub fn min_peak_z_for(&self, area_px: f64) -> f64 {
+        self.min_peak_z.at(area_px)
     }
 }
 
@@ -217,7 +238,7 @@ pub enum Refusal {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LocatorError {
     /// Unknown matcher name.
-    #[error("unknown matcher {0:?}")]
+    #[error("unknown matcher {name:?}; one of {known}", name = .0, known = MATCHER_NAMES.join(", "))]
     UnknownMatcher(String),
     /// Bad map raster.
     #[error("map: {0}")]
@@ -819,11 +840,14 @@ impl Downsampled {
             })
             .collect();
         if cam.vignetting != 0.0 {
-            // Flat field at each block's centre: the falloff is smooth over a block.
-            let gain = cam.flat_field_grid(
-                ((fu as f64 - 1.0) / 2.0, fu as f64, dw),
-                ((fv as f64 - 1.0) / 2.0, fv as f64, dh),
-            );
+            // Flat field at each block's centre, smooth over a block (why divide the vignetting
+            // out: `docs/decisions/flat-field.md`).
+            let block_centres = |f: usize, count: usize| GridAxis {
+                first_px: (f as f64 - 1.0) / 2.0,
+                step_px: f as f64,
+                count,
+            };
+            let gain = cam.flat_field_grid(block_centres(fu, dw), block_centres(fv, dh));
             for band in &mut bands {
                 for (b, g) in band.iter_mut().zip(&gain) {
                     *b *= g;
@@ -871,8 +895,12 @@ mod tests {
     #[test]
     fn the_peak_z_threshold_rises_as_the_footprint_shrinks() {
         let cfg = LocateConfig::default();
-        let [large, small] = cfg.min_peak_z;
-        let [a_large, a_small] = cfg.min_peak_z_area_px;
+        let PeakZRule {
+            large,
+            large_area_px: a_large,
+            small,
+            small_area_px: a_small,
+        } = cfg.min_peak_z;
         assert_eq!(cfg.min_peak_z_for(a_large), large);
         assert_eq!(cfg.min_peak_z_for(4.0 * a_large), large);
         assert!((cfg.min_peak_z_for(a_small) - small).abs() < 1e-12);
@@ -886,7 +914,7 @@ mod tests {
         assert!(zs.windows(2).all(|w| w[1] <= w[0]), "{zs:?}");
         // A constant threshold, and areas that make no sense, give the stricter value.
         let flat = LocateConfig {
-            min_peak_z: [4.0, 4.0],
+            min_peak_z: PeakZRule::constant(4.0),
             ..LocateConfig::default()
         };
         assert_eq!(flat.min_peak_z_for(3000.0), 4.0);

@@ -5,7 +5,9 @@ use std::sync::Arc;
 
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::crs::Crs;
-use orthonav_vision::locate::{LocateConfig, Locator, LocatorError, Refusal, SearchWindow};
+use orthonav_vision::locate::{
+    LocateConfig, Locator, LocatorError, PeakZRule, Refusal, SearchWindow,
+};
 use orthonav_vision::map::{GeoMap, GeoTransform, GrayF32};
 use orthonav_vision::render::render_view;
 
@@ -85,17 +87,7 @@ fn every_matcher_finds_a_rendered_view_within_three_metres_or_its_plateau() {
         north_m: t.north_m - 23.0,
         ..t
     };
-    for name in [
-        "go-tiles6",
-        "go-tiles3",
-        "go",
-        "ncc",
-        "ncc-grad",
-        "chamfer",
-        "hausdorff-0.75",
-        "hausdorff-modified",
-        "search-count",
-    ] {
+    for name in ["go-tiles6", "ncc", "hausdorff-0.75", "search-count"] {
         let cfg = LocateConfig {
             matcher: name.into(),
             ..LocateConfig::default()
@@ -268,12 +260,12 @@ fn a_peak_below_the_distinctiveness_floor_is_refused_as_indistinct() {
         .locate(&frame, &cam(), &prior, WINDOW)
         .expect("a clean rendered view is accepted");
     assert!(
-        fix.peak_z > LocateConfig::default().min_peak_z[1],
+        fix.peak_z > LocateConfig::default().min_peak_z.small,
         "z {}",
         fix.peak_z
     );
     let strict = LocateConfig {
-        min_peak_z: [fix.peak_z + 1.0; 2],
+        min_peak_z: PeakZRule::constant(fix.peak_z + 1.0),
         ..LocateConfig::default()
     };
     match Locator::new(map, strict)

@@ -85,7 +85,7 @@ pub(super) fn read_geotiff<R: Read + Seek>(
         Some(k) => parse_geokeys(path, k)?,
         None => Vec::new(),
     };
-    let key = |id: u16| geokeys.iter().find(|(k, _)| *k == id).map(|(_, v)| *v);
+    let key = |id: u16| geokeys.iter().find(|k| k.id == id).map(|k| k.value);
     let pixel_is_point = key(GT_RASTER_TYPE) == Some(RASTER_PIXEL_IS_POINT);
 
     let mut transform = match (scale, tie, mtx) {
@@ -305,8 +305,17 @@ fn refuse_decoder_panics<R: Read + Seek>(path: &Path, r: &mut R) -> Result<(), M
     Ok(())
 }
 
-/// Parses the GeoKeyDirectory into (key id, short value) pairs (only keys stored in place).
-fn parse_geokeys(path: &Path, k: &[u16]) -> Result<Vec<(u16, u16)>, MapError> {
+/// One GeoKey whose value is stored in place (a short).
+#[derive(Debug, Clone, Copy)]
+struct GeoKey {
+    /// Key id (GeoTIFF 1.1, section 7).
+    id: u16,
+    /// Its value.
+    value: u16,
+}
+
+/// Parses the GeoKeyDirectory into its keys stored in place.
+fn parse_geokeys(path: &Path, k: &[u16]) -> Result<Vec<GeoKey>, MapError> {
     let bad = |reason: String| MapError::BadGeoreference {
         path: path.to_path_buf(),
         reason,
@@ -324,7 +333,10 @@ fn parse_geokeys(path: &Path, k: &[u16]) -> Result<Vec<(u16, u16)>, MapError> {
         })?;
         // TIFF tag location 0: the value is the short stored in the entry itself.
         if entry[1] == 0 {
-            out.push((entry[0], entry[3]));
+            out.push(GeoKey {
+                id: entry[0],
+                value: entry[3],
+            });
         }
     }
     Ok(out)

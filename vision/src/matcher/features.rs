@@ -6,6 +6,8 @@
 
 use rustfft::num_complex::Complex32;
 
+use crate::stats;
+
 /// Sobel gradients (x to the right, y down) of a row-major raster; border pixels replicate.
 ///
 /// Returns `(gx, gy)`, each `width * height` long; empty when the raster is empty.
@@ -113,12 +115,7 @@ pub fn masked_quantile(values: &[f32], mask: Option<&[bool]>, q: f64) -> Option<
             .collect(),
         None => values.to_vec(),
     };
-    if v.is_empty() {
-        return None;
-    }
-    let k = ((q.clamp(0.0, 1.0) * (v.len() - 1) as f64).round() as usize).min(v.len() - 1);
-    let (_, x, _) = v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
-    Some(*x)
+    stats::quantile(&mut v, q)
 }
 
 /// Edge map: pixels whose gradient magnitude is above the `quantile` of the masked magnitudes
@@ -210,25 +207,14 @@ fn edt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
     }
 }
 
-/// How much a pixel's orientation weighs, as a function of its gradient magnitude `m`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum OrientationWeight {
-    /// `m² / (m + eps)`: grows linearly with `m`, so the strongest edges dominate.
-    Magnitude,
-    /// `m / (m + eps)`: linear in `m` below `eps`, saturating at 1 above it.
-    #[default]
-    Saturating,
-}
-
 /// The gradient of several co-registered bands as one: the colour structure tensor of Di
 /// Zenzo (1986) in doubled-angle form, `Σ_b (gx_b + i·gy_b)²`, and the RMS gradient magnitude
 /// over the bands, `sqrt(Σ_b |g_b|² / n)`. With one band this is `(gx + i·gy)²` and `|g|`.
 ///
-/// Why: an edge between two surfaces of about the same brightness but different colour (two
-/// crops, a wet and a dry field) has little luma gradient and a strong one in some band; the
-/// tensor sums the bands' evidence of one orientation without letting their signs cancel (a
-/// band whose contrast is reversed adds the same doubled angle). Pixels where `keep` is false
-/// get no gradient. Every band must have `width * height` values.
+/// Why: an edge between two surfaces of one brightness but different colour has no luma
+/// gradient, yet a strong one in some band, and a band whose contrast is reversed adds the same
+/// doubled angle (`docs/decisions/multiband-matching.md`). Pixels where `keep` is false get no
+/// gradient. Every band must have `width * height` values.
 pub fn multiband_gradient(
     bands: &[Vec<f32>],
     width: usize,
@@ -258,13 +244,15 @@ pub fn multiband_gradient(
 
 /// Orientation image of a doubled-angle tensor from [`multiband_gradient`]: the tensor's
 /// direction (`tensor / (n · mag²)`, of modulus 1 where every band agrees on the orientation
-/// and less where they disagree) times the weight of [`OrientationWeight`] of `mag`.
+/// and less where they disagree) times the saturating weight `mag / (mag + eps)`.
+///
+/// Why saturate: a shoreline against dark water would otherwise outweigh several field
+/// boundaries, yet it moves between wet and dry years (why: `docs/decisions/orientation-weight.md`).
 pub fn orientation_from_tensor(
     tensor: &[Complex32],
     mag: &[f32],
     bands: usize,
     eps: f32,
-    weight: OrientationWeight,
 ) -> Vec<Complex32> {
     let nb = bands.max(1) as f32;
     tensor
@@ -274,33 +262,19 @@ pub fn orientation_from_tensor(
             if *m <= 0.0 {
                 return Complex32::new(0.0, 0.0);
             }
-            // `dir · weight(m)`, written so that one band rounds as the one-band formula.
-            match weight {
-                OrientationWeight::Magnitude => c / (nb * (m + eps)),
-                OrientationWeight::Saturating => c / (nb * m * (m + eps)),
-            }
+            // `dir · m / (m + eps)`, written so that one band rounds as the one-band formula.
+            c / (nb * m * (m + eps))
         })
         .collect()
 }
 
 /// Doubled-angle gradient-orientation image of one band's gradient: `(gx + i·gy)² / |g|²`
-/// times the weight of [`OrientationWeight`] (the matchers use [`orientation_from_tensor`],
-/// which is this for one band).
+/// times `|g| / (|g| + eps)` (the matchers use [`orientation_from_tensor`], which is this for
+/// one band).
 ///
 /// Squaring the complex gradient doubles its angle, so an edge whose contrast flips between two
-/// years (a field that was darker than the road and is now brighter) still correlates positively;
-/// `eps` suppresses the orientation noise of flat areas.
-///
-/// Why saturate: the highest-contrast edges of a map are often the least lasting ones. A
-/// shoreline against dark water outweighs a field boundary several times in `Magnitude`, yet
-/// it moves by tens of metres between a wet and a dry year and pulls the peak with it; with a
-/// saturating weight every clear edge counts about the same.
-pub fn orientation_image(
-    gx: &[f32],
-    gy: &[f32],
-    eps: f32,
-    weight: OrientationWeight,
-) -> Vec<Complex32> {
+/// years still correlates positively; `eps` suppresses the orientation noise of flat areas.
+pub fn orientation_image(gx: &[f32], gy: &[f32], eps: f32) -> Vec<Complex32> {
     // The one-band case of the tensor form, so there is one formula.
     let tensor: Vec<Complex32> = gx
         .iter()
@@ -312,7 +286,7 @@ pub fn orientation_image(
         .zip(gy)
         .map(|(a, b)| (a * a + b * b).sqrt())
         .collect();
-    orientation_from_tensor(&tensor, &mag, 1, eps, weight)
+    orientation_from_tensor(&tensor, &mag, 1, eps)
 }
 
 #[cfg(test)]
@@ -425,12 +399,10 @@ mod tests {
             assert_eq!(m[i], (gx[i] * gx[i] + gy[i] * gy[i]).sqrt());
         }
         let eps = 0.3;
-        for weight in [OrientationWeight::Saturating, OrientationWeight::Magnitude] {
-            assert_eq!(
-                orientation_from_tensor(&t, &m, 1, eps, weight),
-                orientation_image(&gx, &gy, eps, weight)
-            );
-        }
+        assert_eq!(
+            orientation_from_tensor(&t, &m, 1, eps),
+            orientation_image(&gx, &gy, eps)
+        );
     }
 
     #[test]
@@ -448,10 +420,9 @@ mod tests {
         let b3 = step(&|_, y| y >= 4);
         let i = 3 * w + 4; // on the vertical edge, away from the horizontal one
         let eps = 1e-3;
-        let sat = OrientationWeight::Saturating;
         let o = |bands: &[Vec<f32>]| {
             let (t, m) = multiband_gradient(bands, w, h, None);
-            orientation_from_tensor(&t, &m, bands.len(), eps, sat)[i]
+            orientation_from_tensor(&t, &m, bands.len(), eps)[i]
         };
         let one = o(std::slice::from_ref(&b1));
         let reversed = o(&[b1.clone(), b2.clone()]);
@@ -461,7 +432,7 @@ mod tests {
         // strength, their doubled angles (0 and π) cancel: no orientation to trust.
         let j = 4 * w + 4;
         let (t, m) = multiband_gradient(&[b1, b3], w, h, None);
-        let crossed = orientation_from_tensor(&t, &m, 2, eps, sat)[j];
+        let crossed = orientation_from_tensor(&t, &m, 2, eps)[j];
         assert!(crossed.norm() < 0.5, "{crossed}");
         // Pixels not kept carry nothing.
         let keep: Vec<bool> = (0..w * h).map(|k| k != i).collect();
@@ -486,29 +457,23 @@ mod tests {
         let mags = [0.1f32, 1.0, 2.0, 10.0, 1000.0];
         let gx: Vec<f32> = mags.iter().map(|m| m * c).collect();
         let gy: Vec<f32> = mags.iter().map(|m| m * s).collect();
-        let sat = orientation_image(&gx, &gy, eps, OrientationWeight::Saturating);
-        let lin = orientation_image(&gx, &gy, eps, OrientationWeight::Magnitude);
-        for ((m, o), l) in mags.iter().zip(&sat).zip(&lin) {
+        let sat = orientation_image(&gx, &gy, eps);
+        for (m, o) in mags.iter().zip(&sat) {
             assert!(
                 (o.arg() - 60f32.to_radians()).abs() < 1e-4,
                 "angle {}",
                 o.arg()
             );
-            assert!((l.arg() - 60f32.to_radians()).abs() < 1e-4);
             assert!(
                 (o.norm() - m / (m + eps)).abs() < 1e-4,
                 "|o| {} at m {m}",
                 o.norm()
             );
-            assert!((l.norm() - m * m / (m + eps)).abs() < 1e-2 * l.norm().max(1.0));
         }
         // A contrast flip (the gradient reversed) gives the same orientation.
-        let flip = orientation_image(&[-c], &[-s], eps, OrientationWeight::Saturating);
+        let flip = orientation_image(&[-c], &[-s], eps);
         assert!((flip[0] - sat[1]).norm() < 1e-6);
         // A flat pixel has no orientation.
-        assert_eq!(
-            orientation_image(&[0.0], &[0.0], eps, OrientationWeight::Saturating)[0].norm(),
-            0.0
-        );
+        assert_eq!(orientation_image(&[0.0], &[0.0], eps)[0].norm(), 0.0);
     }
 }

@@ -1,31 +1,22 @@
-//! Edge-set matchers of the thesis and its literature: chamfer, directed/undirected Hausdorff,
-//! partial (rank) Hausdorff, modified (mean) Hausdorff, and the "search process" count of
-//! coinciding edge pixels. Distances come from distance transforms (the map's computed once per
+//! The thesis' edge-set matchers: the Hausdorff distance, its partial (rank) form, and the
+//! "search process" count of coinciding edge pixels. Distances come from distance transforms (the map's computed once per
 //! map, the template's once per frame), so a score costs one lookup per edge pixel and offset.
 //!
 //! Scores are negated distances in pixels (higher is better); the search count is the fraction
 //! of template edge pixels that land on a map edge pixel.
 
 use super::types::{MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
+use crate::stats;
 
 /// Which edge score.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum EdgeScore {
-    /// Mean distance from template edges to the nearest map edge (directed chamfer).
-    Chamfer,
-    /// Rank-`alpha` distance from template edges to map edges, `h_α(T, M)` (`alpha = 1`: max).
-    DirectedHausdorff {
-        /// Fraction of ranked distances kept, in (0, 1].
-        alpha: f64,
-    },
     /// `max(h_α(T, M), h_α(M, T))`, the map side restricted to the template's footprint
     /// (the thesis' generalised Hausdorff with α ∈ {1, 0.75, 0.5}).
     Hausdorff {
         /// Fraction of ranked distances kept, in (0, 1].
         alpha: f64,
     },
-    /// Dubuisson–Jain modified Hausdorff: `max(mean d(T→M), mean d(M→T))`.
-    ModifiedHausdorff,
     /// Fraction of template edge pixels on a map edge pixel (the thesis' search process).
     SearchCount,
 }
@@ -42,36 +33,20 @@ impl EdgeMatcher {
     /// Matcher of the given score.
     pub fn new(score: EdgeScore) -> Self {
         let name = match score {
-            EdgeScore::Chamfer => "chamfer".to_string(),
-            EdgeScore::DirectedHausdorff { alpha } => format!("hausdorff-directed-{alpha}"),
             EdgeScore::Hausdorff { alpha } if alpha >= 1.0 => "hausdorff".to_string(),
             EdgeScore::Hausdorff { alpha } => format!("hausdorff-{alpha}"),
-            EdgeScore::ModifiedHausdorff => "hausdorff-modified".to_string(),
             EdgeScore::SearchCount => "search-count".to_string(),
         };
         Self { score, name }
     }
 }
 
+/// The partial Hausdorff rank: the `ceil(alpha · n)`-th smallest distance (`alpha = 1`: the
+/// largest); infinite when there is none.
 fn rank(values: &mut [f32], alpha: f64) -> f32 {
-    if values.is_empty() {
-        return f32::INFINITY;
-    }
-    let k =
-        ((alpha.clamp(1e-6, 1.0) * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1;
-    if k == values.len() - 1 {
-        return values.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    }
-    let (_, v, _) = values.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
-    *v
-}
-
-fn mean(values: &[f32]) -> f32 {
-    if values.is_empty() {
-        f32::INFINITY
-    } else {
-        (values.iter().map(|v| *v as f64).sum::<f64>() / values.len() as f64) as f32
-    }
+    let n = values.len();
+    let k = ((alpha.clamp(1e-6, 1.0) * n as f64).ceil() as usize).clamp(1, n.max(1)) - 1;
+    stats::kth_smallest(values, k).unwrap_or(f32::INFINITY)
 }
 
 impl Matcher for EdgeMatcher {
@@ -96,10 +71,7 @@ impl Matcher for EdgeMatcher {
         let (sw, sh) = (win.width + 1 - t.width, win.height + 1 - t.height);
         let mut data = vec![f32::NEG_INFINITY; sw * sh];
         let mw = map.width;
-        let needs_reverse = matches!(
-            self.score,
-            EdgeScore::Hausdorff { .. } | EdgeScore::ModifiedHausdorff
-        );
+        let needs_reverse = matches!(self.score, EdgeScore::Hausdorff { .. });
         // Map edge pixels of the window, in window coordinates.
         let map_edges: Vec<(usize, usize)> = if needs_reverse {
             (0..win.height)
@@ -143,8 +115,6 @@ impl Matcher for EdgeMatcher {
                             }
                         }
                         let d = match self.score {
-                            EdgeScore::Chamfer => mean(&fwd),
-                            EdgeScore::DirectedHausdorff { alpha } => rank(&mut fwd, alpha),
                             EdgeScore::Hausdorff { alpha } => {
                                 let r = if rev.is_empty() {
                                     0.0
@@ -152,10 +122,6 @@ impl Matcher for EdgeMatcher {
                                     rank(&mut rev, alpha)
                                 };
                                 rank(&mut fwd, alpha).max(r)
-                            }
-                            EdgeScore::ModifiedHausdorff => {
-                                let r = if rev.is_empty() { 0.0 } else { mean(&rev) };
-                                mean(&fwd).max(r)
                             }
                             EdgeScore::SearchCount => 0.0,
                         };
@@ -218,8 +184,6 @@ pub fn naive_edge(t: &Template, map: &MapIndex, win: WindowRect, score: EdgeScor
                     data[oy * sw + ox] = hits as f32 / tpts.len() as f32;
                     continue;
                 }
-                EdgeScore::Chamfer => mean(&fwd),
-                EdgeScore::DirectedHausdorff { alpha } => rank(&mut fwd, alpha),
                 EdgeScore::Hausdorff { alpha } => {
                     let r = if rev.is_empty() {
                         0.0
@@ -227,10 +191,6 @@ pub fn naive_edge(t: &Template, map: &MapIndex, win: WindowRect, score: EdgeScor
                         rank(&mut rev, alpha)
                     };
                     rank(&mut fwd, alpha).max(r)
-                }
-                EdgeScore::ModifiedHausdorff => {
-                    let r = if rev.is_empty() { 0.0 } else { mean(&rev) };
-                    mean(&fwd).max(r)
                 }
             };
             data[oy * sw + ox] = -d;
@@ -262,10 +222,8 @@ mod tests {
             let t = Template::new(tg, mask, tw, th, &cfg).unwrap();
             proptest::prop_assume!(!t.edge_points.is_empty());
             let win = WindowRect { x0: 0, y0: 0, width: mw, height: mh };
-            for score in [EdgeScore::Chamfer, EdgeScore::DirectedHausdorff { alpha: 1.0 },
-                          EdgeScore::Hausdorff { alpha: 1.0 }, EdgeScore::Hausdorff { alpha: 0.75 },
-                          EdgeScore::Hausdorff { alpha: 0.5 }, EdgeScore::ModifiedHausdorff,
-                          EdgeScore::SearchCount] {
+            for score in [EdgeScore::Hausdorff { alpha: 1.0 }, EdgeScore::Hausdorff { alpha: 0.75 },
+                          EdgeScore::Hausdorff { alpha: 0.5 }, EdgeScore::SearchCount] {
                 let fast = EdgeMatcher::new(score).score_surface(&t, &map, win).unwrap();
                 let slow = naive_edge(&t, &map, win, score);
                 for (a, b) in fast.data.iter().zip(&slow.data) {

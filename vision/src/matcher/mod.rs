@@ -21,7 +21,7 @@ pub mod trust;
 mod types;
 
 pub use hausdorff::{EdgeMatcher, EdgeScore};
-pub use ncc::{Channel, GoMatcher, NccMatcher};
+pub use ncc::{GoMatcher, NccMatcher};
 pub use registry::{MATCHER_NAMES, matcher_by_name};
-pub use tiles::{TileGoMatcher, TileSurface};
+pub use tiles::{TileGoMatcher, TileRect, TileSurface};
 pub use types::{FeatureConfig, MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};

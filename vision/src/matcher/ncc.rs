@@ -1,5 +1,6 @@
-//! FFT-based correlation matchers: masked zero-mean NCC (on gray or on gradient magnitude) and
-//! gradient-orientation correlation (doubled-angle, contrast-inversion invariant).
+//! FFT-based correlation matchers: masked zero-mean NCC of the gray values (the peer of
+//! OpenCV's `matchTemplate`) and gradient-orientation correlation (doubled-angle,
+//! contrast-inversion invariant; the tile vote's building block).
 //!
 //! The template is masked (a warped frame covers a rotated rectangle), so the window statistics
 //! under the mask at every offset are themselves correlations: `Σ m·w`, `Σ m·w²` (Padfield's
@@ -10,22 +11,10 @@ use rustfft::num_complex::Complex32;
 use super::fft::{next_fast_even_len, next_fast_len, with_fft2, with_real_corr};
 use super::types::{MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
 
-/// Which raster the NCC correlates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Channel {
-    /// Gray values.
-    Gray,
-    /// Sobel gradient magnitude (less sensitive to the brightness of fields changing between
-    /// years; edges stay).
-    GradMag,
-}
-
-/// Zero-mean normalised cross-correlation under the template mask, scores in [-1, 1].
+/// Zero-mean normalised cross-correlation of the gray values under the template mask, scores
+/// in [-1, 1].
 #[derive(Debug, Clone, Copy)]
-pub struct NccMatcher {
-    /// Raster correlated.
-    pub channel: Channel,
-}
+pub struct NccMatcher;
 
 /// Gradient-orientation correlation, scores in [-1, 1]:
 /// `Re Σ d_w·conj(d_t) / sqrt(Σ|d_t|² · Σ_mask |d_w|²)` with `d` the doubled-angle orientation
@@ -45,10 +34,7 @@ fn surface_dims(t: &Template, w: WindowRect) -> (usize, usize) {
 
 impl Matcher for NccMatcher {
     fn name(&self) -> &str {
-        match self.channel {
-            Channel::Gray => "ncc",
-            Channel::GradMag => "ncc-grad",
-        }
+        "ncc"
     }
 
     fn score_surface(
@@ -58,10 +44,7 @@ impl Matcher for NccMatcher {
         win: WindowRect,
     ) -> Result<ScoreSurface, MatchError> {
         map.check_window(win, t.width, t.height)?;
-        let (tvals, tmask, mvals) = match self.channel {
-            Channel::Gray => (&t.gray, &t.mask, &map.gray),
-            Channel::GradMag => (&t.grad_mag, &t.inner_mask, &map.grad_mag),
-        };
+        let (tvals, tmask, mvals) = (&t.gray, &t.mask, &map.gray);
         let n: f64 = tmask.iter().filter(|m| **m).count() as f64;
         if n < 2.0 {
             return Err(MatchError::EmptyTemplate);
@@ -306,11 +289,8 @@ fn full_mask_ncc(
 }
 
 /// Naive masked zero-mean NCC (reference for tests; O(window · template)).
-pub fn naive_ncc(t: &Template, map: &MapIndex, win: WindowRect, channel: Channel) -> ScoreSurface {
-    let (tvals, tmask, mvals) = match channel {
-        Channel::Gray => (&t.gray, &t.mask, &map.gray),
-        Channel::GradMag => (&t.grad_mag, &t.inner_mask, &map.grad_mag),
-    };
+pub fn naive_ncc(t: &Template, map: &MapIndex, win: WindowRect) -> ScoreSurface {
+    let (tvals, tmask, mvals) = (&t.gray, &t.mask, &map.gray);
     let (sw, sh) = surface_dims(t, win);
     let mut data = vec![f32::NEG_INFINITY; sw * sh];
     for oy in 0..sh {
@@ -426,13 +406,11 @@ mod tests {
         fn fft_ncc_equals_naive(seed in 0u64..10_000, tw in 4usize..12, th in 4usize..12,
                                  extra_w in 0usize..9, extra_h in 0usize..9, holes: bool) {
             let (map, t, win) = setup(seed, tw + extra_w, th + extra_h, tw, th, holes);
-            for ch in [Channel::Gray, Channel::GradMag] {
-                let fast = NccMatcher { channel: ch }.score_surface(&t, &map, win).unwrap();
-                let slow = naive_ncc(&t, &map, win, ch);
-                for (a, b) in fast.data.iter().zip(&slow.data) {
-                    if b.is_finite() && a.is_finite() {
-                        proptest::prop_assert!((a - b).abs() < 2e-3, "{ch:?}: fft {a} naive {b}");
-                    }
+            let fast = NccMatcher.score_surface(&t, &map, win).unwrap();
+            let slow = naive_ncc(&t, &map, win);
+            for (a, b) in fast.data.iter().zip(&slow.data) {
+                if b.is_finite() && a.is_finite() {
+                    proptest::prop_assert!((a - b).abs() < 2e-3, "fft {a} naive {b}");
                 }
             }
         }
@@ -455,12 +433,7 @@ mod tests {
     fn ncc_peaks_at_the_true_offset() {
         let (map, t, win) = setup(1234, 40, 30, 16, 12, true);
         let (ox, oy) = (1234 % 25, (1234 / 7) % 19);
-        for m in [
-            &NccMatcher {
-                channel: Channel::Gray,
-            } as &dyn Matcher,
-            &GoMatcher,
-        ] {
+        for m in [&NccMatcher as &dyn Matcher, &GoMatcher] {
             let s = m.score_surface(&t, &map, win).unwrap();
             let best = (0..s.data.len())
                 .max_by(|a, b| s.data[*a].total_cmp(&s.data[*b]))

@@ -3,45 +3,42 @@
 //! standard deviation 1 over the surface), and the tiles' surfaces are averaged, each weighted
 //! by how much structure it holds, up to a full vote ([`vote_weights`]).
 //!
-//! Why: across years a few strong structures change (a shoreline after a wet year, a new field
-//! boundary) while the rest of the frame still fits. In one correlation over the whole frame the
-//! changed structure can outweigh the rest and pull the peak tens of metres off; here every tile
-//! with structure gets one vote of the same weight, so the tiles that still fit outvote it.
-//! Smaller tiles vote more often and each changed structure spoils fewer votes: over 1200
-//! frames per year and height (`scripts/vision_acceptance.sh`, with the orientation weighed by
-//! magnitude as it then was, and equal votes), 6 × 6 tiles against 3 × 3 raised the pooled
-//! precision of accepted fixes on 2016 frames from 0.992 to 0.995 at 600 m and from 0.979 to
-//! 0.993 at 300 m, and on 2020 frames from 0.974 to 0.990 and 0.940 to 0.980.
-//! Tiles need pixels to vote with, though: in the setting of the changed-ninth test below
-//! (heavy noise), 6 × 6 tiles of a 36 × 30 template (6 × 5 pixels each) were pulled to the
-//! changed part, while 3 × 3 tiles of the same template (12 × 10 pixels) were not. At 300 m the
-//! default's tiles are about 7 × 5 pixels.
+//! Why: across years a few strong structures change while the rest of the frame still fits; in
+//! one whole-frame correlation a changed structure pulls the peak off, in the vote the tiles
+//! that still fit outvote it (why 6 × 6: `docs/decisions/matcher-tile-vote.md`).
 //!
 //! Cost: each tile is correlated over its own sub-window (the tile plus the search span), so
-//! the FFTs are small; 6 × 6 tiles cost about 2.3× one whole-frame correlation (1.4 ms per
-//! frame at 600 m for the whole pipeline).
+//! the FFTs stay small.
 
 use super::ncc::GoMatcher;
 use super::types::{MapIndex, MatchError, Matcher, ScoreSurface, Template, WindowRect};
+use crate::stats;
 
-/// The tile matcher (`go-tilesN`, N = tiles per side).
+/// The tile matcher, `n × n` tiles (the default, `go-tiles6`, has 6).
 #[derive(Debug, Clone)]
 pub struct TileGoMatcher {
     name: String,
     n: usize,
 }
 
+/// A tile of the template, in template pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TileRect {
+    /// Left column.
+    pub x0: usize,
+    /// Top row.
+    pub y0: usize,
+    /// Width.
+    pub width: usize,
+    /// Height.
+    pub height: usize,
+}
+
 /// One tile's standardised surface, over the same offsets as the whole template's.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TileSurface {
-    /// Tile's left column in the template.
-    pub x0: usize,
-    /// Tile's top row in the template.
-    pub y0: usize,
-    /// Tile width.
-    pub width: usize,
-    /// Tile height.
-    pub height: usize,
+    /// The tile.
+    pub rect: TileRect,
     /// `(s − mean) / std` of the tile's gradient-orientation correlation.
     pub surface: ScoreSurface,
     /// Orientation energy of the tile's template pixels (Σ |orientation|²): how much
@@ -49,16 +46,21 @@ pub struct TileSurface {
     pub energy: f64,
 }
 
-/// The `n × n` tile rectangles `(x0, y0, width, height)` of a `tw × th` template (`n` clamped
-/// to `1..=min(tw, th)`), row by row; together they cover the template exactly.
-pub fn tile_rects(tw: usize, th: usize, n: usize) -> Vec<(usize, usize, usize, usize)> {
+/// The `n × n` tiles of a `tw × th` template (`n` clamped to `1..=min(tw, th)`), row by row;
+/// together they cover the template exactly.
+pub fn tile_rects(tw: usize, th: usize, n: usize) -> Vec<TileRect> {
     let n = n.clamp(1, tw.min(th).max(1));
     let mut v = Vec::with_capacity(n * n);
     for ty in 0..n {
         for tx in 0..n {
             let (x0, x1) = (tx * tw / n, (tx + 1) * tw / n);
             let (y0, y1) = (ty * th / n, (ty + 1) * th / n);
-            v.push((x0, y0, x1 - x0, y1 - y0));
+            v.push(TileRect {
+                x0,
+                y0,
+                width: x1 - x0,
+                height: y1 - y0,
+            });
         }
     }
     v
@@ -95,7 +97,13 @@ impl TileGoMatcher {
         let rects = tile_rects(tw, th, self.n);
         let k = rects.len();
         let mut out = Vec::with_capacity(k);
-        for (x0, y0, w, h) in rects {
+        for rect in rects {
+            let TileRect {
+                x0,
+                y0,
+                width: w,
+                height: h,
+            } = rect;
             let tile = template.crop(x0, y0, w, h);
             let inside = tile.inner_mask.iter().filter(|m| **m).count();
             if 2 * inside * k < total {
@@ -131,10 +139,7 @@ impl TileGoMatcher {
             }
             let energy = tile.orient.iter().map(|c| c.norm_sqr() as f64).sum();
             out.push(TileSurface {
-                x0,
-                y0,
-                width: w,
-                height: h,
+                rect,
                 surface: s,
                 energy,
             });
@@ -148,18 +153,16 @@ pub const FULL_VOTE_ENERGY: f64 = 0.5;
 
 /// Each tile's weight in the vote: `min(1, energy / (FULL_VOTE_ENERGY · median energy))`.
 ///
-/// Why: a standardised surface looks the same whether the tile holds a road crossing or an
-/// empty field, so with equal votes the tiles with nothing to match add only noise (at 300 m
-/// most tiles are a few pixels of one field). Capping the weight at one keeps the point of the
-/// vote: a tile with a strong, changed structure still counts no more than any tile with
-/// structure. 0.5 was chosen on 2016 frames against the 2018 map among 0.25, 0.5 and 1.
+/// Why: a standardised surface looks the same over a road crossing and over an empty field, so
+/// tiles with nothing to match weigh less; the cap at one keeps a strong, changed structure
+/// from counting more than any tile with structure (`docs/decisions/matcher-tile-vote.md`).
 pub fn vote_weights(tiles: &[TileSurface]) -> Vec<f64> {
     let mut e: Vec<f64> = tiles.iter().map(|t| t.energy).collect();
-    if e.is_empty() {
+    let mid = e.len() / 2;
+    let Some(median) = stats::kth_smallest(&mut e, mid) else {
         return e;
-    }
-    e.sort_by(|a, b| a.total_cmp(b));
-    let full = FULL_VOTE_ENERGY * e[e.len() / 2];
+    };
+    let full = FULL_VOTE_ENERGY * median;
     tiles
         .iter()
         .map(|t| {
@@ -249,10 +252,10 @@ mod tests {
     fn tiles_cover_the_template_exactly() {
         for (tw, th, n) in [(10, 7, 3), (91, 73, 3), (5, 5, 8), (1, 9, 2)] {
             let mut hits = vec![0u8; tw * th];
-            for (x0, y0, w, h) in tile_rects(tw, th, n) {
-                assert!(w > 0 && h > 0);
-                for y in y0..y0 + h {
-                    for x in x0..x0 + w {
+            for r in tile_rects(tw, th, n) {
+                assert!(r.width > 0 && r.height > 0);
+                for y in r.y0..r.y0 + r.height {
+                    for x in r.x0..r.x0 + r.width {
                         hits[y * tw + x] += 1;
                     }
                 }
@@ -283,7 +286,8 @@ mod tests {
                 let mut r = t.clone();
                 for y in 0..th {
                     for x in 0..tw {
-                        if x < ts.x0 || x >= ts.x0 + ts.width || y < ts.y0 || y >= ts.y0 + ts.height {
+                        let t = ts.rect;
+                        if x < t.x0 || x >= t.x0 + t.width || y < t.y0 || y >= t.y0 + t.height {
                             r.orient[y * tw + x] = Complex32::new(0.0, 0.0);
                             r.inner_mask[y * tw + x] = false;
                         }
@@ -297,7 +301,7 @@ mod tests {
                 for (a, b) in ts.surface.data.iter().zip(&f) {
                     let want = (b - mean) / sd;
                     proptest::prop_assert!((*a as f64 - want).abs() < 5e-3 * want.abs().max(1.0),
-                        "tile at {},{}: {} vs {}", ts.x0, ts.y0, a, want);
+                        "tile at {},{}: {} vs {}", ts.rect.x0, ts.rect.y0, a, want);
                 }
             }
         }
@@ -404,10 +408,12 @@ mod tests {
 
     fn tile_with_energy(energy: f64) -> TileSurface {
         TileSurface {
-            x0: 0,
-            y0: 0,
-            width: 1,
-            height: 1,
+            rect: TileRect {
+                x0: 0,
+                y0: 0,
+                width: 1,
+                height: 1,
+            },
             surface: ScoreSurface {
                 width: 1,
                 height: 1,

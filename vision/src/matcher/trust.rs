@@ -1,7 +1,9 @@
 //! What a score surface says about its own fix: the sub-pixel peak, its uniqueness against the
-//! best score outside the peak's neighbourhood, and a covariance from the near-peak mass.
+//! best score outside the peak's neighbourhood, and a covariance from the near-peak mass
+//! (the cues tried besides: `docs/decisions/dropped-trust-cues.md`).
 
 use super::types::ScoreSurface;
+use crate::stats;
 
 /// The peak of a surface and how much to believe it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -25,11 +27,9 @@ pub struct PeakAnalysis {
     pub peak_ratio: f64,
     /// Distinctiveness of the peak against the surface's own spread:
     /// `(best − mean) / std` of the finite scores at least `exclusion_px` from the peak
-    /// (0 when fewer than [`MIN_Z_SAMPLES`] such scores exist). Unlike `peak_ratio`, which
-    /// compares the peak with the single best rival, it asks how far the peak stands out of the
-    /// whole "no match" population, so one lucky rival in a large window does not dominate and
-    /// a flat-topped surface with a marginal peak is caught. Invariant to the affine scale of
-    /// any matcher's score.
+    /// (0 when fewer than [`MIN_Z_SAMPLES`] such scores exist). Where `peak_ratio` asks about
+    /// the best rival, this asks about the whole "no match" population, which catches a low,
+    /// broad peak over a busy surface. Invariant to the affine scale of any matcher's score.
     pub z_score: f64,
     /// Covariance of the peak position, pixels², from the spread of the surface mass above
     /// `second` around the peak (before any floor).
@@ -57,8 +57,7 @@ pub fn analyse(s: &ScoreSurface, exclusion_px: f64) -> Option<PeakAnalysis> {
     let (x, y) = (bi % w, bi / w);
     let mut finite: Vec<f32> = s.data.iter().copied().filter(|v| v.is_finite()).collect();
     let mid = finite.len() / 2;
-    let (_, med, _) = finite.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-    let median = *med as f64;
+    let median = stats::kth_smallest(&mut finite, mid)? as f64;
     let ex2 = exclusion_px * exclusion_px;
     let mut second = f64::NEG_INFINITY;
     let (mut n_out, mut s1, mut s2) = (0usize, 0.0f64, 0.0f64);

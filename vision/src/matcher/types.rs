@@ -43,14 +43,11 @@ pub enum MatchError {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FeatureConfig {
     /// Fraction of pixels below the edge threshold (0.85: the strongest 15 % of Sobel magnitudes
-    /// are edges); adaptive so that the edge density does not depend on the year's contrast.
+    /// are edges); adaptive, so the edge density does not depend on the year's contrast.
     pub edge_quantile: f64,
-    /// `eps` of the orientation image, as a multiple of the median gradient magnitude (with
-    /// the saturating weight: where the weight reaches one half). 4 was chosen with the weight
-    /// on 2016 frames against the 2018 map, among 1, 2, 4, 8 and 16.
+    /// `eps` of the orientation image as a multiple of the median gradient magnitude: where
+    /// a pixel's weight reaches one half (why 4: `docs/decisions/orientation-weight.md`).
     pub orientation_eps_rel: f32,
-    /// How a pixel's orientation is weighed by its gradient magnitude.
-    pub orientation_weight: features::OrientationWeight,
 }
 
 impl Default for FeatureConfig {
@@ -58,7 +55,6 @@ impl Default for FeatureConfig {
         Self {
             edge_quantile: 0.85,
             orientation_eps_rel: 4.0,
-            orientation_weight: features::OrientationWeight::Saturating,
         }
     }
 }
@@ -141,7 +137,6 @@ fn map_orientation(
         &grad_mag,
         bands.len(),
         med * cfg.orientation_eps_rel,
-        cfg.orientation_weight,
     );
     (orient, grad_mag)
 }
@@ -229,13 +224,9 @@ impl MapIndex {
     /// Replaces the orientation image by that of other co-registered bands of the same map
     /// (the map's structure): the camera's bands still give the gray, gradients and edges.
     ///
-    /// Why: a map often holds more bands than the camera records (NAIP: R, G, B and
-    /// near-infrared; a visible-light camera: their luma). The structure tensor of all of them
-    /// orients the boundaries that persist across years (fields, roads, water) more surely than
-    /// one band does, while the frame's luma still shows most of those boundaries. Over 12 ×
-    /// 100 luma frames per year and height against the 2018 map, it raised success at 300 m
-    /// from 0.79 to 0.83 (2016) and from 0.66 to 0.73 (2020), and at equal `min_peak_z` left
-    /// fewer wrong fixes in every cell (`vision_eval --structure-bands`).
+    /// Why: the structure tensor of every band of the map orients the boundaries that last
+    /// across years more surely than the camera's band alone
+    /// (`docs/decisions/map-structure-every-band.md`).
     pub fn set_structure(
         &mut self,
         bands: &[Vec<f32>],
@@ -389,7 +380,6 @@ impl Template {
             &grad_mag,
             bands.len(),
             (med * cfg.orientation_eps_rel).max(1e-6),
-            cfg.orientation_weight,
         );
         let gray = if bands.len() == 1 {
             bands.swap_remove(0)
