@@ -33,8 +33,8 @@
 //! `--matchers` its `matcher`.
 //!
 //! The per-frame CSV also carries the peak's z-score and, as diagnostics of a second cue, the
-//! distance between the default's peak and the peaks of `ncc` and `ncc-grad` (empty when that
-//! matcher is not built in) on the same template and window with their own ratio and z-score
+//! distance between the default's peak and the peak of `ncc` (empty when that matcher is not
+//! built in) on the same template and window with their own ratio and z-score
 //! (at height multiplier 1); then the told-pose errors and `tilt_de_m, tilt_dn_m`, the fix
 //! offset the told attitude error alone implies (where the optical axis meets the ground under
 //! the true attitude minus under the told one), the template's texture and whether the window
@@ -50,7 +50,7 @@ use clap::{CommandFactory, Parser, ValueEnum};
 use orthonav_replay::scenario::CameraModel;
 use orthonav_replay::sim::camera::degrade;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
-use orthonav_vision::locate::{Fix, LocateConfig, Locator, Refusal, SearchWindow};
+use orthonav_vision::locate::{Fix, LocateConfig, Locator, PeakZRule, Refusal, SearchWindow};
 use orthonav_vision::map::{BandSet, GeoMap};
 use orthonav_vision::matcher::{MATCHER_NAMES, TileGoMatcher, trust};
 use orthonav_vision::render::render_view;
@@ -290,12 +290,22 @@ struct LocateOverlay {
     tilt_sigma_rad: Option<f64>,
     exclusion_m: Option<f64>,
     max_peak_ratio: Option<f64>,
-    min_peak_z: Option<[f64; 2]>,
-    min_peak_z_area_px: Option<[f64; 2]>,
+    min_peak_z: Option<PeakZOverlay>,
     min_score: Option<f64>,
     min_texture: Option<f64>,
     min_on_map: Option<f64>,
     sigma_floor_m: Option<f64>,
+}
+
+/// The `[min_peak_z]` table of [`LocateOverlay`]: the thresholds (standard deviations) for a
+/// large and a small footprint, and the covered map pixels where each holds.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PeakZOverlay {
+    large: Option<f64>,
+    large_area_px: Option<f64>,
+    small: Option<f64>,
+    small_area_px: Option<f64>,
 }
 
 /// The `[features]` table of [`LocateOverlay`].
@@ -338,7 +348,6 @@ impl LocateOverlay {
             mut exclusion_m,
             mut max_peak_ratio,
             mut min_peak_z,
-            mut min_peak_z_area_px,
             mut min_score,
             mut min_texture,
             mut min_on_map,
@@ -361,8 +370,12 @@ impl LocateOverlay {
         set(&mut tilt_sigma_rad, self.tilt_sigma_rad);
         set(&mut exclusion_m, self.exclusion_m);
         set(&mut max_peak_ratio, self.max_peak_ratio);
-        set(&mut min_peak_z, self.min_peak_z);
-        set(&mut min_peak_z_area_px, self.min_peak_z_area_px);
+        if let Some(z) = self.min_peak_z {
+            set(&mut min_peak_z.large, z.large);
+            set(&mut min_peak_z.large_area_px, z.large_area_px);
+            set(&mut min_peak_z.small, z.small);
+            set(&mut min_peak_z.small_area_px, z.small_area_px);
+        }
         set(&mut min_score, self.min_score);
         set(&mut min_texture, self.min_texture);
         set(&mut min_on_map, self.min_on_map);
@@ -378,7 +391,6 @@ impl LocateOverlay {
             exclusion_m,
             max_peak_ratio,
             min_peak_z,
-            min_peak_z_area_px,
             min_score,
             min_texture,
             min_on_map,
@@ -399,7 +411,7 @@ fn locate_config(args: &Args) -> Result<(LocateConfig, Vec<String>), String> {
         cfg.scales = s.clone();
     }
     if let Some(z) = args.min_peak_z {
-        cfg.min_peak_z = [z, z];
+        cfg.min_peak_z = PeakZRule::constant(z);
     }
     let names = match (&args.matchers[..], overlay_matcher) {
         ([], Some(m)) => vec![m],
@@ -428,8 +440,8 @@ fn main() -> Result<(), String> {
     let dist = args.attitude_error;
     // One map per band the camera records, on one grid, opened as the service opens them.
     let open = |path: &Path, pixel_m: Option<f64>| -> Result<Vec<GeoMap>, String> {
-        orthonav::navmap::open_nav_maps(path, bands, pixel_m)
-            .map(|(maps, _)| maps)
+        orthonav_vision::nav_map::open_nav_maps(path, bands, pixel_m)
+            .map(|m| m.maps)
             .map_err(|e| e.to_string())
     };
     let maps: Vec<Arc<GeoMap>> = open(&args.map, pixel_m)?
@@ -437,12 +449,15 @@ fn main() -> Result<(), String> {
         .map(Arc::new)
         .collect();
     // The map's structure: every band of the file unless `--structure-bands` names them.
-    let structure: Vec<Arc<GeoMap>> =
-        orthonav::navmap::open_structure_maps(&args.map, args.structure_bands.as_ref(), pixel_m)
-            .map_err(|e| e.to_string())?
-            .into_iter()
-            .map(Arc::new)
-            .collect();
+    let structure: Vec<Arc<GeoMap>> = orthonav_vision::nav_map::open_structure_maps(
+        &args.map,
+        args.structure_bands.as_ref(),
+        pixel_m,
+    )
+    .map_err(|e| e.to_string())?
+    .into_iter()
+    .map(Arc::new)
+    .collect();
     let map = maps[0].clone();
     let others = open(&args.frames, None)?;
     let other = &others[0];
@@ -568,7 +583,7 @@ fn main() -> Result<(), String> {
     };
     let mut rows = Vec::new();
     let mut csv = String::from(
-        "matcher,frame,truth_e_m,truth_n_m,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,nccg_d_m,nccg_ratio,nccg_z,tiles,tiles_agree,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m,texture,clipped,on_edge\n",
+        "matcher,frame,truth_e_m,truth_n_m,error_m,de_m,dn_m,accepted,score,peak_ratio,scale,sigma_e_m,sigma_n_m,z,ncc_d_m,ncc_ratio,ncc_z,tiles,tiles_agree,told_dh,told_droll_deg,told_dpitch_deg,told_dyaw_deg,tilt_de_m,tilt_dn_m,texture,clipped,on_edge\n",
     );
     for name in &names {
         let cfg = LocateConfig {
@@ -602,7 +617,7 @@ fn main() -> Result<(), String> {
                 loc.locate_bands(&img, &cam, &f.told, window)
             };
             t_pipe.push(t0.elapsed().as_secs_f64() * 1e3);
-            let mut diag = String::from(",,,,,,");
+            let mut diag = String::from(",,,");
             if let Ok(p) = loc.prepare_bands(&img, &cam, &f.told, window, 1.0) {
                 if let Some(dir) = &args.dump_dir {
                     dump(dir, k, &p, loc.index(), img[0])?;
@@ -614,7 +629,7 @@ fn main() -> Result<(), String> {
                 t_match.push(t1.elapsed().as_secs_f64() * 1e3);
                 if let Some(pa) = pa {
                     diag = format!("{:.3}", pa.z_score);
-                    for other in ["ncc", "ncc-grad"] {
+                    for other in ["ncc"] {
                         // A matcher that is not built in leaves its columns empty.
                         let q = orthonav_vision::matcher::matcher_by_name(other)
                             .and_then(|m| m.score_surface(&p.template, loc.index(), p.window).ok())

@@ -88,3 +88,18 @@ mod tests {
         assert_eq!(e.to_string(), "a/log.mcap: truncated at byte 12");
     }
 }
+
+impl From<orthonav_vision::nav_map::NavMapError> for ServiceError {
+    fn from(e: orthonav_vision::nav_map::NavMapError) -> Self {
+        use orthonav_vision::nav_map::NavMapError as E;
+        match e {
+            E::Map { path, source } => ServiceError::input(path, source),
+            E::NoBand { path } => ServiceError::input(path, "no band given"),
+            E::UnknownMatcher { name, known } => ServiceError::Usage(format!(
+                "--matcher {name}: unknown; one of {}",
+                known.join(", ")
+            )),
+            E::Locator { path, source } => ServiceError::input(path, source),
+        }
+    }
+}

@@ -8,7 +8,6 @@ pub mod commands;
 pub mod config;
 pub mod error;
 pub mod interrupt;
-pub mod navmap;
 pub mod pipeline;
 pub mod progress;
 pub mod report;

@@ -7,11 +7,11 @@
 
 use super::vision::{self as bench_vision, VisionBench, VisionCase};
 use crate::error::{Result, ServiceError};
-use crate::navmap::nav_locator;
 use crate::pipeline::DEFAULT_MAP;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::locate::{LocateConfig, SearchWindow};
 use orthonav_vision::map::{BandSet, GeoMap, GrayConversion};
+use orthonav_vision::nav_map::nav_locator;
 use orthonav_vision::render::render_view;
 use rand_chacha::rand_core::SeedableRng;
 use serde::Serialize;
@@ -93,13 +93,14 @@ pub fn vision_cases(
 fn vision_in(bands: &BandSet) -> Result<VisionBench> {
     let cam = GeoMap::open_bands(Path::new(CAMERA_MAP), None, bands)
         .map_err(|e| ServiceError::input(CAMERA_MAP, e))?;
-    let (locator, _) = nav_locator(
+    let locator = nav_locator(
         Path::new(DEFAULT_MAP),
         bands,
         None,
         None,
         LocateConfig::default(),
-    )?;
+    )?
+    .locator;
     let cases = vision_cases(locator.map(), &cam, 40, 600.0);
     Ok(bench_vision::run(&locator, &cases, 5))
 }

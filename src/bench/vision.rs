@@ -65,12 +65,12 @@ pub fn run(locator: &Locator, cases: &[VisionCase], repeats: usize) -> VisionBen
         }
     }
     let samples = pipe.len();
-    let (map_mb, map_derived_mb) = crate::navmap::map_memory_mb(locator);
+    let memory = orthonav_vision::nav_map::map_memory_mb(locator);
     VisionBench {
         pipeline_ms: median(&mut pipe),
         match_ms: median(&mut mat),
         samples,
-        map_mb,
-        map_derived_mb,
+        map_mb: memory.raster_mb,
+        map_derived_mb: memory.derived_mb,
     }
 }

@@ -1,12 +1,12 @@
 //! `orthonav match`: one frame, or a CSV batch of queries, against a geo-referenced map.
 
 use crate::error::{Result, ServiceError};
-use crate::navmap::{log_map_memory, nav_locator};
 use clap::Args;
 use orthonav_vision::camera::{CameraPose, Intrinsics, nadir_mount};
 use orthonav_vision::crs::Crs;
 use orthonav_vision::locate::{LocateConfig, Locator, SearchWindow};
 use orthonav_vision::map::BandSet;
+use orthonav_vision::nav_map::{NavLocator, log_map_memory, nav_locator};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -65,8 +65,8 @@ pub struct MatchArgs {
     /// prior_east, prior_north and, optionally, radius_m.
     #[arg(long)]
     pub queries: Option<PathBuf>,
-    /// The matcher, to compare with the default (`go-tiles6`), e.g. `go`, `ncc` or `go-tilesN`
-    /// (N = 1–8 tiles per side); an unknown name is refused with the list of known ones.
+    /// The matcher, to compare with the default (`go-tiles6`), e.g. `ncc` or `hausdorff`; an
+    /// unknown name is refused with the list of known ones.
     #[arg(long)]
     pub matcher: Option<String>,
     /// One JSON object per line.
@@ -339,7 +339,7 @@ pub fn run(a: &MatchArgs) -> Result<()> {
     if let Some(name) = &a.matcher {
         cfg.matcher = name.clone();
     }
-    let (locator, file_crs) = nav_locator(
+    let NavLocator { locator, file_crs } = nav_locator(
         &a.map,
         &a.bands,
         a.structure_bands.as_ref(),

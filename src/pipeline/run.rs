@@ -6,7 +6,6 @@ use super::report::{ReplayReport, build_report};
 use super::sink::McapSink;
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
-use crate::navmap::{log_map_memory, nav_locator};
 use crate::service::ins::{MapGeometry, NavLoop};
 use crate::service::output::{self, NavSink, OutputSummary};
 use crate::service::vision::{self, ThreadLink, VisionLink, VisionRequest, VisionResult};
@@ -16,6 +15,7 @@ use orthonav_filter::TimeNs;
 use orthonav_replay::mcap_io::{LogReader, LogWriter, topics};
 use orthonav_vision::locate::Locator;
 use orthonav_vision::map::GeoMap;
+use orthonav_vision::nav_map::{log_map_memory, nav_locator};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -59,13 +59,14 @@ fn open_vision(
         return Ok(None);
     }
     let path = nav_map_path(cfg.vision.map.as_deref(), log_map);
-    let (locator, _) = nav_locator(
+    let locator = nav_locator(
         &path,
         &cfg.vision.map_bands,
         cfg.vision.map_structure_bands.as_ref(),
         cfg.vision.map_pixel_m,
         vision::service_locate_config(),
-    )?;
+    )?
+    .locator;
     let map = locator.map().clone();
     log_map_memory(&path, &locator);
     Ok(Some((path, map, locator)))

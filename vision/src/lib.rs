@@ -1,4 +1,4 @@
-//! Geo-referenced orthophoto maps, the camera model, preprocessing and matchers of orthonav.
+//! Geo-referenced orthophoto maps, the camera model and the matchers of orthonav.
 //!
 //! Frames: map coordinates are (east, north) in the map's CRS (metres for UTM); the "grid NED"
 //! frame has x along grid north, y along grid east, z down; the camera frame has x right, y down,
@@ -10,5 +10,6 @@ pub mod crs;
 pub mod locate;
 pub mod map;
 pub mod matcher;
-pub mod preprocess;
+pub mod nav_map;
 pub mod render;
+mod stats;
