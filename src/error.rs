@@ -76,19 +76,6 @@ impl ServiceError {
 /// Result of a service command.
 pub type Result<T> = std::result::Result<T, ServiceError>;
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn input_names_the_file_once() {
-        let e = ServiceError::input("a/log.mcap", "a/log.mcap: not an MCAP file");
-        assert_eq!(e.to_string(), "a/log.mcap: not an MCAP file");
-        let e = ServiceError::input("a/log.mcap", "truncated at byte 12");
-        assert_eq!(e.to_string(), "a/log.mcap: truncated at byte 12");
-    }
-}
-
 impl From<orthonav_vision::nav_map::NavMapError> for ServiceError {
     fn from(e: orthonav_vision::nav_map::NavMapError) -> Self {
         use orthonav_vision::nav_map::NavMapError as E;
@@ -101,5 +88,18 @@ impl From<orthonav_vision::nav_map::NavMapError> for ServiceError {
             )),
             E::Locator { path, source } => ServiceError::input(path, source),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn input_names_the_file_once() {
+        let e = ServiceError::input("a/log.mcap", "a/log.mcap: not an MCAP file");
+        assert_eq!(e.to_string(), "a/log.mcap: not an MCAP file");
+        let e = ServiceError::input("a/log.mcap", "truncated at byte 12");
+        assert_eq!(e.to_string(), "a/log.mcap: truncated at byte 12");
     }
 }
