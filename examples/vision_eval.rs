@@ -629,20 +629,18 @@ fn main() -> Result<(), String> {
                 t_match.push(t1.elapsed().as_secs_f64() * 1e3);
                 if let Some(pa) = pa {
                     diag = format!("{:.3}", pa.z_score);
-                    for other in ["ncc"] {
-                        // A matcher that is not built in leaves its columns empty.
-                        let q = orthonav_vision::matcher::matcher_by_name(other)
-                            .and_then(|m| m.score_surface(&p.template, loc.index(), p.window).ok())
-                            .and_then(|s| trust::analyse(&s, ex));
-                        match q {
-                            Some(q) => diag.push_str(&format!(
-                                ",{:.2},{:.4},{:.3}",
-                                (q.x_sub - pa.x_sub).hypot(q.y_sub - pa.y_sub) * loc.pixel_m(),
-                                q.peak_ratio,
-                                q.z_score
-                            )),
-                            None => diag.push_str(",,,"),
-                        }
+                    // The peer's peak on the same template and window.
+                    let q = orthonav_vision::matcher::matcher_by_name("ncc")
+                        .and_then(|m| m.score_surface(&p.template, loc.index(), p.window).ok())
+                        .and_then(|s| trust::analyse(&s, ex));
+                    match q {
+                        Some(q) => diag.push_str(&format!(
+                            ",{:.2},{:.4},{:.3}",
+                            (q.x_sub - pa.x_sub).hypot(q.y_sub - pa.y_sub) * loc.pixel_m(),
+                            q.peak_ratio,
+                            q.z_score
+                        )),
+                        None => diag.push_str(",,,"),
                     }
                     // Tile agreement (the default's 6 × 6 tiles): how many tiles peak within
                     // 1.5 px of this peak.
