@@ -75,6 +75,21 @@ pub struct GpsInfo {
     pub utc_us: Option<u64>,
 }
 
+/// A latitude, longitude and altitude as a record logs them (degrees, degrees, metres).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct GeoPoint {
+    pub(crate) lat_deg: f64,
+    pub(crate) lon_deg: f64,
+    pub(crate) alt_m: f64,
+}
+
+/// A GPS fix and the receiver status that travels with it, before the importer selects fixes.
+#[derive(Debug, Clone)]
+pub(crate) struct GpsRecord {
+    pub(crate) fix: Stamped<GpsFix>,
+    pub(crate) info: GpsInfo,
+}
+
 /// Where a file stopped being readable, and why.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Damage {
