@@ -4,6 +4,7 @@
 use orthonav_filter::TimeNs;
 use orthonav_filter::earth::{Geodetic, LocalFrame};
 use orthonav_replay::allan::imu_noise_report;
+use orthonav_replay::import::geoid::egm96_undulation_m;
 use orthonav_replay::import::{ImportedLog, import_dataflash, import_file, import_ulog};
 use orthonav_replay::messages::Stamped;
 use proptest::prelude::*;
@@ -129,6 +130,20 @@ fn log171_counts_rates_and_estimate_match_the_log() {
         .sum::<f64>()
         / 200.0;
     assert!((az + 9.8).abs() < 0.3, "resting accel z {az}");
+    // GPS.Alt and the home altitude (CMD #0: 588.92 m AMSL) are on the ellipsoid with EGM96.
+    let o = r.estimate_origin.as_ref().unwrap();
+    let n = egm96_undulation_m(o.lat_deg, o.lon_deg);
+    assert!(
+        (o.alt_m - (588.92 + n)).abs() < 0.01,
+        "origin {} m",
+        o.alt_m
+    );
+    assert!((19.0..20.0).contains(&n), "EGM96 {n} m");
+    assert!(
+        r.gps_altitude_datum.contains("EGM96"),
+        "{}",
+        r.gps_altitude_datum
+    );
     // The EKF origin (home) makes the autopilot's estimate agree with GPS as the autopilot saw it.
     let e = estimate_vs_gps_m(&log);
     let (med, p95) = (e[e.len() / 2], e[e.len() * 95 / 100]);
@@ -157,6 +172,26 @@ fn px4_small_imports_imu_200hz_gps_5hz() {
     let rg = rate_hz(&log.gps);
     assert!((rg - 5.0).abs() < 0.3, "GPS {rg:.2} Hz");
     assert!((log.gps[0].msg.lat_deg - 63.417).abs() < 0.01);
+    // Heights are the receiver's alt_ellipsoid; its AMSL altitude (66.814 m) plus EGM96's
+    // undulation lands within a metre of it: both on the WGS84 ellipsoid.
+    let g = log.gps[0].msg;
+    let n = egm96_undulation_m(g.lat_deg, g.lon_deg);
+    println!(
+        "px4 small: ellipsoidal {:.3} m, AMSL + EGM96 {:.3} m",
+        g.alt_m,
+        66.814 + n
+    );
+    assert!(
+        (g.alt_m - (66.814 + n)).abs() < 1.0,
+        "{} vs {}",
+        g.alt_m,
+        66.814 + n
+    );
+    assert!(
+        log.report
+            .gps_altitude_datum
+            .contains("alt_ellipsoid as logged")
+    );
     assert_eq!(log.baro.len(), 120);
     assert!(all_monotonic(&log));
     assert!(

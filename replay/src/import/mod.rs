@@ -17,6 +17,7 @@
 //! [`ImportReport::damage`].
 
 pub mod dataflash;
+pub mod geoid;
 pub mod ulog;
 
 use crate::messages::{BaroSample, GpsFix, ImuSample, Stamped};
@@ -35,7 +36,7 @@ pub struct AutopilotEstimate {
     pub lat_deg: f64,
     /// Longitude (degrees).
     pub lon_deg: f64,
-    /// Altitude (m) on the same datum as the log's GPS altitude (see
+    /// Height above the WGS84 ellipsoid (m), put there as the GPS altitude was (see
     /// [`ImportReport::gps_altitude_datum`]).
     pub alt_m: f64,
     /// Velocity relative to the Earth, NED (m/s), if the autopilot logs it.
@@ -86,8 +87,11 @@ pub(crate) struct GeoPoint {
 /// A GPS fix and the receiver status that travels with it, before the importer selects fixes.
 #[derive(Debug, Clone)]
 pub(crate) struct GpsRecord {
+    /// The fix, its altitude above mean sea level until the importer puts it on the ellipsoid.
     pub(crate) fix: Stamped<GpsFix>,
     pub(crate) info: GpsInfo,
+    /// Ellipsoidal minus AMSL altitude (m), when the log carries both.
+    pub(crate) undulation_m: Option<f64>,
 }
 
 /// Where a file stopped being readable, and why.
@@ -141,7 +145,7 @@ pub struct EstimateOrigin {
     pub lat_deg: f64,
     /// Longitude (degrees).
     pub lon_deg: f64,
-    /// Altitude (m), GPS altitude datum.
+    /// Height above the WGS84 ellipsoid (m).
     pub alt_m: f64,
     /// Where it came from (`ORGN`, `CMD home`, first 3-D GPS fix, `vehicle_local_position` ref …).
     pub method: String,
@@ -164,7 +168,8 @@ pub struct ImportReport {
     pub gps_records: u64,
     /// GPS records dropped because they were not at least a 3-D fix.
     pub gps_dropped_no_3d_fix: u64,
-    /// Datum of the GPS and autopilot altitudes (`AMSL` or `WGS84 ellipsoid`).
+    /// How the GPS, origin and autopilot altitudes were put on the WGS84 ellipsoid (the log's
+    /// own ellipsoidal height, or its AMSL altitude plus the EGM96 geoid undulation).
     pub gps_altitude_datum: String,
     /// How the GPS 1σ was obtained.
     pub gps_sigma_source: String,
@@ -210,7 +215,8 @@ pub struct ImportedLog {
     pub source: String,
     /// Primary IMU, body FRD, rad/s and m/s², strictly increasing stamps.
     pub imu: Vec<Stamped<ImuSample>>,
-    /// GPS fixes with at least a 3-D fix, strictly increasing stamps.
+    /// GPS fixes with at least a 3-D fix, strictly increasing stamps; heights above the WGS84
+    /// ellipsoid.
     pub gps: Vec<Stamped<GpsFix>>,
     /// Receiver status and GPS time of each entry of `gps` (same length, same stamps).
     pub gps_info: Vec<Stamped<GpsInfo>>,

@@ -19,7 +19,8 @@
 //! EKF origin, turned into latitude/longitude with the `ORGN` record (type 0) if present, else
 //! the home position (`CMD` #0, the origin of ArduPilot's early EKF), else the first 3-D GPS fix
 //! with the EKF position at that instant subtracted; the report says which. MAG milligauss →
-//! gauss. GPS altitude is AMSL as logged by ArduPilot.
+//! gauss. `GPS.Alt`, `ORGN.Alt` and the home altitude are above mean sea level and the log has
+//! no geoid undulation: they are put on the WGS84 ellipsoid with EGM96 ([`super::geoid`]).
 
 mod format;
 mod framing;
@@ -27,7 +28,7 @@ mod records;
 
 use super::{
     AutopilotEstimate, EstimateOrigin, GeoPoint, GpsInfo, GpsRecord, ImportError, ImportReport,
-    ImportedLog, MessageStats, baro_valid, choose_primary, clean, estimate_valid, gps_valid,
+    ImportedLog, MessageStats, baro_valid, choose_primary, clean, estimate_valid, geoid, gps_valid,
     imu_valid, mag_valid, quat_valid,
 };
 use crate::messages::{GpsFix, ImuSample, Stamped};
@@ -36,6 +37,18 @@ use records::{Collected, ReceiverAccuracy};
 use std::collections::BTreeMap;
 
 pub use framing::HEADER;
+
+/// How the importer puts the log's altitudes on the ellipsoid.
+const GPS_ALTITUDE_DATUM: &str =
+    "WGS84 ellipsoid: GPS.Alt, ORGN.Alt and home altitude (AMSL) + EGM96 geoid undulation";
+
+/// A point logged above mean sea level, on the WGS84 ellipsoid.
+fn on_ellipsoid(p: GeoPoint) -> GeoPoint {
+    GeoPoint {
+        alt_m: geoid::ellipsoidal_from_msl_m(p.alt_m, p.lat_deg, p.lon_deg),
+        ..p
+    }
+}
 
 /// User-equivalent range error assumed when only HDop is known (m).
 const UERE_M: f64 = 2.5;
@@ -63,7 +76,7 @@ pub fn import_dataflash_with_progress(
         bytes: bytes.len() as u64,
         time_base:
             "autopilot boot clock (DataFlash TimeUS, or TimeMS on older firmware), unshifted".into(),
-        gps_altitude_datum: "AMSL (as logged by ArduPilot)".into(),
+        gps_altitude_datum: GPS_ALTITUDE_DATUM.into(),
         ..ImportReport::default()
     };
     let framed = framing::frame(bytes, &mut report, progress);
@@ -106,7 +119,12 @@ pub fn import_dataflash_with_progress(
         quat_valid(&a.q_ned_body)
     });
 
-    let origin = estimate_origin(c.orgn, c.home, &gps, &c.ekf);
+    let origin = estimate_origin(
+        c.orgn.map(on_ellipsoid),
+        c.home.map(on_ellipsoid),
+        &gps,
+        &c.ekf,
+    );
     let autopilot = autopilot_estimate(origin.as_ref(), &c.ekf, &c.ekf_name, &mut report);
     report.estimate_origin = origin;
     let autopilot = clean(autopilot, "autopilot", &mut report, estimate_valid);
@@ -170,11 +188,13 @@ fn primary_gps(
         let acc = c.acc.remove(&k).unwrap_or_default();
         report.gps_records = recs.len() as u64;
         let mut j = 0usize;
-        for GpsRecord { mut fix, info } in recs {
+        for GpsRecord { mut fix, info, .. } in recs {
             if info.fix_type < 3 {
                 report.gps_dropped_no_3d_fix += 1;
                 continue;
             }
+            let f = &mut fix.msg;
+            f.alt_m = geoid::ellipsoidal_from_msl_m(f.alt_m, f.lat_deg, f.lon_deg);
             // Latest receiver accuracy at or before the fix (within 1 s).
             while j + 1 < acc.len() && acc[j + 1].t <= fix.t {
                 j += 1;
@@ -219,7 +239,7 @@ fn accuracy_applies(a: &ReceiverAccuracy, t: orthonav_filter::TimeNs) -> bool {
 }
 
 /// The origin of the EKF's NED position: `ORGN`, else home, else the first 3-D fix minus the
-/// EKF position at that instant.
+/// EKF position at that instant; all on the ellipsoid.
 fn estimate_origin(
     orgn: Option<GeoPoint>,
     home: Option<GeoPoint>,
@@ -431,6 +451,10 @@ mod tests {
         assert_eq!(log.gps.len(), 3);
         assert!((log.gps[0].msg.lat_deg + 35.3623733).abs() < 1e-9);
         assert!((log.gps[0].msg.lon_deg - 149.1658477).abs() < 1e-9);
-        assert!((log.gps[0].msg.alt_m - 588.92).abs() < 1e-9);
+        // GPS.Alt is AMSL: on the ellipsoid with EGM96's undulation there (about +20 m).
+        let n = geoid::egm96_undulation_m(-35.3623733, 149.1658477);
+        assert!((18.0..22.0).contains(&n), "EGM96 at Canberra {n:.2} m");
+        assert!((log.gps[0].msg.alt_m - (588.92 + n)).abs() < 1e-9);
+        assert!(log.report.gps_altitude_datum.contains("EGM96"));
     }
 }

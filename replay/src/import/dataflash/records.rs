@@ -263,6 +263,7 @@ fn gps(rec: &Rec<'_>, time: TimeNs, inst: u8, c: &mut Collected) {
             },
         ),
         info,
+        undulation_m: None,
     });
 }
 

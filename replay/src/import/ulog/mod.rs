@@ -17,9 +17,11 @@
 //! Topics used: IMU from `sensor_combined` (`gyro_rad`, `accelerometer_m_s2` at
 //! `timestamp + accelerometer_timestamp_relative`), else `vehicle_imu` (delta angle / velocity
 //! over their `dt`); GPS from `vehicle_gps_position`, else `sensor_gps` (fix_type ≥ 3; 1e-7° or
-//! degree fields; AMSL altitude; `eph/√2` per axis); baro from `vehicle_air_data.baro_alt_meter`;
+//! degree fields; `eph/√2` per axis; height above the ellipsoid from `alt_ellipsoid` /
+//! `altitude_ellipsoid_m`, else the AMSL altitude plus the EGM96 undulation); baro from `vehicle_air_data.baro_alt_meter`;
 //! the autopilot estimate from `vehicle_global_position` (else `vehicle_local_position` about its
-//! reference when `xy_global`); attitude from `vehicle_attitude.q` (already `[w,x,y,z]` FRD→NED);
+//! reference when `xy_global`), its AMSL altitudes put on the ellipsoid with the undulation the
+//! GPS fixes imply (else EGM96); attitude from `vehicle_attitude.q` (already `[w,x,y,z]` FRD→NED);
 //! magnetometer from `vehicle_magnetometer` / `sensor_mag` (gauss). Body axes are FRD in PX4.
 
 mod framing;
@@ -28,14 +30,14 @@ mod topics;
 
 use super::{
     AutopilotEstimate, EstimateOrigin, GeoPoint, GpsInfo, GpsRecord, ImportError, ImportReport,
-    ImportedLog, MessageStats, baro_valid, clean, estimate_valid, gps_valid, imu_valid, mag_valid,
-    quat_valid,
+    ImportedLog, MessageStats, baro_valid, clean, estimate_valid, geoid, gps_valid, imu_valid,
+    mag_valid, quat_valid,
 };
 use crate::messages::{GpsFix, ImuSample, Stamped};
 use framing::{HEADER_LEN, Message};
 use orthonav_filter::earth::{Geodetic, LocalFrame};
 use std::collections::BTreeMap;
-use topics::{Collected, LocalPosition};
+use topics::{Collected, GlobalPosition, LocalPosition};
 
 pub use framing::MAGIC;
 
@@ -62,7 +64,6 @@ pub fn import_ulog_with_progress(
     let mut report = ImportReport {
         bytes: bytes.len() as u64,
         time_base: "autopilot boot clock (ULog timestamp, µs since boot), unshifted".into(),
-        gps_altitude_datum: "AMSL (PX4 alt / altitude_msl_m)".into(),
         gps_sigma_source: "receiver eph/epv: horizontal per axis = eph/√2, vertical = epv".into(),
         ..ImportReport::default()
     };
@@ -117,7 +118,7 @@ pub fn import_ulog_with_progress(
     }
 
     let imu = primary_imu(&mut c, &mut report);
-    let (gps, gps_info) = primary_gps(&mut c, &mut report);
+    let (gps, gps_info, undulation) = primary_gps(&mut c, &mut report);
     let baro = c
         .baro
         .into_iter()
@@ -130,7 +131,7 @@ pub fn import_ulog_with_progress(
     let attitude = clean(c.attitude, "attitude", &mut report, |a| {
         quat_valid(&a.q_ned_body)
     });
-    let est = autopilot_estimate(c.global, &c.local, &mut report);
+    let est = autopilot_estimate(c.global, &c.local, undulation, &mut report);
     let autopilot = clean(est, "autopilot", &mut report, estimate_valid);
 
     let mut source = "PX4 ULog".to_string();
@@ -180,33 +181,70 @@ fn primary_imu(c: &mut Collected, report: &mut ImportReport) -> Vec<Stamped<ImuS
     clean(imu, "imu", report, imu_valid)
 }
 
-/// The 3-D fixes of the preferred GPS source: `vehicle_gps_position` before `sensor_gps`,
-/// lowest instance.
+/// The 3-D fixes of the preferred GPS source (`vehicle_gps_position` before `sensor_gps`,
+/// lowest instance) on the ellipsoid, and the median undulation the log's own ellipsoidal
+/// heights imply, if it has them.
 fn primary_gps(
     c: &mut Collected,
     report: &mut ImportReport,
-) -> (Vec<Stamped<GpsFix>>, Vec<Stamped<GpsInfo>>) {
+) -> (Vec<Stamped<GpsFix>>, Vec<Stamped<GpsInfo>>, Option<f64>) {
     let recs = c.gps.pop_first().map(|(_, v)| v).unwrap_or_default();
     report.gps_records = recs.len() as u64;
     let mut paired = Vec::new();
-    for GpsRecord { fix, info } in recs {
+    let mut logged = Vec::new();
+    let mut from_egm96 = 0usize;
+    for GpsRecord {
+        mut fix,
+        info,
+        undulation_m,
+    } in recs
+    {
         if info.fix_type < 3 {
             report.gps_dropped_no_3d_fix += 1;
             continue;
         }
+        let f = &mut fix.msg;
+        match undulation_m {
+            Some(n) => {
+                logged.push(n);
+                f.alt_m += n;
+            }
+            None => {
+                from_egm96 += 1;
+                f.alt_m = geoid::ellipsoidal_from_msl_m(f.alt_m, f.lat_deg, f.lon_deg);
+            }
+        }
         paired.push(Stamped::new(fix.t, (fix.msg, info)));
     }
+    report.gps_altitude_datum = match (logged.len(), from_egm96) {
+        (0, 0) => "WGS84 ellipsoid (no 3-D fix in the log)".into(),
+        (_, 0) => "WGS84 ellipsoid: alt_ellipsoid as logged; the estimate's AMSL altitudes + the undulation the fixes imply".into(),
+        (0, _) => "WGS84 ellipsoid: AMSL altitude (alt / altitude_msl_m) + EGM96 geoid undulation, fixes and estimate alike".into(),
+        (n, m) => format!("WGS84 ellipsoid: alt_ellipsoid as logged for {n} fixes, AMSL + EGM96 geoid undulation for {m}; the estimate's AMSL altitudes + the fixes' median undulation"),
+    };
     let paired = clean(paired, "gps", report, |(f, _)| gps_valid(f));
     let gps = paired.iter().map(|s| Stamped::new(s.t, s.msg.0)).collect();
     let info = paired.iter().map(|s| Stamped::new(s.t, s.msg.1)).collect();
-    (gps, info)
+    logged.sort_by(f64::total_cmp);
+    (gps, info, logged.get(logged.len() / 2).copied())
+}
+
+/// Height above the ellipsoid of an AMSL altitude at a point: with the log's own undulation
+/// when its GPS gave one, else EGM96's there.
+fn on_ellipsoid(alt_msl_m: f64, lat_deg: f64, lon_deg: f64, undulation: Option<f64>) -> f64 {
+    match undulation {
+        Some(n) => alt_msl_m + n,
+        None => geoid::ellipsoidal_from_msl_m(alt_msl_m, lat_deg, lon_deg),
+    }
 }
 
 /// `vehicle_global_position` if logged, else `vehicle_local_position` about its reference (the
-/// first reference is the report's estimate origin); a note says when neither could be used.
+/// first reference is the report's estimate origin), on the ellipsoid (`undulation`: the log's,
+/// see [`on_ellipsoid`]); a note says when neither could be used.
 fn autopilot_estimate(
-    global: Vec<Stamped<AutopilotEstimate>>,
+    global: Vec<GlobalPosition>,
     local: &[LocalPosition],
+    undulation: Option<f64>,
     report: &mut ImportReport,
 ) -> Vec<Stamped<AutopilotEstimate>> {
     if global.is_empty()
@@ -221,12 +259,27 @@ fn autopilot_estimate(
             ));
     }
     if !global.is_empty() {
-        return global;
+        return global
+            .into_iter()
+            .map(|g| {
+                let mut e = g.est;
+                let m = &mut e.msg;
+                m.alt_m = match g
+                    .alt_ellipsoid_m
+                    .and_then(|h| topics::undulation(h, m.alt_m))
+                {
+                    Some(n) => m.alt_m + n,
+                    None => on_ellipsoid(m.alt_m, m.lat_deg, m.lon_deg, undulation),
+                };
+                e
+            })
+            .collect();
     }
     let mut out = Vec::new();
     let mut frame: Option<(GeoPoint, LocalFrame)> = None;
     for l in local {
-        let r = l.reference;
+        let mut r = l.reference;
+        r.alt_m = on_ellipsoid(r.alt_m, r.lat_deg, r.lon_deg, undulation);
         if frame.as_ref().is_none_or(|(fr, _)| *fr != r) {
             frame = Some((
                 r,
@@ -344,6 +397,42 @@ mod tests {
         b.extend(msg(b'A', &a));
         let log = import_ulog(&b).unwrap();
         assert!(log.report.damage.is_some());
+    }
+
+    #[test]
+    fn gps_height_is_the_logged_ellipsoidal_one_else_amsl_plus_egm96() {
+        let mut b = MAGIC.to_vec();
+        b.push(1);
+        b.extend_from_slice(&0u64.to_le_bytes());
+        b.extend(msg(
+            b'F',
+            b"vehicle_gps_position:uint64_t timestamp;int32_t lat;int32_t lon;int32_t alt;int32_t alt_ellipsoid;float eph;float epv;uint8_t fix_type;uint8_t[7] _padding0",
+        ));
+        let mut a = vec![0u8];
+        a.extend_from_slice(&3u16.to_le_bytes());
+        a.extend_from_slice(b"vehicle_gps_position");
+        b.extend(msg(b'A', &a));
+        let (lat, lon) = (634_170_622i32, 104_082_151i32);
+        // Second fix: a driver that leaves alt_ellipsoid unset (0).
+        for (k, h_mm) in [(0u64, 107_500i32), (1, 0)] {
+            let mut p = 3u16.to_le_bytes().to_vec();
+            p.extend_from_slice(&(1_000_000 + 200_000 * k).to_le_bytes());
+            for v in [lat, lon, 66_814, h_mm] {
+                p.extend_from_slice(&v.to_le_bytes());
+            }
+            for v in [1.2f32, 2.0] {
+                p.extend_from_slice(&v.to_le_bytes());
+            }
+            p.push(3);
+            b.extend(msg(b'D', &p));
+        }
+        let log = import_ulog(&b).unwrap();
+        assert_eq!(log.gps.len(), 2);
+        assert!((log.gps[0].msg.alt_m - 107.5).abs() < 1e-9);
+        let n = geoid::egm96_undulation_m(lat as f64 * 1e-7, lon as f64 * 1e-7);
+        assert!((log.gps[1].msg.alt_m - (66.814 + n)).abs() < 1e-9);
+        let d = &log.report.gps_altitude_datum;
+        assert!(d.contains("for 1 fixes") && d.contains("EGM96"), "{d}");
     }
 
     #[test]

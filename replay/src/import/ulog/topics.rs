@@ -36,8 +36,16 @@ pub(super) struct LocalPosition {
     pub(super) pos_ned_m: [f64; 3],
     /// NED velocity (m/s), if logged.
     pub(super) vel_ned_m_s: Option<[f64; 3]>,
-    /// `ref_lat`, `ref_lon`, `ref_alt`.
+    /// `ref_lat`, `ref_lon`, `ref_alt` (AMSL).
     pub(super) reference: GeoPoint,
+}
+
+/// One `vehicle_global_position` sample: the estimate with its AMSL altitude, and the
+/// ellipsoidal height where the topic carries it.
+#[derive(Debug, Clone)]
+pub(super) struct GlobalPosition {
+    pub(super) est: Stamped<AutopilotEstimate>,
+    pub(super) alt_ellipsoid_m: Option<f64>,
 }
 
 /// Per-topic samples before the importer picks and cleans.
@@ -47,7 +55,7 @@ pub(super) struct Collected {
     pub(super) imu_vehicle: BTreeMap<u8, Vec<Stamped<ImuSample>>>,
     pub(super) gps: BTreeMap<SourceKey, Vec<GpsRecord>>,
     pub(super) baro: BTreeMap<u8, Vec<Stamped<BaroSample>>>,
-    pub(super) global: Vec<Stamped<AutopilotEstimate>>,
+    pub(super) global: Vec<GlobalPosition>,
     pub(super) local: Vec<LocalPosition>,
     pub(super) attitude: Vec<Stamped<AttitudeSample>>,
     pub(super) mag: BTreeMap<SourceKey, Vec<Stamped<MagSample>>>,
@@ -173,6 +181,9 @@ fn gps(sub: &Sub, d: &Data<'_>, t: TimeNs, rank: u8, c: &mut Collected) {
     let (Some(lat), Some(lon), Some(alt)) = (lat, lon, alt) else {
         return;
     };
+    let alt_ellipsoid = d
+        .get("altitude_ellipsoid_m")
+        .or_else(|| d.get("alt_ellipsoid").map(|v| v * 1e-3));
     let eph = d.get("eph").unwrap_or(f64::NAN);
     let epv = d.get("epv").unwrap_or(f64::NAN);
     let vel = if d.has("vel_ned_valid") && d.get("vel_ned_valid") == Some(0.0) {
@@ -205,7 +216,16 @@ fn gps(sub: &Sub, d: &Data<'_>, t: TimeNs, rank: u8, c: &mut Collected) {
             },
         ),
         info,
+        undulation_m: alt_ellipsoid.and_then(|h| undulation(h, alt)),
     });
+}
+
+/// The geoid undulation a log implies by an ellipsoidal height `h` and an AMSL altitude of the
+/// same point; `None` when `h` is unset (0, as drivers without it log) or outside the geoid's
+/// range on Earth (−107 … +86 m in EGM96).
+pub(super) fn undulation(h: f64, alt_msl: f64) -> Option<f64> {
+    let n = h - alt_msl;
+    (h != 0.0 && n.is_finite() && n.abs() < 120.0).then_some(n)
 }
 
 /// `vehicle_air_data`: barometric altitude (m).
@@ -226,16 +246,19 @@ fn global_position(sub: &Sub, d: &Data<'_>, t: TimeNs, c: &mut Collected) {
     let (Some(lat), Some(lon), Some(alt)) = (d.get("lat"), d.get("lon"), d.get("alt")) else {
         return;
     };
-    c.global.push(Stamped::new(
-        t,
-        AutopilotEstimate {
-            lat_deg: lat,
-            lon_deg: lon,
-            alt_m: alt,
-            vel_ned_m_s: d.xyz("vel_n", "vel_e", "vel_d"),
-            q_ned_body: None,
-        },
-    ));
+    c.global.push(GlobalPosition {
+        est: Stamped::new(
+            t,
+            AutopilotEstimate {
+                lat_deg: lat,
+                lon_deg: lon,
+                alt_m: alt,
+                vel_ned_m_s: d.xyz("vel_n", "vel_e", "vel_d"),
+                q_ned_body: None,
+            },
+        ),
+        alt_ellipsoid_m: d.get("alt_ellipsoid"),
+    });
 }
 
 /// `vehicle_local_position` instance 0, only with a global reference (`xy_global`, `z_global`).
