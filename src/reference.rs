@@ -54,6 +54,7 @@ pub fn write_imported(log: &ImportedLog, out: &Path) -> Result<()> {
     msgs.extend(log.baro.iter().cloned().map(LogMessage::Baro));
     msgs.sort_by_key(LogMessage::t);
     let mut w = LogWriter::create(out).map_err(werr)?;
+    log.log_source().write(&mut w).map_err(werr)?;
     for m in &msgs {
         w.write(m).map_err(werr)?;
     }

@@ -1,6 +1,6 @@
 //! Any bytes through our MCAP reader and message decoding: `from_bytes` refuses or reads, every
 //! message decodes or is a typed error, the stop reason (if any) can be shown, and the scenario
-//! metadata record is read or refused with a typed error.
+//! and source metadata records are read or refused with a typed error.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 use orthonav_replay::mcap_io::LogReader;
@@ -23,4 +23,6 @@ fuzz_target!(|data: &[u8]| {
         let _ = stop.to_string();
     }
     let _ = reader.metadata(orthonav_replay::SCENARIO_METADATA);
+    let _ = orthonav_replay::LogSource::read(&reader);
+    let _ = orthonav_replay::imu_class(&reader);
 });

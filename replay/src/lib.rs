@@ -11,6 +11,7 @@ pub mod messages;
 pub mod scenario;
 pub mod schema_check;
 pub mod sim;
+pub mod source;
 
 pub use clock::{ReplayClock, Tick};
 pub use info::{LogInfo, TopicInfo, log_info};
@@ -21,3 +22,4 @@ pub use mcap_io::{
 pub use messages::*;
 pub use scenario::Scenario;
 pub use sim::{SimError, SimSummary, simulate};
+pub use source::{AltitudeDatum, ImuClass, LogSource, SOURCE_METADATA, imu_class};

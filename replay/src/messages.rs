@@ -49,7 +49,8 @@ pub struct GpsFix {
     pub lat_deg: f64,
     /// WGS84 longitude (degrees).
     pub lon_deg: f64,
-    /// Height above the WGS84 ellipsoid (m).
+    /// Height above the WGS84 ellipsoid (m); imported logs that carry only an altitude above mean
+    /// sea level are converted ([`crate::import::geoid`]), and say how in [`crate::LogSource`].
     pub alt_m: f64,
     /// 1σ horizontal position uncertainty, per axis (m).
     pub sigma_horizontal_m: f64,

@@ -341,3 +341,26 @@ fn a_view_off_the_camera_map_is_refused_with_what_to_change() {
         "{err}"
     );
 }
+
+#[test]
+fn a_simulated_log_says_its_imu_is_tactical_and_its_gps_ellipsoidal() {
+    use orthonav_replay::mcap_io::LogReader;
+    use orthonav_replay::{AltitudeDatum, ImuClass, LogSource, imu_class};
+    let mut s = default_flight_without_camera();
+    s.duration_s = 2.0;
+    let out = tmp("source.mcap");
+    simulate(&s, &data_dir(), &out, &mut |_| {}).unwrap();
+    let reader = LogReader::open(&out).unwrap();
+    assert_eq!(imu_class(&reader).unwrap(), Some(ImuClass::Tactical));
+    let src = LogSource::read(&reader).unwrap().expect("a source record");
+    assert_eq!(src.gps_altitude_datum, AltitudeDatum::Wgs84Ellipsoid);
+    // A scenario with a MEMS-grade gyro says so.
+    s.imu.gyro_bias_deg_h = 50.0;
+    let out = tmp("source_mems.mcap");
+    simulate(&s, &data_dir(), &out, &mut |_| {}).unwrap();
+    let reader = LogReader::open(&out).unwrap();
+    assert_eq!(imu_class(&reader).unwrap(), Some(ImuClass::Mems));
+    // The committed default flight predates the record: it says nothing.
+    let reader = LogReader::open(&data_dir().join("default.mcap")).unwrap();
+    assert_eq!(imu_class(&reader).unwrap(), None);
+}

@@ -21,6 +21,7 @@ pub mod geoid;
 pub mod ulog;
 
 use crate::messages::{BaroSample, GpsFix, ImuSample, Stamped};
+use crate::source::{AltitudeDatum, ImuClass, LogSource};
 use orthonav_filter::TimeNs;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -230,6 +231,19 @@ pub struct ImportedLog {
     pub mag: Vec<Stamped<MagSample>>,
     /// What the import found.
     pub report: ImportReport,
+}
+
+impl ImportedLog {
+    /// What `orthonav import` records about the log ([`crate::source::SOURCE_METADATA`]): an
+    /// autopilot's MEMS IMU, and GPS heights on the ellipsoid as the report says.
+    pub fn log_source(&self) -> LogSource {
+        LogSource {
+            format: self.source.clone(),
+            imu_class: ImuClass::Mems,
+            gps_altitude_datum: AltitudeDatum::Wgs84Ellipsoid,
+            gps_altitude_method: self.report.gps_altitude_datum.clone(),
+        }
+    }
 }
 
 /// Why a log could not be imported at all.

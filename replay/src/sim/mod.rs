@@ -216,6 +216,7 @@ pub fn simulate(
         crate::mcap_io::SCENARIO_METADATA,
         scenario_metadata(scenario, base_dir, out),
     )?;
+    crate::source::LogSource::simulated(scenario.imu.gyro_bias_deg_h).write(&mut writer)?;
     // The camera map may have been opened only for the centre or the waypoints: frames only
     // from an enabled camera.
     let frames = cam.as_ref().filter(|_| scenario.camera.enabled);
