@@ -1,6 +1,6 @@
 //! Reading a log: indexed (summary present) or a record-by-record scan up to the damage.
 
-use super::{LogError, LogMessage};
+use super::message::{LogError, LogMessage};
 use mcap::records::{ChunkIndex, Record, op};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
 use orthonav_filter::TimeNs;
@@ -714,4 +714,16 @@ fn read_partial_chunk(st: &mut ScanState, body: &[u8]) -> Option<String> {
         note = Some(e);
     }
     note
+}
+
+/// Read a whole log: every message that could be read, in log-time order, and where reading
+/// stopped early if the file is damaged. Messages that fail to decode are errors.
+pub fn read_all(path: &std::path::Path) -> Result<(Vec<LogMessage>, Option<ReadStop>), LogError> {
+    let reader = LogReader::open(path)?;
+    let mut it = reader.messages();
+    let mut out = Vec::new();
+    for m in it.by_ref() {
+        out.push(m?);
+    }
+    Ok((out, it.stop().cloned()))
 }

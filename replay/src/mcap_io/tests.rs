@@ -1,6 +1,9 @@
 use super::*;
+use crate::messages::*;
 use crate::schema_check::check_json;
+use orthonav_filter::TimeNs;
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 /// Compare two message lists, reporting only the first difference (the lists are long).
 fn same(a: &[LogMessage], b: &[LogMessage]) -> Result<(), String> {

@@ -1,7 +1,8 @@
 //! JSON bodies of the log topics: Foxglove's field layout where a well-known schema exists, our
 //! payload structs (plus a Foxglove `timestamp`) otherwise.
 
-use super::{LogMessage, schema_names, topics};
+use super::message::{LogMessage, schema_names, topics};
+use super::reader::RawMessage;
 use crate::messages::*;
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD as B64;
@@ -407,4 +408,16 @@ pub(crate) fn decode(
             data: data.to_vec(),
         },
     })
+}
+
+impl LogMessage {
+    /// Encode the body as JSON (what [`super::LogWriter::write`] stores).
+    pub fn to_json(&self) -> Result<Vec<u8>, String> {
+        encode(self)
+    }
+
+    /// Decode a raw message by its topic and schema; unknown topics become [`LogMessage::Other`].
+    pub fn decode(raw: &RawMessage) -> Result<LogMessage, String> {
+        decode(&raw.topic, &raw.schema_name, raw.log_time, &raw.data)
+    }
 }

@@ -1,6 +1,6 @@
 //! Buffered MCAP writer that always leaves a finished (indexed, footer-terminated) file.
 
-use super::{LogError, LogMessage, schema_text};
+use super::message::{LogError, LogMessage, schema_text};
 use orthonav_filter::TimeNs;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -160,7 +160,7 @@ impl LogWriter {
     }
 
     /// Append an MCAP metadata record: a named map of strings about the whole log (such as
-    /// [`super::SCENARIO_METADATA`]), indexed in the summary.
+    /// [`super::message::SCENARIO_METADATA`]), indexed in the summary.
     pub fn write_metadata(
         &mut self,
         name: &str,

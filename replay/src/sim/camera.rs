@@ -6,7 +6,9 @@
 //! (`1 − v·r²`, r = 1 at the corners), gain × per-frame jitter, additive Gaussian noise, gamma,
 //! rounding to 8 bits, JPEG.
 
-use super::World;
+use super::error::SimError;
+use super::noise::gauss;
+use super::world::World;
 use crate::messages::{CameraCalibration, CameraFrame, ImageFormat};
 use crate::scenario::{CameraModel, Scenario};
 use image::{GrayImage, ImageBuffer, Luma};
@@ -30,11 +32,11 @@ pub struct CameraSim {
 
 impl CameraSim {
     /// Open the scenario's camera map (relative to `base_dir`).
-    pub fn open(scenario: &Scenario, base_dir: &Path) -> Result<CameraSim, super::SimError> {
+    pub fn open(scenario: &Scenario, base_dir: &Path) -> Result<CameraSim, SimError> {
         let path = base_dir.join(&scenario.camera_map);
         let maps = GeoMap::open_bands(&path, None, &scenario.camera.bands)
             .and_then(|maps| maps.into_iter().map(GeoMap::to_utm).collect())
-            .map_err(|e| super::SimError::Map {
+            .map_err(|e| SimError::Map {
                 path: path.clone(),
                 reason: e.to_string(),
             })?;
@@ -195,7 +197,7 @@ pub fn degrade(clean: &GrayImage, m: &CameraModel, rng: &mut ChaCha20Rng) -> Gra
     if m.blur_sigma_px > 0.0 {
         f = imageproc::filter::gaussian_blur_f32(&f, m.blur_sigma_px as f32);
     }
-    let gain = m.gain * (1.0 + m.gain_jitter * super::gauss(rng));
+    let gain = m.gain * (1.0 + m.gain_jitter * gauss(rng));
     let (cx, cy) = ((f64::from(w) - 1.0) / 2.0, (f64::from(h) - 1.0) / 2.0);
     let r2max = cx * cx + cy * cy;
     let mut out = GrayImage::new(w, h);
@@ -203,7 +205,7 @@ pub fn degrade(clean: &GrayImage, m: &CameraModel, rng: &mut ChaCha20Rng) -> Gra
         let v = f64::from(f.get_pixel(x, y).0[0]);
         let (dx, dy) = (f64::from(x) - cx, f64::from(y) - cy);
         let vig = 1.0 - m.vignetting * (dx * dx + dy * dy) / r2max.max(1.0);
-        let s = v * vig * gain + m.noise_sigma / 255.0 * super::gauss(rng);
+        let s = v * vig * gain + m.noise_sigma / 255.0 * gauss(rng);
         let g = s.clamp(0.0, 1.0).powf(m.gamma);
         p.0[0] = (g * 255.0).round().clamp(0.0, 255.0) as u8;
     }

@@ -3,13 +3,13 @@
 //!
 //! # IMU model
 //! Each IMU sample covers the interval `(t − Δt, t]` ending at its stamp, as a rate-integrating
-//! IMU reports it (the sample contract of [`mechanization`]):
+//! IMU reports it (the sample contract of [`orthonav_filter::mechanization`]):
 //! - the coning-compensated attitude increment relative to inertial space, over `Δt`, and
 //! - the specific force `f^b = C_bn (a + 2 Ω_n × v − γ(r))` averaged over the interval
 //!   (sculling-compensated, in the mid-interval body axes to second order),
 //!
 //! with `a`, `v`, `r` the truth acceleration, velocity and position in the Earth-fixed
-//! [`LocalFrame`], `Ω_n` its Earth rate and `γ(r) = frame.gravity_ned(r)` the normal gravity at the
+//! [`orthonav_filter::earth::LocalFrame`], `Ω_n` its Earth rate and `γ(r) = frame.gravity_ned(r)` the normal gravity at the
 //! true position. Normal gravity already contains the centrifugal acceleration of the Earth's
 //! rotation (about the Earth's axis, at the true position), so no separate `Ω × (Ω × r)` term
 //! appears. The increments come from the analytic truth by Gauss–Legendre quadrature, so
@@ -21,51 +21,24 @@
 //! same bytes.
 
 pub mod camera;
+mod error;
+mod noise;
 pub mod trajectory;
+mod world;
 
-use crate::mcap_io::{LogError, LogMessage, LogWriter};
+use crate::mcap_io::{LogMessage, LogWriter};
 use crate::messages::*;
-use crate::scenario::{Pattern, Scenario, ScenarioError};
-use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use crate::scenario::{Pattern, Scenario};
+pub use error::SimError;
+use nalgebra::Vector3;
 use orthonav_filter::TimeNs;
-use orthonav_filter::earth::{Geodetic, LocalFrame, normal_gravity_m_s2};
-use orthonav_filter::mechanization;
-use rand::SeedableRng;
-use rand_chacha::ChaCha20Rng;
-use rand_distr::{Distribution, StandardNormal};
+use orthonav_filter::earth::{Geodetic, LocalFrame};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 pub use trajectory::{Kinematics, PlanError, Trajectory};
+pub use world::{World, ideal_imu, plan_world, truth_pose};
 
-/// Why a simulation failed.
-#[derive(Debug, thiserror::Error)]
-pub enum SimError {
-    /// The scenario is invalid.
-    #[error(transparent)]
-    Scenario(#[from] ScenarioError),
-    /// The flight cannot be planned.
-    #[error("flight plan: {0}")]
-    Plan(#[from] PlanError),
-    /// The camera map could not be read or used.
-    #[error("{path}: {reason}")]
-    Map {
-        /// The map file.
-        path: PathBuf,
-        /// What went wrong.
-        reason: String,
-    },
-    /// A camera frame could not be rendered.
-    #[error("camera frame at {t}: {reason}")]
-    Render {
-        /// Frame stamp.
-        t: TimeNs,
-        /// Why.
-        reason: String,
-    },
-    /// Writing the log failed.
-    #[error(transparent)]
-    Log(#[from] LogError),
-}
+use noise::{gauss, gauss3, rng, streams};
 
 /// What a simulation produced.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -80,91 +53,6 @@ pub struct SimSummary {
     pub track_extent_ne_m: [f64; 4],
     /// Size of the written log (bytes).
     pub file_bytes: u64,
-}
-
-/// The per-sensor random stream ids (ChaCha20 stream numbers).
-mod streams {
-    pub const IMU: u64 = 1;
-    pub const BARO: u64 = 2;
-    pub const GPS: u64 = 3;
-    pub const CAMERA: u64 = 4;
-}
-
-fn rng(seed: u64, stream: u64) -> ChaCha20Rng {
-    let mut r = ChaCha20Rng::seed_from_u64(seed);
-    r.set_stream(stream);
-    r
-}
-
-pub(crate) fn gauss(r: &mut ChaCha20Rng) -> f64 {
-    StandardNormal.sample(r)
-}
-
-fn gauss3(r: &mut ChaCha20Rng) -> Vector3<f64> {
-    Vector3::new(gauss(r), gauss(r), gauss(r))
-}
-
-/// The simulated world: local frame, trajectory, and (optionally) the camera renderer.
-pub struct World {
-    /// The local NED frame of the log.
-    pub frame: LocalFrame,
-    /// The truth.
-    pub trajectory: Trajectory,
-    /// Ground elevation above the ellipsoid (m).
-    pub ground_alt_m: f64,
-}
-
-/// Plan the truth of a scenario around a known geodetic centre (the map centre, or the
-/// scenario's `center_lat_deg/lon_deg`). `waypoints_ne` are local north/east (m).
-pub fn plan_world(
-    scenario: &Scenario,
-    center: (f64, f64),
-    waypoints_ne: &[[f64; 2]],
-) -> Result<World, SimError> {
-    let f = &scenario.flight;
-    let origin = Geodetic::from_degrees(center.0, center.1, scenario.ground_alt_m);
-    let frame = LocalFrame::new(origin);
-    let g_bank = normal_gravity_m_s2(origin.lat_rad, scenario.ground_alt_m + f.height_agl_m);
-    let down = -f.height_agl_m;
-    let trajectory = Trajectory::plan(f, scenario.duration_s, waypoints_ne, down, g_bank)?;
-    Ok(World {
-        frame,
-        trajectory,
-        ground_alt_m: scenario.ground_alt_m,
-    })
-}
-
-/// The noise-free IMU sample over `(t1 − dt, t1]`, body FRD: the coning-compensated attitude
-/// increment relative to inertial space and the sculling-compensated specific force, as rates
-/// (the filter's IMU sample contract, [`mechanization::ideal_imu_sample`]).
-pub fn ideal_imu(world: &World, t0: f64, t1: f64) -> (Vector3<f64>, Vector3<f64>) {
-    let omega = world.frame.earth_rate_ned();
-    let (start, end) = (world.trajectory.at(t0), world.trajectory.at(t1));
-    mechanization::ideal_imu_sample(&world.frame, t1 - t0, &start.c_nb, &end.c_nb, |s| {
-        let k = world.trajectory.at(t0 + s);
-        k.acc + 2.0 * omega.cross(&k.vel) - world.frame.gravity_ned(&k.pos)
-    })
-}
-
-fn quat_wxyz(c: &Matrix3<f64>) -> [f64; 4] {
-    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*c));
-    // One hemisphere (w ≥ 0) so equal attitudes give equal numbers.
-    let s = if q.w < 0.0 { -1.0 } else { 1.0 };
-    [s * q.w, s * q.i, s * q.j, s * q.k]
-}
-
-/// The truth pose message at time `t` (s).
-pub fn truth_pose(world: &World, t: f64) -> TruthPose {
-    let k = world.trajectory.at(t);
-    let g = world.frame.to_geodetic(&k.pos);
-    TruthPose {
-        lat_deg: g.lat_rad.to_degrees(),
-        lon_deg: g.lon_rad.to_degrees(),
-        alt_m: g.height_m,
-        pos_ned_m: k.pos.into(),
-        vel_ned_m_s: k.vel.into(),
-        q_ned_body: quat_wxyz(&k.c_nb),
-    }
 }
 
 /// Run a scenario and write its log to `out`. `base_dir` resolves the scenario's relative paths

@@ -2,7 +2,7 @@
 //! and resynchronising after corrupt bytes: the part of the importer that sees untrusted bytes.
 
 use super::format::{FMT_TYPE, Format, Rec};
-use crate::import::ImportReport;
+use crate::import::log::ImportReport;
 use std::collections::BTreeMap;
 
 /// The two sync bytes that start every record.

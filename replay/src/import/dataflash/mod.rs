@@ -26,9 +26,10 @@ mod format;
 mod framing;
 mod records;
 
-use super::{
+use crate::import::geoid;
+use crate::import::log::{
     AutopilotEstimate, EstimateOrigin, GeoPoint, GpsInfo, GpsRecord, ImportError, ImportReport,
-    ImportedLog, MessageStats, baro_valid, choose_primary, clean, estimate_valid, geoid, gps_valid,
+    ImportedLog, MessageStats, baro_valid, choose_primary, clean, estimate_valid, gps_valid,
     imu_valid, mag_valid, quat_valid,
 };
 use crate::messages::{GpsFix, ImuSample, Stamped};

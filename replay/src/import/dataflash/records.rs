@@ -2,7 +2,9 @@
 //! receiver accuracy, messages), each adding what it finds to [`Collected`].
 
 use super::format::Rec;
-use crate::import::{AttitudeSample, GeoPoint, GpsInfo, GpsRecord, MagSample, quat_from_euler};
+use crate::import::log::{
+    AttitudeSample, GeoPoint, GpsInfo, GpsRecord, MagSample, quat_from_euler,
+};
 use crate::messages::{BaroSample, GpsFix, ImuSample, Stamped};
 use orthonav_filter::TimeNs;
 use std::collections::BTreeMap;

@@ -3,7 +3,7 @@
 //! importer that sees untrusted bytes.
 
 use super::layout::{Data, Layout, layout_of};
-use crate::import::ImportReport;
+use crate::import::log::ImportReport;
 use std::collections::HashMap;
 
 /// The 7 magic bytes every ULog file starts with (before the version byte).

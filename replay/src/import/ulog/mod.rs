@@ -28,10 +28,11 @@ mod framing;
 mod layout;
 mod topics;
 
-use super::{
+use crate::import::geoid;
+use crate::import::log::{
     AutopilotEstimate, EstimateOrigin, GeoPoint, GpsInfo, GpsRecord, ImportError, ImportReport,
-    ImportedLog, MessageStats, baro_valid, clean, estimate_valid, geoid, gps_valid, imu_valid,
-    mag_valid, quat_valid,
+    ImportedLog, MessageStats, baro_valid, clean, estimate_valid, gps_valid, imu_valid, mag_valid,
+    quat_valid,
 };
 use crate::messages::{GpsFix, ImuSample, Stamped};
 use framing::{HEADER_LEN, Message};

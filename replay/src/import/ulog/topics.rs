@@ -3,7 +3,9 @@
 
 use super::framing::Sub;
 use super::layout::Data;
-use crate::import::{AttitudeSample, AutopilotEstimate, GeoPoint, GpsInfo, GpsRecord, MagSample};
+use crate::import::log::{
+    AttitudeSample, AutopilotEstimate, GeoPoint, GpsInfo, GpsRecord, MagSample,
+};
 use crate::messages::{BaroSample, GpsFix, ImuSample, Stamped};
 use orthonav_filter::TimeNs;
 use std::collections::BTreeMap;
