@@ -7,9 +7,11 @@
 //! - [`mechanization`]: the strapdown equations, the IMU sample contract, coarse leveling.
 //! - [`eskf`]: the error-state equations (state, F, G, Q, H, Joseph update, reset).
 //! - [`navigator`]: [`Navigator`], the filter with delayed fusion and gating.
+//! - [`aiding`]: the camera fix's measurement model and the baro datum.
 //! - [`state`], [`config`]: the named state layout and the configuration.
 #![deny(missing_docs)]
 
+pub mod aiding;
 pub mod config;
 pub mod earth;
 pub mod eskf;

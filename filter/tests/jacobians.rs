@@ -191,3 +191,56 @@ fn reset_jacobian_matches_finite_differences_to_1e_6() {
         assert!(e < 1e-6, "reset Jacobian error {e:e} at {dth_hat:?}");
     }
 }
+
+/// The camera fix the matcher reports for true state `t` when it projects the frame with the
+/// estimate `x`: the ground point the true optical axis sees, moved back along the estimated
+/// axis to the camera (flat ground `height_agl_m` below).
+fn camera_fix(
+    x: &NominalState,
+    t: &NominalState,
+    axis_body: &Vector3<f64>,
+    height_agl_m: f64,
+) -> nalgebra::Vector2<f64> {
+    let seen = t.q_ned_body * axis_body;
+    let assumed = x.q_ned_body * axis_body;
+    let ground = t.pos_ned_m.xy() + seen.xy() * (height_agl_m / seen.z);
+    ground - assumed.xy() * (height_agl_m / assumed.z)
+}
+
+#[test]
+fn camera_fix_jacobian_matches_finite_differences_to_1e_6() {
+    use orthonav_filter::aiding::camera_fix_attitude_jacobian;
+    use orthonav_filter::eskf::horizontal_fix_jacobian;
+    let height_agl_m = 600.0;
+    let mut worst: f64 = 0.0;
+    for (euler, axis_body) in [
+        ((0.0, 0.0, 0.0), Vector3::z()),
+        ((0.05, -0.08, 2.3), Vector3::z()),
+        ((0.3, 0.2, -1.1), Vector3::new(0.3, 0.0, 1.0).normalize()),
+    ] {
+        let x = NominalState {
+            pos_ned_m: Vector3::new(120.0, -340.0, -600.0),
+            vel_ned_m_s: Vector3::new(20.0, 3.0, 0.0),
+            q_ned_body: UnitQuaternion::from_euler_angles(euler.0, euler.1, euler.2),
+            accel_bias_m_s2: Vector3::zeros(),
+        };
+        let axis_ned = x.q_ned_body * axis_body;
+        let h = horizontal_fix_jacobian(&camera_fix_attitude_jacobian(&axis_ned, height_agl_m));
+        let eps = 1e-6;
+        let mut h_fd = SMatrix::<f64, 2, N_STATES>::zeros();
+        for c in 0..N_STATES {
+            let mut dx = ErrorState::zeros();
+            dx[c] = eps;
+            let plus = camera_fix(&x, &x.inject(&dx), &axis_body, height_agl_m);
+            let minus = camera_fix(&x, &x.inject(&-dx), &axis_body, height_agl_m);
+            h_fd.set_column(c, &((plus - minus) / (2.0 * eps)));
+        }
+        let rel = (h - h_fd).amax() / h_fd.amax();
+        assert!(
+            rel < 1e-6,
+            "camera-fix H relative error {rel:e} at attitude {euler:?}, axis {axis_body:?}"
+        );
+        worst = worst.max(rel);
+    }
+    println!("camera-fix H vs finite differences: worst relative error {worst:.1e}");
+}
