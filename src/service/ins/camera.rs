@@ -1,0 +1,275 @@
+//! Camera fixes: frames are sent to the matcher with the estimate at their exposure, and their
+//! fixes fused at the exposure once their fusion time has come.
+
+use super::nav_loop::{NavLoop, PendingFix};
+use crate::service::vision::{VisionLink, VisionOutcome, VisionRequest};
+use crate::service::{Output, Pacing};
+use nalgebra::{Matrix2, Rotation3, UnitQuaternion, Vector2, Vector3};
+use orthonav_filter::TimeNs;
+use orthonav_filter::aiding::{camera_fix_attitude_jacobian, shared_error_count};
+use orthonav_filter::earth::Geodetic;
+use orthonav_filter::state::POS;
+use orthonav_replay::{CameraCalibration, CameraFrame, FixEvent, Stamped};
+use orthonav_vision::camera::CameraPose;
+use orthonav_vision::locate::SearchWindow;
+use std::borrow::Cow;
+
+/// A reproducible pseudo-random number in [0, 1) from a seed and an index (SplitMix64).
+fn unit_hash(seed: u64, index: u64) -> f64 {
+    let mut z = seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 53) as f64
+}
+
+impl NavLoop {
+    pub(super) fn set_calibration(&mut self, c: &CameraCalibration) {
+        let mut intr = c.intrinsics();
+        if !self.cfg.vision.flat_field {
+            intr.vignetting = 0.0;
+        }
+        if let Err(e) = intr.validate() {
+            // Without a calibration the frames are skipped (counted in `frames_skipped`).
+            tracing::warn!("/camera/calibration refused: {e}");
+            self.intrinsics = None;
+            return;
+        }
+        tracing::info!(
+            "camera {}×{} px, fx {:.1} fy {:.1} px; vignetting {} (gamma {}){}",
+            intr.width,
+            intr.height,
+            intr.fx,
+            intr.fy,
+            c.vignetting,
+            c.gamma,
+            match (c.vignetting == 0.0, self.cfg.vision.flat_field) {
+                (true, _) => "",
+                (false, true) => ", divided out before matching",
+                (false, false) => ", not divided out (vision.flat_field = false)",
+            }
+        );
+        let [w, x, y, z] = c.mount_body_from_camera;
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        self.intrinsics = Some((intr, q.to_rotation_matrix()));
+    }
+
+    pub(super) fn frame(&mut self, m: Stamped<CameraFrame>) {
+        if !self.cfg.vision.enabled || self.geometry.is_none() {
+            return;
+        }
+        if self.state.is_none() || self.intrinsics.is_none() {
+            self.summary.counters.frames_skipped += 1;
+            return;
+        }
+        self.frame_counter += 1;
+        let decimated =
+            !(self.frame_counter - 1).is_multiple_of(u64::from(self.cfg.vision.frame_decimation));
+        let f = &self.cfg.faults;
+        let in_outage = f.camera_outage_start_s.is_some_and(|s| {
+            let t = m.t.as_secs_f64();
+            t >= s && t < s + f.camera_outage_s
+        });
+        if decimated || in_outage {
+            self.summary.counters.frames_skipped += 1;
+            return;
+        }
+        self.summary.counters.frames += 1;
+        let id = self.next_frame_id;
+        self.next_frame_id += 1;
+        self.waiting_frames.push_back((id, m));
+    }
+
+    /// Sends every frame whose exposure the filter has reached to the vision thread, with the
+    /// estimate at the exposure time.
+    pub(super) fn dispatch_frames(&mut self, now: TimeNs, vision: &mut dyn VisionLink) {
+        while self.waiting_frames.front().is_some_and(|(_, f)| f.t <= now) {
+            let Some((id, frame)) = self.waiting_frames.pop_front() else {
+                break;
+            };
+            let (Some(st), Some(geom), Some((intr, mount))) = (
+                self.state.as_ref(),
+                self.geometry.as_ref(),
+                self.intrinsics.as_ref(),
+            ) else {
+                continue;
+            };
+            let Some((nominal, cov)) = st.nav.state_at(frame.t) else {
+                self.summary.counters.frames_skipped += 1;
+                continue;
+            };
+            let g = st.frame.to_geodetic(&nominal.pos_ned_m);
+            let (east, north) = geom.crs.from_geodetic(g.lat_rad, g.lon_rad);
+            let ground = geom
+                .ground_alt_m
+                .or(self.origin.and_then(|o| o.ground_alt_m))
+                .unwrap_or(0.0);
+            let gamma = geom.crs.grid_convergence_rad(east, north);
+            let r_grid_local = Rotation3::from_axis_angle(&Vector3::z_axis(), -gamma)
+                * Rotation3::from_matrix_unchecked(
+                    st.frame.r_local_from_ned_at(&nominal.pos_ned_m).transpose(),
+                );
+            let r_grid_cam = r_grid_local * nominal.q_ned_body.to_rotation_matrix() * mount;
+            let pose = CameraPose {
+                east_m: east,
+                north_m: north,
+                height_agl_m: g.height_m - ground,
+                r_grid_cam,
+            };
+            let sn = cov[(POS.start, POS.start)].max(0.0).sqrt();
+            let se = cov[(POS.start + 1, POS.start + 1)].max(0.0).sqrt();
+            let v = &self.cfg.vision;
+            let growth = f64::from(1u32 << self.misses_in_a_row.min(4));
+            let radius =
+                (v.search_k_sigma * sn.max(se) * growth).clamp(v.min_radius_m, v.max_radius_m);
+            let window = SearchWindow {
+                sigma_east_m: se.max(radius / 3.0),
+                sigma_north_m: sn.max(radius / 3.0),
+                radius_m: radius,
+            };
+            let due = frame.t + TimeNs::from_secs_f64(self.cfg.vision.fusion_delay_s);
+            let request = VisionRequest {
+                id,
+                exposure: frame.t,
+                frame: frame.msg,
+                intrinsics: *intr,
+                prior: pose,
+                window,
+            };
+            let axis = nominal.q_ned_body * (mount * Vector3::z());
+            let att_m_per_rad = camera_fix_attitude_jacobian(&axis, g.height_m - ground);
+            if vision.submit(request) {
+                self.pending.push_back(PendingFix {
+                    id,
+                    exposure: frame.t,
+                    due,
+                    height_m: g.height_m,
+                    att_m_per_rad,
+                });
+            }
+        }
+    }
+
+    /// Fuses, at their exposure times, the fixes whose fusion time has come before `now`. Their
+    /// events are stamped when decided: `now`, or the last IMU step at the end of a run.
+    pub(super) fn fuse_due_fixes(&mut self, now: TimeNs, vision: &mut dyn VisionLink) {
+        let decided = self.last_imu.map_or(now, |l| l.min(now));
+        while self.pending.front().is_some_and(|p| p.due <= now) {
+            let Some(p) = self.pending.pop_front() else {
+                break;
+            };
+            let wait = self.pacing == Pacing::Replay;
+            let Some(result) = vision.collect(p.id, wait) else {
+                self.summary.counters.fixes_dropped_late += 1;
+                let event = FixEvent::unmatched(
+                    p.exposure,
+                    Some(Cow::Borrowed("late: not ready at its fusion time")),
+                );
+                self.summary
+                    .fix_marks
+                    .push((p.exposure.as_secs_f64(), false, [f64::NAN; 2]));
+                self.send(Output::Fix(Stamped::new(decided, event)));
+                continue;
+            };
+            let event = self.fuse_fix(&p, result.outcome);
+            self.misses_in_a_row = if event.fused {
+                0
+            } else {
+                self.misses_in_a_row.saturating_add(1)
+            };
+            let at = event.north_east_m.unwrap_or([f64::NAN; 2]);
+            self.summary
+                .fix_marks
+                .push((p.exposure.as_secs_f64(), event.fused, at));
+            self.send(Output::Fix(Stamped::new(decided, event)));
+        }
+    }
+
+    pub(super) fn fuse_fix(&mut self, p: &PendingFix, outcome: VisionOutcome) -> FixEvent {
+        let mut event = FixEvent::unmatched(p.exposure, None);
+        let (mut fix, score) = match outcome {
+            VisionOutcome::Fix {
+                east_m,
+                north_m,
+                cov_en_m2,
+                score,
+            } => ((east_m, north_m, cov_en_m2), score),
+            VisionOutcome::Refused(reason) => {
+                self.summary.counters.fixes_refused += 1;
+                event.reason = Some(Cow::Owned(reason));
+                return event;
+            }
+        };
+        event.matched = true;
+        event.score = Some(score);
+        let f = &self.cfg.faults;
+        let injected =
+            f.wrong_fix_fraction > 0.0 && unit_hash(f.seed, 2 * p.id) < f.wrong_fix_fraction;
+        if injected {
+            let dist = 50.0 + 450.0 * unit_hash(f.seed, 2 * p.id + 1);
+            let dir = std::f64::consts::TAU * unit_hash(f.seed ^ 0xA5A5, p.id);
+            fix.0 += dist * dir.sin();
+            fix.1 += dist * dir.cos();
+            self.summary.counters.wrong_fixes_injected += 1;
+        }
+        let (Some(st), Some(geom)) = (self.state.as_mut(), self.geometry.as_ref()) else {
+            return event;
+        };
+        // Map grid (east, north) → local (north, east), with the Jacobian for the covariance.
+        let to_local = |e: f64, n: f64| {
+            let (lat, lon) = geom.crs.to_geodetic(e, n);
+            let v = st.frame.to_ned(&Geodetic {
+                lat_rad: lat,
+                lon_rad: lon,
+                height_m: p.height_m,
+            });
+            Vector2::new(v.x, v.y)
+        };
+        let z = to_local(fix.0, fix.1);
+        let j = nalgebra::Matrix2::from_columns(&[
+            to_local(fix.0 + 1.0, fix.1) - z,
+            to_local(fix.0, fix.1 + 1.0) - z,
+        ]);
+        let c = fix.2;
+        let cov_en = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
+        let floor = self.cfg.vision.min_sigma_m.powi(2);
+        let cov = j * cov_en * j.transpose() + Matrix2::identity() * floor;
+        event.north_east_m = Some([z.x, z.y]);
+        event.sigma_north_east_m = Some([cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt()]);
+        let r_inflation = shared_error_count(
+            self.last_fused_fix,
+            p.exposure,
+            self.cfg.vision.fix_error_correlation_s,
+        );
+        match st.nav.fuse_horizontal_position_coupled(
+            p.exposure,
+            z,
+            cov,
+            p.att_m_per_rad,
+            r_inflation,
+        ) {
+            Ok(r) => {
+                event.innovation_m = Some([r.innovation[0], r.innovation[1]]);
+                event.test_ratio = Some(r.test_ratio);
+                event.fused = r.accepted;
+                if r.accepted {
+                    self.last_fused_fix = Some(p.exposure);
+                    self.summary.counters.fixes_accepted += 1;
+                    if injected {
+                        self.summary.counters.wrong_fixes_fused += 1;
+                    }
+                } else {
+                    self.summary.counters.fixes_gated += 1;
+                    // The ratio itself is in `test_ratio`.
+                    event.reason = Some(Cow::Borrowed("gate: test ratio > 1"));
+                }
+            }
+            Err(e) => {
+                self.summary.counters.fixes_gated += 1;
+                tracing::debug!("fix at {} {e}", p.exposure);
+                event.reason = Some(Cow::Borrowed(e.summary()));
+            }
+        }
+        event
+    }
+}

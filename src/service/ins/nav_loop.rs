@@ -1,0 +1,304 @@
+//! The loop itself: message dispatch, the fixed-rate IMU step and publishing.
+
+use super::summary::InsSummary;
+use crate::config::ServiceConfig;
+use crate::report::metrics::NeesAccumulator;
+use crate::service::vision::VisionLink;
+use crate::service::{Input, Output, Pacing};
+use crossbeam_channel::Sender;
+use nalgebra::{Rotation3, SMatrix, Vector3};
+use orthonav_filter::aiding::BaroDatum;
+use orthonav_filter::earth::{Geodetic, LocalFrame};
+use orthonav_filter::state::{NominalState, POS, VEL};
+use orthonav_filter::{Navigator, TimeNs};
+use orthonav_replay::{CameraFrame, GpsFix, LogOrigin, NavState, Stamped};
+use orthonav_vision::camera::Intrinsics;
+use orthonav_vision::crs::Crs;
+use std::collections::VecDeque;
+
+/// The geometry the vision side needs to turn the estimate into a camera pose on the map.
+#[derive(Debug, Clone)]
+pub struct MapGeometry {
+    /// The navigation map's CRS.
+    pub crs: Crs,
+    /// Ground elevation above the ellipsoid (m) under the flight (flat ground).
+    pub ground_alt_m: Option<f64>,
+}
+
+pub(super) struct PendingFix {
+    pub(super) id: u64,
+    pub(super) exposure: TimeNs,
+    pub(super) due: TimeNs,
+    pub(super) height_m: f64,
+    /// How an attitude error at the exposure moves the fix (m/rad).
+    pub(super) att_m_per_rad: SMatrix<f64, 2, 3>,
+}
+
+pub(super) struct Aligned {
+    pub(super) nav: Navigator,
+    pub(super) ins_only: Navigator,
+    pub(super) frame: LocalFrame,
+    pub(super) denied_at: TimeNs,
+    /// Start of the in-flight alignment.
+    pub(super) aligned_from: TimeNs,
+}
+
+/// The INS loop. Single-threaded and deterministic: [`NavLoop::handle`] consumes the log's messages
+/// in order; vision goes through a [`VisionLink`].
+pub struct NavLoop {
+    pub(super) cfg: ServiceConfig,
+    pub(super) pacing: Pacing,
+    pub(super) geometry: Option<MapGeometry>,
+    pub(super) out: Option<Sender<Output>>,
+    pub(super) origin: Option<LogOrigin>,
+    pub(super) intrinsics: Option<(Intrinsics, Rotation3<f64>)>,
+    pub(super) state: Option<Aligned>,
+    pub(super) last_imu: Option<TimeNs>,
+    pub(super) first_imu: Option<TimeNs>,
+    pub(super) level_sum: Vector3<f64>,
+    pub(super) level_n: u32,
+    pub(super) level_start: Option<TimeNs>,
+    pub(super) first_gps: Option<Stamped<GpsFix>>,
+    pub(super) last_gps_t: Option<TimeNs>,
+    pub(super) last_baro_t: Option<TimeNs>,
+    pub(super) baro_datum: BaroDatum,
+    /// Exposure of the last fused camera fix: fixes closer together share their error.
+    pub(super) last_fused_fix: Option<TimeNs>,
+    pub(super) last_gps_alt: Option<(TimeNs, f64)>,
+    pub(super) waiting_frames: VecDeque<(u64, Stamped<CameraFrame>)>,
+    pub(super) pending: VecDeque<PendingFix>,
+    pub(super) next_frame_id: u64,
+    pub(super) frame_counter: u64,
+    /// Frames in a row the matcher refused or the gate rejected: the search window doubles with
+    /// each (up to `max_radius_m`), so a filter that lost the map finds it again.
+    pub(super) misses_in_a_row: u32,
+    /// GPS fixes in a row rejected by the gate.
+    pub(super) gps_rejects_in_a_row: u32,
+    /// GPS and baro messages stamped after the filter's time (real logs: between IMU samples).
+    pub(super) early_aiding: VecDeque<Input>,
+    pub(super) next_publish: TimeNs,
+    pub(super) publish_period: TimeNs,
+    pub(super) reference: VecDeque<(TimeNs, Geodetic)>,
+    pub(super) summary: InsSummary,
+}
+
+pub(super) fn finite3(v: &[f64; 3]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+impl NavLoop {
+    /// A loop publishing to `out` (`None`: summary only); `geometry` is `None` when there is no
+    /// map (no vision aiding).
+    pub fn new(
+        cfg: ServiceConfig,
+        pacing: Pacing,
+        geometry: Option<MapGeometry>,
+        out: Option<Sender<Output>>,
+    ) -> Self {
+        let period = TimeNs::from_secs_f64(1.0 / cfg.output.state_rate_hz);
+        NavLoop {
+            cfg,
+            pacing,
+            geometry,
+            out,
+            origin: None,
+            intrinsics: None,
+            state: None,
+            last_imu: None,
+            first_imu: None,
+            level_sum: Vector3::zeros(),
+            level_n: 0,
+            level_start: None,
+            first_gps: None,
+            last_gps_t: None,
+            last_baro_t: None,
+            baro_datum: BaroDatum::default(),
+            last_fused_fix: None,
+            last_gps_alt: None,
+            waiting_frames: VecDeque::new(),
+            pending: VecDeque::new(),
+            next_frame_id: 0,
+            frame_counter: 0,
+            misses_in_a_row: 0,
+            gps_rejects_in_a_row: 0,
+            early_aiding: VecDeque::new(),
+            next_publish: TimeNs::ZERO,
+            publish_period: period,
+            reference: VecDeque::new(),
+            summary: InsSummary {
+                nees: NeesAccumulator::new(3),
+                nees_horizontal: NeesAccumulator::new(2),
+                nees_vertical: NeesAccumulator::new(1),
+                ..Default::default()
+            },
+        }
+    }
+
+    /// Reserves room in the summary's series for a run of `imu_steps` IMU steps, `reference`
+    /// reference samples (truth or GPS) and `frames` camera frames, so that a real-time loop does
+    /// not grow them on the INS thread (`orthonav bench-loop` calls it before a lap starts).
+    pub fn reserve_series(&mut self, imu_steps: usize, reference: usize, frames: usize) {
+        self.summary.tracks.reserve(imu_steps);
+        self.summary.errors.reserve(reference);
+        self.summary.fix_marks.reserve(frames);
+        self.reference.reserve(reference.min(1024));
+    }
+
+    /// Consumes one log message. Returns `false` when the output side has gone away.
+    pub fn handle(&mut self, input: Input, vision: &mut dyn VisionLink) -> bool {
+        match input {
+            Input::Origin(o) => {
+                if self.origin.is_none() {
+                    self.origin = Some(o);
+                }
+            }
+            Input::Calibration(c) => self.set_calibration(&c),
+            Input::Imu(m) => return self.imu(m, vision),
+            // Aiding stamped after the filter's time waits for the IMU step that reaches it.
+            Input::Baro(_) | Input::Gps(_) if self.is_ahead(&input) => {
+                self.early_aiding.push_back(input)
+            }
+            Input::Baro(m) => self.baro(m.t, m.msg.pressure_alt_m),
+            Input::Gps(m) => self.gps(m),
+            Input::Frame(m) => self.frame(m),
+            Input::Truth(m) => self.truth(m),
+        }
+        true
+    }
+
+    fn imu(&mut self, m: Stamped<orthonav_replay::ImuSample>, vision: &mut dyn VisionLink) -> bool {
+        let s = m.msg;
+        let plausible = finite3(&s.gyro_rad_s)
+            && finite3(&s.accel_m_s2)
+            && s.gyro_rad_s.iter().all(|w| w.abs() < 50.0)
+            && s.accel_m_s2.iter().all(|a| a.abs() < 2000.0);
+        if !plausible {
+            self.summary.counters.imu_invalid += 1;
+            return true;
+        }
+        if let Some(last) = self.last_imu
+            && m.t <= last
+        {
+            self.summary.counters.imu_out_of_order += 1;
+            return true;
+        }
+        self.first_imu.get_or_insert(m.t);
+        self.last_imu = Some(m.t);
+        let gyro = Vector3::from(s.gyro_rad_s);
+        let accel = Vector3::from(s.accel_m_s2);
+        if self.state.is_none() {
+            self.level(m.t, accel);
+            return true;
+        }
+        self.fuse_due_fixes(m.t, vision);
+        let Some(st) = self.state.as_mut() else {
+            return true;
+        };
+        match st.nav.predict(m.t, gyro, accel) {
+            Ok(()) => self.summary.counters.imu_steps += 1,
+            Err(e) => {
+                tracing::warn!("IMU sample at {}: {e}", m.t);
+                self.summary.counters.imu_gaps += 1;
+            }
+        }
+        let _ = st.ins_only.predict(m.t, gyro, accel);
+        self.apply_early_aiding();
+        self.check_alignment(m.t);
+        self.dispatch_frames(m.t, vision);
+        self.evaluate_reference();
+        if m.t >= self.next_publish {
+            self.next_publish = m.t + self.publish_period;
+            return self.publish(m.t);
+        }
+        true
+    }
+
+    fn nav_state(
+        frame: &LocalFrame,
+        n: &NominalState,
+        p: &orthonav_filter::state::Covariance,
+    ) -> NavState {
+        let g = frame.to_geodetic(&n.pos_ned_m);
+        let q = n.q_ned_body.quaternion();
+        let sd = |i: usize| p[(i, i)].max(0.0).sqrt();
+        NavState {
+            lat_deg: g.lat_rad.to_degrees(),
+            lon_deg: g.lon_rad.to_degrees(),
+            alt_m: g.height_m,
+            pos_ned_m: n.pos_ned_m.into(),
+            vel_ned_m_s: n.vel_ned_m_s.into(),
+            q_ned_body: [q.w, q.i, q.j, q.k],
+            accel_bias_m_s2: n.accel_bias_m_s2.into(),
+            sigma_pos_ned_m: [sd(POS.start), sd(POS.start + 1), sd(POS.start + 2)],
+            sigma_vel_ned_m_s: [sd(VEL.start), sd(VEL.start + 1), sd(VEL.start + 2)],
+            sigma_att_rad: [sd(6), sd(7), sd(8)],
+        }
+    }
+
+    fn publish(&mut self, t: TimeNs) -> bool {
+        let Some(st) = self.state.as_ref() else {
+            return true;
+        };
+        let cov = self.reported_covariance(st, t);
+        let state = Self::nav_state(&st.frame, st.nav.nominal(), &cov);
+        let ins = st.ins_only.nominal().pos_ned_m;
+        let reference = self.reference.back().map(|(_, g)| {
+            let p = st.frame.to_ned(g);
+            [p.x, p.y]
+        });
+        self.summary.tracks.push((
+            [state.pos_ned_m[0], state.pos_ned_m[1]],
+            [ins.x, ins.y],
+            reference,
+        ));
+        self.send(Output::State(Stamped::new(t, state)))
+    }
+
+    /// Whether an aiding message is stamped after the filter's current time.
+    fn is_ahead(&self, input: &Input) -> bool {
+        match (self.state.as_ref(), input.stamp()) {
+            (Some(st), Some(t)) => t > st.nav.time(),
+            _ => false,
+        }
+    }
+
+    /// Applies the waiting aiding messages the filter has reached, in their order.
+    fn apply_early_aiding(&mut self) {
+        let Some(now) = self.state.as_ref().map(|s| s.nav.time()) else {
+            return;
+        };
+        while self
+            .early_aiding
+            .front()
+            .is_some_and(|i| i.stamp().is_some_and(|t| t <= now))
+        {
+            match self.early_aiding.pop_front() {
+                Some(Input::Baro(m)) => self.baro(m.t, m.msg.pressure_alt_m),
+                Some(Input::Gps(m)) => self.gps(m),
+                _ => {}
+            }
+        }
+    }
+
+    pub(super) fn send(&self, m: Output) -> bool {
+        self.out.as_ref().is_none_or(|o| o.send(m).is_ok())
+    }
+
+    /// Ends the run: fuses what is still pending (waiting in replay) and returns the summary.
+    pub fn finish(mut self, vision: &mut dyn VisionLink) -> InsSummary {
+        if let Some(last) = self.last_imu {
+            self.fuse_due_fixes(last + TimeNs::from_secs_f64(3600.0), vision);
+        }
+        self.summary.time_range = self.first_imu.zip(self.last_imu);
+        if self.state.is_none() {
+            self.summary.not_started = Some(if self.last_imu.is_none() {
+                "no IMU samples".into()
+            } else if self.last_gps_t.is_none() {
+                "no GPS fix to initialise from".into()
+            } else {
+                "too few GPS fixes to initialise (need two, 1 s apart, or one with velocity)".into()
+            });
+        }
+        self.summary
+    }
+}

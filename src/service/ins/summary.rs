@@ -1,0 +1,135 @@
+//! What the INS thread hands back: its counters, the error series against the reference and
+//! the tracks.
+
+use crate::report::metrics::{Decimated, ErrorStats, NeesAccumulator, RunningError};
+use orthonav_filter::TimeNs;
+use orthonav_replay::LogOrigin;
+use serde::Serialize;
+
+/// Counters of everything the INS thread saw, accepted or refused.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Counters {
+    /// IMU samples integrated.
+    pub imu_steps: u64,
+    /// IMU samples refused: NaN, infinite or out of range.
+    pub imu_invalid: u64,
+    /// IMU samples refused because their stamp did not advance.
+    pub imu_out_of_order: u64,
+    /// IMU gaps longer than the configured maximum (propagated with covariance growth, flagged).
+    pub imu_gaps: u64,
+    /// GPS fixes fused (before denial).
+    pub gps_fused: u64,
+    /// GPS fixes rejected by the gate.
+    pub gps_rejected: u64,
+    /// Resets of position and velocity to GPS after too many rejections in a row.
+    pub gps_resets: u64,
+    /// GPS or baro samples refused as invalid (NaN, out of range, stamp going backwards).
+    pub aiding_invalid: u64,
+    /// Baro samples fused.
+    pub baro_fused: u64,
+    /// Baro samples rejected by the gate.
+    pub baro_rejected: u64,
+    /// Camera frames seen after initialisation.
+    pub frames: u64,
+    /// Fixes fused.
+    pub fixes_accepted: u64,
+    /// Frames the matcher refused (reason in `/nav/fix`).
+    pub fixes_refused: u64,
+    /// Fixes the filter's gate rejected.
+    pub fixes_gated: u64,
+    /// Fixes not ready at their fusion time (real-time mode only).
+    pub fixes_dropped_late: u64,
+    /// Frames skipped before initialisation, by decimation, or in an injected outage.
+    pub frames_skipped: u64,
+    /// Wrong fixes injected (fault injection).
+    pub wrong_fixes_injected: u64,
+    /// Injected wrong fixes that the filter fused.
+    pub wrong_fixes_fused: u64,
+}
+
+/// One epoch of the error time series (for plots and the report).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ErrorSample {
+    /// Log time (s).
+    pub t_s: f64,
+    /// Horizontal error of the aided estimate (m).
+    pub horizontal_m: f64,
+    /// Vertical error of the aided estimate (m).
+    pub vertical_m: f64,
+    /// 3σ horizontal bound of the aided estimate (m): 3·sqrt(σN² + σE²).
+    pub bound_3sigma_m: f64,
+    /// Horizontal error of the INS-only run (m).
+    pub ins_only_horizontal_m: f64,
+    /// Whether GPS was denied at this epoch (the report's figures use only these).
+    pub gps_denied: bool,
+    /// Vertical error of the INS-only run (m).
+    pub ins_only_vertical_m: f64,
+}
+
+/// One published epoch of the tracks: aided estimate, INS-only, reference (local north/east, m).
+pub type TrackPoint = ([f64; 2], [f64; 2], Option<[f64; 2]>);
+
+/// What the INS thread hands back at the end of the run.
+#[derive(Debug, Clone, Default)]
+pub struct InsSummary {
+    /// Counters.
+    pub counters: Counters,
+    /// Error series against the reference, from initialisation on (decimated on long runs).
+    pub errors: Decimated<ErrorSample>,
+    /// Exact running statistics after denial: aided horizontal, aided vertical, INS-only
+    /// horizontal, INS-only vertical; and the aided horizontal error while GPS aided.
+    pub running: [RunningError; 5],
+    /// Whether the reference is simulated truth (else GPS).
+    pub reference_is_truth: bool,
+    /// Position NEES (3 DOF) after denial.
+    pub nees: NeesAccumulator,
+    /// Its horizontal (north, east; 2 DOF) and vertical (1 DOF) parts: the vertical error after
+    /// denial is mostly the baro datum's, one draw per flight, so the two are read apart.
+    pub nees_horizontal: NeesAccumulator,
+    /// Vertical position NEES (1 DOF) after denial.
+    pub nees_vertical: NeesAccumulator,
+    /// Log time of GPS denial (s), if it happened.
+    pub gps_denied_at_s: Option<f64>,
+    /// First and last IMU stamps.
+    pub time_range: Option<(TimeNs, TimeNs)>,
+    /// Exposure times of fused fixes, and of refused/rejected ones (s), and fix positions.
+    pub fix_marks: Decimated<(f64, bool, [f64; 2])>,
+    /// Local frame origin used.
+    pub origin: Option<LogOrigin>,
+    /// Track of the aided estimate, INS-only and reference, local north/east (m), at the state rate.
+    pub tracks: Decimated<TrackPoint>,
+    /// Why the run could not start navigating, if it never did.
+    pub not_started: Option<String>,
+}
+
+impl InsSummary {
+    fn stats(&self, which: usize, denied: bool, f: impl Fn(&ErrorSample) -> f64) -> ErrorStats {
+        let sample: Vec<f64> = self
+            .errors
+            .iter()
+            .filter(|e| e.gps_denied == denied)
+            .map(f)
+            .collect();
+        self.running[which].stats(&sample)
+    }
+    /// Horizontal error statistics of the aided run while GPS was denied.
+    pub fn horizontal(&self) -> ErrorStats {
+        self.stats(0, true, |e| e.horizontal_m)
+    }
+    /// Vertical error statistics of the aided run while GPS was denied.
+    pub fn vertical(&self) -> ErrorStats {
+        self.stats(1, true, |e| e.vertical_m)
+    }
+    /// Horizontal error statistics of the INS-only run while GPS was denied.
+    pub fn ins_only_horizontal(&self) -> ErrorStats {
+        self.stats(2, true, |e| e.ins_only_horizontal_m)
+    }
+    /// Vertical error statistics of the INS-only run while GPS was denied.
+    pub fn ins_only_vertical(&self) -> ErrorStats {
+        self.stats(3, true, |e| e.ins_only_vertical_m)
+    }
+    /// Horizontal error statistics while GPS aided the filter.
+    pub fn aided_horizontal(&self) -> ErrorStats {
+        self.stats(4, false, |e| e.horizontal_m)
+    }
+}
