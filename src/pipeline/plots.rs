@@ -17,8 +17,18 @@ pub(crate) fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> R
         .iter()
         .map(|e| (e.t_s, e.ins_only_horizontal_m))
         .collect();
-    let fused: Vec<f64> = s.fix_marks.iter().filter(|f| f.1).map(|f| f.0).collect();
-    let refused: Vec<f64> = s.fix_marks.iter().filter(|f| !f.1).map(|f| f.0).collect();
+    let fused: Vec<f64> = s
+        .fix_marks
+        .iter()
+        .filter(|f| f.fused)
+        .map(|f| f.exposure_s)
+        .collect();
+    let refused: Vec<f64> = s
+        .fix_marks
+        .iter()
+        .filter(|f| !f.fused)
+        .map(|f| f.exposure_s)
+        .collect();
     plot::error_vs_time(
         &dir.join("error_vs_time.png"),
         "Horizontal position error, GPS denied (vision-aided)",
@@ -69,14 +79,18 @@ pub(crate) fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> R
         let g = frame.to_geodetic(&nalgebra::Vector3::new(ne[0], ne[1], 0.0));
         map.crs.from_geodetic(g.lat_rad, g.lon_rad)
     };
-    let est: Vec<(f64, f64)> = s.tracks.iter().map(|t| to_map(t.0)).collect();
-    let ins_t: Vec<(f64, f64)> = s.tracks.iter().map(|t| to_map(t.1)).collect();
-    let refer: Vec<(f64, f64)> = s.tracks.iter().filter_map(|t| t.2.map(to_map)).collect();
+    let est: Vec<(f64, f64)> = s.tracks.iter().map(|t| to_map(t.aided_ne_m)).collect();
+    let ins_t: Vec<(f64, f64)> = s.tracks.iter().map(|t| to_map(t.ins_only_ne_m)).collect();
+    let refer: Vec<(f64, f64)> = s
+        .tracks
+        .iter()
+        .filter_map(|t| t.reference_ne_m.map(to_map))
+        .collect();
     let fixes: Vec<(f64, f64)> = s
         .fix_marks
         .iter()
-        .filter(|f| f.1 && f.2[0].is_finite())
-        .map(|f| to_map(f.2))
+        .filter(|f| f.fused && f.north_east_m[0].is_finite())
+        .map(|f| to_map(f.north_east_m))
         .collect();
     let gray = &map.gray;
     let value = |c: u32, r: u32| gray.get_pixel(c, r).0[0];

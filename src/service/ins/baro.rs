@@ -29,10 +29,10 @@ impl NavLoop {
         };
         // Calibrate the baro offset against GPS height while GPS aids the filter.
         if t < st.denied_at
-            && let Some((tg, h)) = self.last_gps_alt
-            && (t - tg).as_secs_f64().abs() < 0.5
+            && let Some(gps) = self.last_gps_height
+            && (t - gps.t).as_secs_f64().abs() < 0.5
         {
-            self.baro_datum.add(tg, h - alt_m);
+            self.baro_datum.add(gps.t, gps.alt_m - alt_m);
         }
         let Some(offset) = self.baro_datum.offset_m() else {
             return;

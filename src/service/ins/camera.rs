@@ -1,7 +1,8 @@
 //! Camera fixes: frames are sent to the matcher with the estimate at their exposure, and their
 //! fixes fused at the exposure once their fusion time has come.
 
-use super::nav_loop::{NavLoop, PendingFix};
+use super::nav_loop::{CameraMount, NavLoop, PendingFix, WaitingFrame};
+use super::summary::FixMark;
 use crate::service::vision::{VisionLink, VisionOutcome, VisionRequest};
 use crate::service::{Output, Pacing};
 use nalgebra::{Matrix2, Rotation3, UnitQuaternion, Vector2, Vector3};
@@ -32,7 +33,7 @@ impl NavLoop {
         if let Err(e) = intr.validate() {
             // Without a calibration the frames are skipped (counted in `frames_skipped`).
             tracing::warn!("/camera/calibration refused: {e}");
-            self.intrinsics = None;
+            self.camera = None;
             return;
         }
         tracing::info!(
@@ -51,14 +52,17 @@ impl NavLoop {
         );
         let [w, x, y, z] = c.mount_body_from_camera;
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
-        self.intrinsics = Some((intr, q.to_rotation_matrix()));
+        self.camera = Some(CameraMount {
+            intrinsics: intr,
+            body_from_camera: q.to_rotation_matrix(),
+        });
     }
 
     pub(super) fn frame(&mut self, m: Stamped<CameraFrame>) {
         if !self.cfg.vision.enabled || self.geometry.is_none() {
             return;
         }
-        if self.state.is_none() || self.intrinsics.is_none() {
+        if self.state.is_none() || self.camera.is_none() {
             self.summary.counters.frames_skipped += 1;
             return;
         }
@@ -77,23 +81,28 @@ impl NavLoop {
         self.summary.counters.frames += 1;
         let id = self.next_frame_id;
         self.next_frame_id += 1;
-        self.waiting_frames.push_back((id, m));
+        self.waiting_frames.push_back(WaitingFrame { id, frame: m });
     }
 
     /// Sends every frame whose exposure the filter has reached to the vision thread, with the
     /// estimate at the exposure time.
     pub(super) fn dispatch_frames(&mut self, now: TimeNs, vision: &mut dyn VisionLink) {
-        while self.waiting_frames.front().is_some_and(|(_, f)| f.t <= now) {
-            let Some((id, frame)) = self.waiting_frames.pop_front() else {
+        while self
+            .waiting_frames
+            .front()
+            .is_some_and(|w| w.frame.t <= now)
+        {
+            let Some(WaitingFrame { id, frame }) = self.waiting_frames.pop_front() else {
                 break;
             };
-            let (Some(st), Some(geom), Some((intr, mount))) = (
+            let (Some(st), Some(geom), Some(camera)) = (
                 self.state.as_ref(),
                 self.geometry.as_ref(),
-                self.intrinsics.as_ref(),
+                self.camera.as_ref(),
             ) else {
                 continue;
             };
+            let (intr, mount) = (&camera.intrinsics, &camera.body_from_camera);
             let Some((nominal, cov)) = st.nav.state_at(frame.t) else {
                 self.summary.counters.frames_skipped += 1;
                 continue;
@@ -165,9 +174,11 @@ impl NavLoop {
                     p.exposure,
                     Some(Cow::Borrowed("late: not ready at its fusion time")),
                 );
-                self.summary
-                    .fix_marks
-                    .push((p.exposure.as_secs_f64(), false, [f64::NAN; 2]));
+                self.summary.fix_marks.push(FixMark {
+                    exposure_s: p.exposure.as_secs_f64(),
+                    fused: false,
+                    north_east_m: [f64::NAN; 2],
+                });
                 self.send(Output::Fix(Stamped::new(decided, event)));
                 continue;
             };
@@ -178,9 +189,11 @@ impl NavLoop {
                 self.misses_in_a_row.saturating_add(1)
             };
             let at = event.north_east_m.unwrap_or([f64::NAN; 2]);
-            self.summary
-                .fix_marks
-                .push((p.exposure.as_secs_f64(), event.fused, at));
+            self.summary.fix_marks.push(FixMark {
+                exposure_s: p.exposure.as_secs_f64(),
+                fused: event.fused,
+                north_east_m: at,
+            });
             self.send(Output::Fix(Stamped::new(decided, event)));
         }
     }

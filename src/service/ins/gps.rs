@@ -1,21 +1,35 @@
 //! GPS aiding before denial, with the reset to GPS after too many rejections in a row.
 
-use super::nav_loop::{NavLoop, finite3};
+use super::nav_loop::{GpsHeight, NavLoop, finite3};
 use nalgebra::{Matrix3, Vector3};
 use orthonav_filter::earth::Geodetic;
 use orthonav_filter::state::{ATT, BA, NominalState};
 use orthonav_filter::{InitialState, Navigator};
 use orthonav_replay::{GpsFix, Stamped};
 
+/// The 1σ a reset to GPS starts from; attitude keeps its own where that is larger.
+#[derive(Debug, Clone, Copy)]
+struct ResetSigmas {
+    pos_ned_m: [f64; 3],
+    vel_m_s: f64,
+    tilt_rad: f64,
+    yaw_rad: f64,
+}
+
 /// A navigator restarted at its own time with position (and velocity) from GPS, keeping its
-/// attitude and accelerometer bias, with the given 1σ (position per axis, velocity, tilt, yaw).
+/// attitude and accelerometer bias.
 fn reset_to_gps(
     nav: &Navigator,
     pos: Vector3<f64>,
     vel: Option<Vector3<f64>>,
-    sigmas: ([f64; 3], f64, f64, f64),
+    sigmas: ResetSigmas,
 ) -> Navigator {
-    let (sp, sv, tilt, yaw) = sigmas;
+    let ResetSigmas {
+        pos_ned_m: sp,
+        vel_m_s: sv,
+        tilt_rad: tilt,
+        yaw_rad: yaw,
+    } = sigmas;
     let p = nav.covariance();
     let sd = |i: usize| p[(i, i)].max(0.0).sqrt();
     let n = nav.nominal();
@@ -56,9 +70,12 @@ impl NavLoop {
         self.last_gps_t = Some(m.t);
         let geo = Geodetic::from_degrees(g.lat_deg, g.lon_deg, g.alt_m);
         if !self.summary.reference_is_truth {
-            self.reference.push_back((m.t, geo));
+            self.reference.push_back(Stamped::new(m.t, geo));
         }
-        self.last_gps_alt = Some((m.t, g.alt_m));
+        self.last_gps_height = Some(GpsHeight {
+            t: m.t,
+            alt_m: g.alt_m,
+        });
         if self.state.is_none() {
             self.try_initialise(m);
             return;
@@ -95,12 +112,12 @@ impl NavLoop {
                 self.gps_rejects_in_a_row,
                 m.t
             );
-            let sigmas = (
-                [sh, sh, sv],
-                a.init_sigma_vel_m_s,
-                a.init_sigma_tilt_rad,
-                a.init_sigma_yaw_rad,
-            );
+            let sigmas = ResetSigmas {
+                pos_ned_m: [sh, sh, sv],
+                vel_m_s: a.init_sigma_vel_m_s,
+                tilt_rad: a.init_sigma_tilt_rad,
+                yaw_rad: a.init_sigma_yaw_rad,
+            };
             st.nav = reset_to_gps(&st.nav, pos, vel, sigmas);
             st.ins_only = reset_to_gps(&st.ins_only, pos, vel, sigmas);
             self.gps_rejects_in_a_row = 0;

@@ -1,6 +1,6 @@
 //! The loop itself: message dispatch, the fixed-rate IMU step and publishing.
 
-use super::summary::InsSummary;
+use super::summary::{InsSummary, TrackPoint};
 use crate::config::ServiceConfig;
 use crate::report::metrics::NeesAccumulator;
 use crate::service::vision::VisionLink;
@@ -34,6 +34,25 @@ pub(super) struct PendingFix {
     pub(super) att_m_per_rad: SMatrix<f64, 2, 3>,
 }
 
+/// The camera as the matcher needs it: intrinsics, and its mount on the body.
+pub(super) struct CameraMount {
+    pub(super) intrinsics: Intrinsics,
+    pub(super) body_from_camera: Rotation3<f64>,
+}
+
+/// A camera frame waiting for the filter to reach its exposure, with its request number.
+pub(super) struct WaitingFrame {
+    pub(super) id: u64,
+    pub(super) frame: Stamped<CameraFrame>,
+}
+
+/// The latest GPS height, which the baro datum is averaged against.
+#[derive(Clone, Copy)]
+pub(super) struct GpsHeight {
+    pub(super) t: TimeNs,
+    pub(super) alt_m: f64,
+}
+
 pub(super) struct Aligned {
     pub(super) nav: Navigator,
     pub(super) ins_only: Navigator,
@@ -51,7 +70,7 @@ pub struct NavLoop {
     pub(super) geometry: Option<MapGeometry>,
     pub(super) out: Option<Sender<Output>>,
     pub(super) origin: Option<LogOrigin>,
-    pub(super) intrinsics: Option<(Intrinsics, Rotation3<f64>)>,
+    pub(super) camera: Option<CameraMount>,
     pub(super) state: Option<Aligned>,
     pub(super) last_imu: Option<TimeNs>,
     pub(super) first_imu: Option<TimeNs>,
@@ -64,8 +83,8 @@ pub struct NavLoop {
     pub(super) baro_datum: BaroDatum,
     /// Exposure of the last fused camera fix: fixes closer together share their error.
     pub(super) last_fused_fix: Option<TimeNs>,
-    pub(super) last_gps_alt: Option<(TimeNs, f64)>,
-    pub(super) waiting_frames: VecDeque<(u64, Stamped<CameraFrame>)>,
+    pub(super) last_gps_height: Option<GpsHeight>,
+    pub(super) waiting_frames: VecDeque<WaitingFrame>,
     pub(super) pending: VecDeque<PendingFix>,
     pub(super) next_frame_id: u64,
     pub(super) frame_counter: u64,
@@ -78,7 +97,7 @@ pub struct NavLoop {
     pub(super) early_aiding: VecDeque<Input>,
     pub(super) next_publish: TimeNs,
     pub(super) publish_period: TimeNs,
-    pub(super) reference: VecDeque<(TimeNs, Geodetic)>,
+    pub(super) reference: VecDeque<Stamped<Geodetic>>,
     pub(super) summary: InsSummary,
 }
 
@@ -102,7 +121,7 @@ impl NavLoop {
             geometry,
             out,
             origin: None,
-            intrinsics: None,
+            camera: None,
             state: None,
             last_imu: None,
             first_imu: None,
@@ -114,7 +133,7 @@ impl NavLoop {
             last_baro_t: None,
             baro_datum: BaroDatum::default(),
             last_fused_fix: None,
-            last_gps_alt: None,
+            last_gps_height: None,
             waiting_frames: VecDeque::new(),
             pending: VecDeque::new(),
             next_frame_id: 0,
@@ -242,15 +261,15 @@ impl NavLoop {
         let cov = self.reported_covariance(st, t);
         let state = Self::nav_state(&st.frame, st.nav.nominal(), &cov);
         let ins = st.ins_only.nominal().pos_ned_m;
-        let reference = self.reference.back().map(|(_, g)| {
-            let p = st.frame.to_ned(g);
+        let reference = self.reference.back().map(|g| {
+            let p = st.frame.to_ned(&g.msg);
             [p.x, p.y]
         });
-        self.summary.tracks.push((
-            [state.pos_ned_m[0], state.pos_ned_m[1]],
-            [ins.x, ins.y],
-            reference,
-        ));
+        self.summary.tracks.push(TrackPoint {
+            aided_ne_m: [state.pos_ned_m[0], state.pos_ned_m[1]],
+            ins_only_ne_m: [ins.x, ins.y],
+            reference_ne_m: reference,
+        });
         self.send(Output::State(Stamped::new(t, state)))
     }
 

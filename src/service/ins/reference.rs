@@ -16,8 +16,10 @@ impl NavLoop {
             self.summary.reference_is_truth = true;
             self.reference.clear();
         }
-        self.reference
-            .push_back((m.t, Geodetic::from_degrees(t.lat_deg, t.lon_deg, t.alt_m)));
+        self.reference.push_back(Stamped::new(
+            m.t,
+            Geodetic::from_degrees(t.lat_deg, t.lon_deg, t.alt_m),
+        ));
     }
 
     /// Compares the published estimate with every reference sample the filter has reached.
@@ -26,8 +28,8 @@ impl NavLoop {
             return;
         };
         let now = st.nav.time();
-        while self.reference.len() > 1 && self.reference.front().is_some_and(|(t, _)| *t <= now) {
-            let Some((t, g)) = self.reference.pop_front() else {
+        while self.reference.len() > 1 && self.reference.front().is_some_and(|r| r.t <= now) {
+            let Some(Stamped { t, msg: g }) = self.reference.pop_front() else {
                 break;
             };
             let gps_denied = t >= st.denied_at;
@@ -69,12 +71,12 @@ impl NavLoop {
             };
             let r = &mut self.summary.running;
             if gps_denied {
-                r[0].push(sample.horizontal_m);
-                r[1].push(sample.vertical_m);
-                r[2].push(sample.ins_only_horizontal_m);
-                r[3].push(sample.ins_only_vertical_m);
+                r.horizontal.push(sample.horizontal_m);
+                r.vertical.push(sample.vertical_m);
+                r.ins_only_horizontal.push(sample.ins_only_horizontal_m);
+                r.ins_only_vertical.push(sample.ins_only_vertical_m);
             } else {
-                r[4].push(sample.horizontal_m);
+                r.gps_aided_horizontal.push(sample.horizontal_m);
             }
             self.summary.errors.push(sample);
         }

@@ -66,8 +66,43 @@ pub struct ErrorSample {
     pub ins_only_vertical_m: f64,
 }
 
-/// One published epoch of the tracks: aided estimate, INS-only, reference (local north/east, m).
-pub type TrackPoint = ([f64; 2], [f64; 2], Option<[f64; 2]>);
+/// One published epoch of the tracks (local north, east).
+#[derive(Debug, Clone, Copy)]
+pub struct TrackPoint {
+    /// The aided estimate (m).
+    pub aided_ne_m: [f64; 2],
+    /// The INS-only run (m).
+    pub ins_only_ne_m: [f64; 2],
+    /// The latest reference sample (m), once there is one.
+    pub reference_ne_m: Option<[f64; 2]>,
+}
+
+/// One camera fix as the plots mark it.
+#[derive(Debug, Clone, Copy)]
+pub struct FixMark {
+    /// Exposure time (s).
+    pub exposure_s: f64,
+    /// Whether the filter fused it.
+    pub fused: bool,
+    /// The fix in local north, east (m); NaN when the matcher gave none.
+    pub north_east_m: [f64; 2],
+}
+
+/// Exact running statistics of the errors (m): the aided and INS-only runs after denial, and
+/// the aided run while GPS aided.
+#[derive(Debug, Clone, Default)]
+pub struct RunningErrors {
+    /// Aided horizontal error after denial.
+    pub horizontal: RunningError,
+    /// Aided vertical error after denial.
+    pub vertical: RunningError,
+    /// INS-only horizontal error after denial.
+    pub ins_only_horizontal: RunningError,
+    /// INS-only vertical error after denial.
+    pub ins_only_vertical: RunningError,
+    /// Aided horizontal error while GPS aided.
+    pub gps_aided_horizontal: RunningError,
+}
 
 /// What the INS thread hands back at the end of the run.
 #[derive(Debug, Clone, Default)]
@@ -76,9 +111,8 @@ pub struct InsSummary {
     pub counters: Counters,
     /// Error series against the reference, from initialisation on (decimated on long runs).
     pub errors: Decimated<ErrorSample>,
-    /// Exact running statistics after denial: aided horizontal, aided vertical, INS-only
-    /// horizontal, INS-only vertical; and the aided horizontal error while GPS aided.
-    pub running: [RunningError; 5],
+    /// Exact running statistics of the errors, whatever the decimation of `errors`.
+    pub running: RunningErrors,
     /// Whether the reference is simulated truth (else GPS).
     pub reference_is_truth: bool,
     /// Position NEES (3 DOF) after denial.
@@ -92,8 +126,8 @@ pub struct InsSummary {
     pub gps_denied_at_s: Option<f64>,
     /// First and last IMU stamps.
     pub time_range: Option<(TimeNs, TimeNs)>,
-    /// Exposure times of fused fixes, and of refused/rejected ones (s), and fix positions.
-    pub fix_marks: Decimated<(f64, bool, [f64; 2])>,
+    /// The fixes, fused and refused or rejected.
+    pub fix_marks: Decimated<FixMark>,
     /// Local frame origin used.
     pub origin: Option<LogOrigin>,
     /// Track of the aided estimate, INS-only and reference, local north/east (m), at the state rate.
@@ -103,33 +137,44 @@ pub struct InsSummary {
 }
 
 impl InsSummary {
-    fn stats(&self, which: usize, denied: bool, f: impl Fn(&ErrorSample) -> f64) -> ErrorStats {
+    fn stats(
+        &self,
+        running: &RunningError,
+        denied: bool,
+        f: impl Fn(&ErrorSample) -> f64,
+    ) -> ErrorStats {
         let sample: Vec<f64> = self
             .errors
             .iter()
             .filter(|e| e.gps_denied == denied)
             .map(f)
             .collect();
-        self.running[which].stats(&sample)
+        running.stats(&sample)
     }
     /// Horizontal error statistics of the aided run while GPS was denied.
     pub fn horizontal(&self) -> ErrorStats {
-        self.stats(0, true, |e| e.horizontal_m)
+        self.stats(&self.running.horizontal, true, |e| e.horizontal_m)
     }
     /// Vertical error statistics of the aided run while GPS was denied.
     pub fn vertical(&self) -> ErrorStats {
-        self.stats(1, true, |e| e.vertical_m)
+        self.stats(&self.running.vertical, true, |e| e.vertical_m)
     }
     /// Horizontal error statistics of the INS-only run while GPS was denied.
     pub fn ins_only_horizontal(&self) -> ErrorStats {
-        self.stats(2, true, |e| e.ins_only_horizontal_m)
+        self.stats(&self.running.ins_only_horizontal, true, |e| {
+            e.ins_only_horizontal_m
+        })
     }
     /// Vertical error statistics of the INS-only run while GPS was denied.
     pub fn ins_only_vertical(&self) -> ErrorStats {
-        self.stats(3, true, |e| e.ins_only_vertical_m)
+        self.stats(&self.running.ins_only_vertical, true, |e| {
+            e.ins_only_vertical_m
+        })
     }
     /// Horizontal error statistics while GPS aided the filter.
     pub fn aided_horizontal(&self) -> ErrorStats {
-        self.stats(4, false, |e| e.horizontal_m)
+        self.stats(&self.running.gps_aided_horizontal, false, |e| {
+            e.horizontal_m
+        })
     }
 }
