@@ -7,9 +7,10 @@ use super::sink::McapSink;
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
 use crate::navmap::{log_map_memory, nav_locator};
+use crate::service::faults::with_faults;
 use crate::service::ins::{MapGeometry, NavLoop};
 use crate::service::output::{self, NavSink, OutputSummary};
-use crate::service::vision::{self, ThreadLink, VisionLink, VisionRequest, VisionResult};
+use crate::service::vision::{self, ThreadLink, VisionRequest, VisionResult};
 use crate::service::{Input, Output, Pacing};
 use crossbeam_channel::bounded;
 use orthonav_filter::TimeNs;
@@ -109,6 +110,7 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
     let (req_tx, req_rx) = bounded::<(Instant, VisionRequest)>(64);
     let (res_tx, res_rx) = bounded::<VisionResult>(64);
     let jitter = opts.config.faults.vision_jitter_max_ms;
+    let faults = opts.config.faults.clone();
     let cfg = opts.config.clone();
     let pacing = opts.pacing;
     // The summary's message count: the number of inputs is known only at the end of the stream.
@@ -129,12 +131,15 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
                 .spawn_scoped(s, move || {
                     let mut link = ThreadLink::new(req_tx, res_rx);
                     let mut nav = NavLoop::new(cfg, pacing, geometry, Some(out_tx));
-                    for input in in_rx {
-                        if !nav.handle(input, &mut link) {
-                            break;
+                    let (mut summary, injected) = with_faults(&mut link, &faults, |link| {
+                        for input in in_rx {
+                            if !nav.handle(input, link) {
+                                break;
+                            }
                         }
-                    }
-                    let summary = nav.finish(&mut link as &mut dyn VisionLink);
+                        nav.finish(link)
+                    });
+                    injected.add_to(&mut summary.counters);
                     (summary, link.match_ms)
                 });
         // Decoding runs ahead on its own thread, so that decoding a chunk never delays the paced

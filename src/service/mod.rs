@@ -19,6 +19,7 @@
 //! Shutdown: the reader closes the input channel at the end of the log (or on an error or a
 //! signal); each thread drains and closes its outputs in turn, so files are always finished.
 
+pub mod faults;
 pub mod ins;
 pub mod output;
 pub mod pacing;

@@ -60,10 +60,32 @@ pub struct VisionResult {
 
 /// How the INS thread reaches the matcher.
 pub trait VisionLink {
+    /// Whether the camera side delivers the frame exposed at `exposure`; the INS thread skips
+    /// one it does not before numbering it (a camera that is down).
+    fn takes_frame(&mut self, _exposure: TimeNs) -> bool {
+        true
+    }
     /// Hands a request over; `false` if the vision side is gone.
     fn submit(&mut self, request: VisionRequest) -> bool;
     /// The result of request `id`: waits for it when `wait`, else returns it only if ready.
     fn collect(&mut self, id: u64, wait: bool) -> Option<VisionResult>;
+    /// What the filter did with the result of request `id`: fused it, or not.
+    fn fix_decided(&mut self, _id: u64, _fused: bool) {}
+}
+
+impl<L: VisionLink + ?Sized> VisionLink for &mut L {
+    fn takes_frame(&mut self, exposure: TimeNs) -> bool {
+        (**self).takes_frame(exposure)
+    }
+    fn submit(&mut self, request: VisionRequest) -> bool {
+        (**self).submit(request)
+    }
+    fn collect(&mut self, id: u64, wait: bool) -> Option<VisionResult> {
+        (**self).collect(id, wait)
+    }
+    fn fix_decided(&mut self, id: u64, fused: bool) {
+        (**self).fix_decided(id, fused)
+    }
 }
 
 /// Decodes an encoded frame into its `bands` 8-bit bands (its first channels; one band: its
@@ -284,7 +306,7 @@ impl VisionLink for NoVision {
 }
 
 /// The matcher's configuration inside the service: the filter models how an attitude error moves
-/// a fix (`camera_fix_attitude_jacobian`), so the matcher must not add it to the fix covariance too.
+/// a fix (`orthonav_filter::aiding::camera_fix_attitude_jacobian`), so the matcher must not add it to the fix covariance too.
 pub fn service_locate_config() -> orthonav_vision::locate::LocateConfig {
     orthonav_vision::locate::LocateConfig {
         tilt_sigma_rad: 0.0,

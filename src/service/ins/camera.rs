@@ -15,15 +15,6 @@ use orthonav_vision::camera::CameraPose;
 use orthonav_vision::locate::SearchWindow;
 use std::borrow::Cow;
 
-/// A reproducible pseudo-random number in [0, 1) from a seed and an index (SplitMix64).
-fn unit_hash(seed: u64, index: u64) -> f64 {
-    let mut z = seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^= z >> 31;
-    (z >> 11) as f64 / (1u64 << 53) as f64
-}
-
 impl NavLoop {
     pub(super) fn set_calibration(&mut self, c: &CameraCalibration) {
         let mut intr = c.intrinsics();
@@ -58,7 +49,7 @@ impl NavLoop {
         });
     }
 
-    pub(super) fn frame(&mut self, m: Stamped<CameraFrame>) {
+    pub(super) fn frame(&mut self, m: Stamped<CameraFrame>, vision: &mut dyn VisionLink) {
         if !self.cfg.vision.enabled || self.geometry.is_none() {
             return;
         }
@@ -69,12 +60,7 @@ impl NavLoop {
         self.frame_counter += 1;
         let decimated =
             !(self.frame_counter - 1).is_multiple_of(u64::from(self.cfg.vision.frame_decimation));
-        let f = &self.cfg.faults;
-        let in_outage = f.camera_outage_start_s.is_some_and(|s| {
-            let t = m.t.as_secs_f64();
-            t >= s && t < s + f.camera_outage_s
-        });
-        if decimated || in_outage {
+        if decimated || !vision.takes_frame(m.t) {
             self.summary.counters.frames_skipped += 1;
             return;
         }
@@ -183,6 +169,7 @@ impl NavLoop {
                 continue;
             };
             let event = self.fuse_fix(&p, result.outcome);
+            vision.fix_decided(p.id, event.fused);
             self.misses_in_a_row = if event.fused {
                 0
             } else {
@@ -200,7 +187,7 @@ impl NavLoop {
 
     pub(super) fn fuse_fix(&mut self, p: &PendingFix, outcome: VisionOutcome) -> FixEvent {
         let mut event = FixEvent::unmatched(p.exposure, None);
-        let (mut fix, score) = match outcome {
+        let (fix, score) = match outcome {
             VisionOutcome::Fix {
                 east_m,
                 north_m,
@@ -215,16 +202,6 @@ impl NavLoop {
         };
         event.matched = true;
         event.score = Some(score);
-        let f = &self.cfg.faults;
-        let injected =
-            f.wrong_fix_fraction > 0.0 && unit_hash(f.seed, 2 * p.id) < f.wrong_fix_fraction;
-        if injected {
-            let dist = 50.0 + 450.0 * unit_hash(f.seed, 2 * p.id + 1);
-            let dir = std::f64::consts::TAU * unit_hash(f.seed ^ 0xA5A5, p.id);
-            fix.0 += dist * dir.sin();
-            fix.1 += dist * dir.cos();
-            self.summary.counters.wrong_fixes_injected += 1;
-        }
         let (Some(st), Some(geom)) = (self.state.as_mut(), self.geometry.as_ref()) else {
             return event;
         };
@@ -268,9 +245,6 @@ impl NavLoop {
                 if r.accepted {
                     self.last_fused_fix = Some(p.exposure);
                     self.summary.counters.fixes_accepted += 1;
-                    if injected {
-                        self.summary.counters.wrong_fixes_fused += 1;
-                    }
                 } else {
                     self.summary.counters.fixes_gated += 1;
                     // The ratio itself is in `test_ratio`.

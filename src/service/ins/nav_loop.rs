@@ -179,7 +179,7 @@ impl NavLoop {
             }
             Input::Baro(m) => self.baro(m.t, m.msg.pressure_alt_m),
             Input::Gps(m) => self.gps(m),
-            Input::Frame(m) => self.frame(m),
+            Input::Frame(m) => self.frame(m, vision),
             Input::Truth(m) => self.truth(m),
         }
         true

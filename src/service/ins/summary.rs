@@ -39,9 +39,10 @@ pub struct Counters {
     pub fixes_gated: u64,
     /// Fixes not ready at their fusion time (real-time mode only).
     pub fixes_dropped_late: u64,
-    /// Frames skipped before initialisation, by decimation, or in an injected outage.
+    /// Frames skipped before initialisation, by decimation, or not taken by the vision link (a
+    /// camera outage).
     pub frames_skipped: u64,
-    /// Wrong fixes injected (fault injection).
+    /// Wrong fixes injected (fault injection, counted by `service::faults::FaultyVision`).
     pub wrong_fixes_injected: u64,
     /// Injected wrong fixes that the filter fused.
     pub wrong_fixes_fused: u64,
