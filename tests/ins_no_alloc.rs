@@ -6,6 +6,7 @@
 use orthonav::bench::loop_bench::lap_nav_loop;
 use orthonav::config::ServiceConfig;
 use orthonav::pipeline::load_log;
+use orthonav::service::faults::FaultyVision;
 use orthonav::service::ins::MapGeometry;
 use orthonav::service::vision::service_locate_config;
 use orthonav::service::vision::{self, ThreadLink, VisionLink, VisionRequest, VisionResult};
@@ -171,6 +172,7 @@ fn run_ins(case: Case, count_from_s: f64, skip_s: Option<f64>) -> Run {
     if case == Case::WrongFixes {
         cfg.faults.wrong_fix_fraction = 0.3;
     }
+    let faults = cfg.faults.clone();
     let inputs = log.inputs;
     let count_from = TimeNs::from_secs_f64(count_from_s);
     let skip = skip_s.map(TimeNs::from_secs_f64);
@@ -190,7 +192,10 @@ fn run_ins(case: Case, count_from_s: f64, skip_s: Option<f64>) -> Run {
         s.spawn(move || vision::worker(locator, req_rx, res_tx, 0));
         s.spawn(move || for _ in out_rx {});
         let ins = s.spawn(move || {
-            let mut thread_link = Polling(ThreadLink::real_time(req_tx, res_rx, frames + 64));
+            let mut thread_link = FaultyVision::new(
+                Polling(ThreadLink::real_time(req_tx, res_rx, frames + 64)),
+                faults,
+            );
             let link: &mut dyn VisionLink = if case == Case::VisionNeverReady {
                 &mut NeverReady
             } else {
