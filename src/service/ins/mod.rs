@@ -5,7 +5,7 @@
 //! - [`startup`]: levelling, initialisation from GPS, in-flight alignment and denial.
 //! - [`gps`], [`baro`]: the aiding sources before and after denial.
 //! - [`camera`]: frames sent to the matcher, their fixes fused.
-//! - [`reference`]: errors and NEES against the reference.
+//! - [`reference`](mod@reference): errors and NEES against the reference.
 //! - [`summary`]: what the thread hands back.
 
 pub mod baro;
