@@ -187,13 +187,16 @@ impl NavLoop {
 
     pub(super) fn fuse_fix(&mut self, p: &PendingFix, outcome: VisionOutcome) -> FixEvent {
         let mut event = FixEvent::unmatched(p.exposure, None);
-        let (fix, score) = match outcome {
+        let (east_m, north_m, c) = match outcome {
             VisionOutcome::Fix {
                 east_m,
                 north_m,
                 cov_en_m2,
                 score,
-            } => ((east_m, north_m, cov_en_m2), score),
+            } => {
+                event.score = Some(score);
+                (east_m, north_m, cov_en_m2)
+            }
             VisionOutcome::Refused(reason) => {
                 self.summary.counters.fixes_refused += 1;
                 event.reason = Some(Cow::Owned(reason));
@@ -201,7 +204,6 @@ impl NavLoop {
             }
         };
         event.matched = true;
-        event.score = Some(score);
         let (Some(st), Some(geom)) = (self.state.as_mut(), self.geometry.as_ref()) else {
             return event;
         };
@@ -215,12 +217,11 @@ impl NavLoop {
             });
             Vector2::new(v.x, v.y)
         };
-        let z = to_local(fix.0, fix.1);
+        let z = to_local(east_m, north_m);
         let j = nalgebra::Matrix2::from_columns(&[
-            to_local(fix.0 + 1.0, fix.1) - z,
-            to_local(fix.0, fix.1 + 1.0) - z,
+            to_local(east_m + 1.0, north_m) - z,
+            to_local(east_m, north_m + 1.0) - z,
         ]);
-        let c = fix.2;
         let cov_en = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
         let floor = self.cfg.vision.min_sigma_m.powi(2);
         let cov = j * cov_en * j.transpose() + Matrix2::identity() * floor;
