@@ -4,7 +4,13 @@ use crate::error::{Result, ServiceError};
 use orthonav_filter::config::FilterConfig;
 use orthonav_vision::map::BandSet;
 use serde::{Deserialize, Serialize};
+use orthonav_replay::ImuClass;
+use orthonav_replay::mcap_io::LogReader;
 use std::path::{Path, PathBuf};
+
+/// The process noise of an autopilot's MEMS IMU (`data/mems_autopilot.toml`, built in): the
+/// configuration of a log whose source says so, unless `--config` gives another.
+pub const MEMS_AUTOPILOT_TOML: &str = include_str!("../data/mems_autopilot.toml");
 
 /// Everything a replay needs besides the log.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -197,6 +203,25 @@ impl ServiceConfig {
         }
     }
 
+    /// The configuration of a run over `log`: `--config` when given; else, for a log from an
+    /// autopilot's MEMS IMU, [`MEMS_AUTOPILOT_TOML`]; else the defaults. An autopilot log is one
+    /// whose `orthonav.source` record (written by `orthonav import`) says `mems`, or a DataFlash
+    /// or ULog file read directly.
+    pub fn for_log(config: Option<&Path>, log: &Path) -> Result<Self> {
+        if let Some(p) = config {
+            return Self::from_file(p);
+        }
+        if log_imu_class(log)? == Some(ImuClass::Mems) {
+            tracing::info!(
+                "{}: from an autopilot's MEMS IMU: its process noise is data/mems_autopilot.toml's \
+                 (--config gives another)",
+                log.display()
+            );
+            return Self::from_toml_str(MEMS_AUTOPILOT_TOML, Path::new("data/mems_autopilot.toml"));
+        }
+        Ok(Self::default())
+    }
+
     /// Reads a TOML configuration; relative paths in it are resolved against its folder.
     pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
@@ -279,3 +304,17 @@ impl ServiceConfig {
         Ok(())
     }
 }
+/// The kind of IMU a log comes from: a DataFlash or ULog file is an autopilot's; an MCAP log says
+/// it in its `orthonav.source` record, if it has one. A file that cannot be opened says nothing
+/// here: the command that reads it names the problem.
+fn log_imu_class(log: &Path) -> Result<Option<ImuClass>> {
+    let ext = log.extension().and_then(|e| e.to_str()).unwrap_or("");
+    if ["bin", "ulg"].iter().any(|e| ext.eq_ignore_ascii_case(e)) {
+        return Ok(Some(ImuClass::Mems));
+    }
+    let Ok(reader) = LogReader::open(log) else {
+        return Ok(None);
+    };
+    orthonav_replay::imu_class(&reader).map_err(|e| ServiceError::input(log, e))
+}
+

@@ -37,7 +37,7 @@ pub fn run(a: &DriftArgs) -> Result<()> {
             "--deny-for and --every must be > 0 s".into(),
         ));
     }
-    let cfg = ServiceConfig::load(a.config.as_deref())?;
+    let cfg = ServiceConfig::for_log(a.config.as_deref(), &a.log)?;
     let log = load_log(&a.log)?;
     let (mut report, curves) = drift(&cfg, &log, a.deny_for, a.every).map_err(|e| match e {
         ServiceError::Usage(what) => ServiceError::input(&a.log, what),

@@ -40,7 +40,7 @@ pub fn run(a: &StaticDriftArgs) -> Result<()> {
     if !(a.lat_deg.is_finite() && a.lat_deg.abs() <= 90.0) {
         return Err(ServiceError::Usage("--lat-deg must be within ±90°".into()));
     }
-    let cfg = ServiceConfig::load(a.config.as_deref())?;
+    let cfg = ServiceConfig::for_log(a.config.as_deref(), &a.log)?;
     let ImuAndGps { imu, gps } = load_imu_and_gps(&a.log)?;
     let first_fix = gps.iter().map(|g| g.msg.lat_deg).find(|l| l.is_finite());
     let (lat_deg, lat_source) = match (log_latitude(&a.log), first_fix) {
