@@ -139,10 +139,22 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             io.rms, io.p95, io.max, io.final_m
         );
         let f = &report.fixes;
-        println!(
-            "fixes          {} frames: {} fused, {} rejected, {} late",
-            f.frames, f.accepted, f.rejected, f.dropped_late
-        );
+        if report.nav_map.is_none() {
+            println!("fixes          none: vision off, or no camera frames in the log");
+        } else {
+            println!(
+                "fixes          {} frames read: {} fused, {} refused by the matcher, \
+                 {} rejected by the gate, {} late, {} skipped (before initialisation, \
+                 decimation, outage), {} undecided at the log's end",
+                f.frames_read,
+                f.accepted,
+                f.refused_by_matcher,
+                f.rejected_by_gate,
+                f.dropped_late,
+                f.skipped,
+                f.undecided_at_end
+            );
+        }
         let n = &report.nees;
         println!(
             "NEES (3 DOF)   mean {:.2}, {:.1} % inside 95 % bound (north-east {:.2}, {:.1} %; down {:.2}, {:.1} %)",

@@ -6,7 +6,8 @@ use crate::service::output::OutputSummary;
 use serde::Serialize;
 use std::path::Path;
 
-/// The fixes section of the report.
+/// The fixes section of the report: `frames_read` is the sum of `accepted`, `refused_by_matcher`,
+/// `rejected_by_gate`, `dropped_late`, `skipped` and `undecided_at_end`.
 #[derive(Debug, Clone, Serialize)]
 pub struct FixReport {
     /// Camera frames offered to the matcher.
@@ -21,6 +22,31 @@ pub struct FixReport {
     pub refused_by_matcher: u64,
     /// Of `rejected`: rejected by the filter's innovation gate.
     pub rejected_by_gate: u64,
+    /// Frames not offered: before initialisation, by decimation, or in an injected outage.
+    pub skipped: u64,
+    /// Of `frames`: not decided when the log ended (exposure after the last IMU sample).
+    pub undecided_at_end: u64,
+    /// Camera frames the INS thread read (vision on): `frames + skipped`.
+    pub frames_read: u64,
+}
+
+impl FixReport {
+    /// The section from the INS thread's counters.
+    fn from_counters(c: &Counters) -> FixReport {
+        let decided = c.fixes_accepted + c.fixes_refused + c.fixes_gated + c.fixes_dropped_late;
+        let undecided_at_end = c.frames.saturating_sub(decided);
+        FixReport {
+            frames: c.frames,
+            accepted: c.fixes_accepted,
+            rejected: c.fixes_refused + c.fixes_gated,
+            dropped_late: c.fixes_dropped_late,
+            refused_by_matcher: c.fixes_refused,
+            rejected_by_gate: c.fixes_gated,
+            skipped: c.frames_skipped,
+            undecided_at_end,
+            frames_read: decided + undecided_at_end + c.frames_skipped,
+        }
+    }
 }
 
 /// The INS-only baseline section.
@@ -141,14 +167,7 @@ pub(crate) fn build_report(
             horizontal_error_m: s.ins_only_horizontal().into(),
             vertical_error_m: s.ins_only_vertical().into(),
         },
-        fixes: FixReport {
-            frames: c.frames,
-            accepted: c.fixes_accepted,
-            rejected: c.fixes_refused + c.fixes_gated,
-            dropped_late: c.fixes_dropped_late,
-            refused_by_matcher: c.fixes_refused,
-            rejected_by_gate: c.fixes_gated,
-        },
+        fixes: FixReport::from_counters(c),
         nees: NeesReport {
             mean: s.nees.mean(),
             frac_within_95: s.nees.frac_within_95(),
