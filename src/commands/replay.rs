@@ -144,8 +144,8 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         } else {
             println!(
                 "fixes          {} frames read: {} fused, {} refused by the matcher, \
-                 {} rejected by the gate, {} late, {} skipped (before initialisation, \
-                 decimation, outage), {} undecided at the log's end",
+                 {} rejected by the gate, {} late, {} skipped (before initialisation / \
+                 decimation / outage), {} undecided at the log's end",
                 f.frames_read,
                 f.accepted,
                 f.refused_by_matcher,
