@@ -2,8 +2,11 @@
 
 use crate::service::output::NavSink;
 use orthonav_filter::TimeNs;
-use orthonav_replay::mcap_io::{LogMessage, LogReader, LogWriter, schema_text, topics};
+use orthonav_replay::mcap_io::{
+    LogMessage, LogReader, LogWriter, schema_names, schema_text, topics,
+};
 use orthonav_replay::{FixEvent, GpsFix, NavState, Stamped};
+use serde::Serialize;
 use std::path::PathBuf;
 
 /// Writes `nav.mcap`: the estimate, its Foxglove location and the fix events as they come; at the
@@ -80,6 +83,57 @@ impl McapSink {
     }
 }
 
+/// Foxglove `time` of a `LocationFix`.
+#[derive(Serialize)]
+struct FoxTime {
+    sec: u32,
+    nsec: u32,
+}
+
+/// `/nav/location`: the estimate as Foxglove's `LocationFix`, with the north and east variances
+/// apart (a `GpsFix` carries one horizontal σ, which fits a receiver, not the filter).
+#[derive(Serialize)]
+struct NavLocationWire {
+    timestamp: FoxTime,
+    frame_id: &'static str,
+    latitude: f64,
+    longitude: f64,
+    altitude: f64,
+    /// ENU, row-major (m²): σE², σN², σD² on the diagonal; the filter's north-east correlation is
+    /// not published, hence `DIAGONAL_KNOWN`.
+    position_covariance: [f64; 9],
+    position_covariance_type: u8,
+    /// Velocity, NED (m/s), as `/gps` carries it.
+    vel_ned_m_s: [f64; 3],
+}
+
+/// `foxglove.PositionCovarianceType`: the diagonal is known, the rest is not given.
+const COVARIANCE_DIAGONAL_KNOWN: u8 = 2;
+
+impl NavLocationWire {
+    fn new(m: &Stamped<NavState>) -> std::result::Result<NavLocationWire, String> {
+        let ns = u64::try_from(m.t.as_nanos())
+            .map_err(|_| format!("/nav/location: negative stamp {}", m.t))?;
+        let sec = u32::try_from(ns / 1_000_000_000)
+            .map_err(|_| format!("/nav/location: stamp {} beyond 32-bit seconds", m.t))?;
+        let s = &m.msg;
+        let [sn, se, sd] = s.sigma_pos_ned_m;
+        Ok(NavLocationWire {
+            timestamp: FoxTime {
+                sec,
+                nsec: (ns % 1_000_000_000) as u32,
+            },
+            frame_id: "body",
+            latitude: s.lat_deg,
+            longitude: s.lon_deg,
+            altitude: s.alt_m,
+            position_covariance: [se * se, 0.0, 0.0, 0.0, sn * sn, 0.0, 0.0, 0.0, sd * sd],
+            position_covariance_type: COVARIANCE_DIAGONAL_KNOWN,
+            vel_ned_m_s: s.vel_ned_m_s,
+        })
+    }
+}
+
 impl NavSink for McapSink {
     fn state(&mut self, m: &Stamped<NavState>) -> std::result::Result<(), String> {
         self.last_t = Some(m.t);
@@ -88,17 +142,16 @@ impl NavSink for McapSink {
         };
         w.write(&LogMessage::NavState(m.clone()))
             .map_err(|e| e.to_string())?;
-        let s = &m.msg;
-        let loc = GpsFix {
-            lat_deg: s.lat_deg,
-            lon_deg: s.lon_deg,
-            alt_m: s.alt_m,
-            sigma_horizontal_m: s.sigma_pos_ned_m[0].max(s.sigma_pos_ned_m[1]),
-            sigma_vertical_m: s.sigma_pos_ned_m[2],
-            vel_ned_m_s: Some(s.vel_ned_m_s),
-        };
-        w.write(&LogMessage::NavLocation(Stamped::new(m.t, loc)))
-            .map_err(|e| e.to_string())
+        let json = serde_json::to_vec(&NavLocationWire::new(m)?).map_err(|e| e.to_string())?;
+        let schema = schema_text(schema_names::LOCATION_FIX).unwrap_or("");
+        w.write_raw(
+            topics::NAV_LOCATION,
+            schema_names::LOCATION_FIX,
+            schema.as_bytes(),
+            m.t,
+            &json,
+        )
+        .map_err(|e| e.to_string())
     }
 
     fn fix(&mut self, m: &Stamped<FixEvent>) -> std::result::Result<(), String> {
