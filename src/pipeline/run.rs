@@ -3,7 +3,7 @@
 use super::inputs::{LogInputs, nav_map_path, scenario_nav_map};
 use super::plots::write_plots;
 use super::report::{ReplayReport, build_report};
-use super::sink::McapSink;
+use super::sink::{McapSink, replay_metadata};
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
 use crate::navmap::{log_map_memory, nav_locator};
@@ -98,7 +98,12 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
             let p = dir.join("nav.mcap");
             let w = LogWriter::create(&p)
                 .map_err(|e| ServiceError::output(&p, std::io::Error::other(e)))?;
-            Some(Box::new(McapSink::new(w, opts.log.clone())))
+            let meta =
+                replay_metadata(&opts.log, &opts.config, nav_map.as_deref(), opts.duration_s)
+                    .map_err(|e| ServiceError::output(&p, std::io::Error::other(e)))?;
+            let sink = McapSink::new(w, opts.log.clone(), meta)
+                .map_err(|e| ServiceError::output(&p, std::io::Error::other(e)))?;
+            Some(Box::new(sink))
         }
         None => None,
     };

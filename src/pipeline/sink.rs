@@ -1,5 +1,6 @@
 //! `nav.mcap`: the estimates and fix events of a run, with the inputs a reviewer wants beside them.
 
+use crate::config::ServiceConfig;
 use crate::service::output::NavSink;
 use orthonav_filter::TimeNs;
 use orthonav_replay::mcap_io::{
@@ -7,7 +8,13 @@ use orthonav_replay::mcap_io::{
 };
 use orthonav_replay::{FixEvent, GpsFix, NavState, Stamped};
 use serde::Serialize;
-use std::path::PathBuf;
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+/// Name of the `nav.mcap` metadata record saying what was replayed, with what, by which version.
+pub(crate) const REPLAY_METADATA: &str = "orthonav.replay";
 
 /// Writes `nav.mcap`: the estimate, its Foxglove location and the fix events as they come; at the
 /// end, the inputs a reviewer wants beside them in Foxglove (camera frames and calibration, GPS,
@@ -26,13 +33,22 @@ const COPIED_TOPICS: [&str; 3] = [
 ];
 
 impl McapSink {
-    /// A sink writing through `writer`, copying the inputs from the log at `inputs` at the end.
-    pub(crate) fn new(writer: LogWriter, inputs: PathBuf) -> McapSink {
-        McapSink {
+    /// A sink writing through `writer`, first the run's provenance (`metadata`, see
+    /// [`replay_metadata`]), then the estimates; the inputs are copied from the log at `inputs` at
+    /// the end.
+    pub(crate) fn new(
+        mut writer: LogWriter,
+        inputs: PathBuf,
+        metadata: BTreeMap<String, String>,
+    ) -> std::result::Result<McapSink, String> {
+        writer
+            .write_metadata(REPLAY_METADATA, metadata)
+            .map_err(|e| e.to_string())?;
+        Ok(McapSink {
             writer: Some(writer),
             inputs,
             last_t: None,
-        }
+        })
     }
 
     fn copy_inputs(&self, w: &mut LogWriter, until: TimeNs) -> std::result::Result<(), String> {
@@ -132,6 +148,62 @@ impl NavLocationWire {
             vel_ned_m_s: s.vel_ned_m_s,
         })
     }
+}
+
+/// The provenance of a run, for [`REPLAY_METADATA`]: the log (path, size, SHA-256), the
+/// effective configuration, the navigation map, the span replayed and the orthonav version.
+pub(crate) fn replay_metadata(
+    log: &Path,
+    config: &ServiceConfig,
+    nav_map: Option<&str>,
+    duration_s: Option<f64>,
+) -> std::result::Result<BTreeMap<String, String>, String> {
+    let (bytes, sha256) = file_sha256(log).map_err(|e| format!("{}: {e}", log.display()))?;
+    let (config_format, config_text) = match toml::to_string(config) {
+        Ok(t) => ("toml", t),
+        Err(_) => (
+            "json",
+            serde_json::to_string_pretty(config).map_err(|e| e.to_string())?,
+        ),
+    };
+    let entries = [
+        ("log", log.display().to_string()),
+        ("log_bytes", bytes.to_string()),
+        ("log_sha256", sha256),
+        ("config", config_text),
+        ("config_format", config_format.to_string()),
+        (
+            "nav_map",
+            nav_map.unwrap_or("none (vision off)").to_string(),
+        ),
+        (
+            "replayed_s",
+            duration_s.map_or("whole log".into(), |d| d.to_string()),
+        ),
+        ("orthonav_version", env!("CARGO_PKG_VERSION").to_string()),
+    ];
+    Ok(entries
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect())
+}
+
+/// Size (bytes) and hex SHA-256 of a file, read in blocks.
+fn file_sha256(path: &Path) -> std::io::Result<(u64, String)> {
+    let mut f = std::fs::File::open(path)?;
+    let mut hash = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    let mut bytes = 0u64;
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        hash.update(&buf[..n]);
+        bytes += n as u64;
+    }
+    let hex = hash.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    Ok((bytes, hex))
 }
 
 impl NavSink for McapSink {
