@@ -1,12 +1,42 @@
 //! The plots of a replay: error against time, and the track over the navigation map.
 
 use crate::error::Result;
-use crate::report::plot;
+use crate::report::plot::{self, TrackStyle};
 use crate::service::ins::InsSummary;
 use orthonav_filter::earth::Geodetic;
+use orthonav_vision::crs::Crs;
 use orthonav_vision::map::GeoMap;
 use plotters::style::RGBColor;
 use std::path::Path;
+
+/// The fix events of a run, as the plots draw them.
+#[derive(Default)]
+struct FixMarks {
+    /// Exposure times of the fused fixes (s).
+    fused_s: Vec<f64>,
+    /// Exposure times of the frames not fused: refused, rejected or late (s).
+    refused_s: Vec<f64>,
+    /// Where the fused fixes put the aircraft, local north/east (m).
+    fused_north_east_m: Vec<[f64; 2]>,
+}
+
+impl FixMarks {
+    /// The only reader of `InsSummary::fix_marks` here.
+    fn of(s: &InsSummary) -> FixMarks {
+        let mut m = FixMarks::default();
+        for &(t_s, fused, north_east_m) in s.fix_marks.iter() {
+            if fused {
+                m.fused_s.push(t_s);
+                if north_east_m.iter().all(|v| v.is_finite()) {
+                    m.fused_north_east_m.push(north_east_m);
+                }
+            } else {
+                m.refused_s.push(t_s);
+            }
+        }
+        m
+    }
+}
 
 /// Writes `error_vs_time.png`, `error_ins_only.png` and, with a map, `track.png` into `dir`.
 pub(crate) fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> Result<()> {
@@ -17,45 +47,55 @@ pub(crate) fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> R
         .iter()
         .map(|e| (e.t_s, e.ins_only_horizontal_m))
         .collect();
-    let fused: Vec<f64> = s.fix_marks.iter().filter(|f| f.1).map(|f| f.0).collect();
-    let refused: Vec<f64> = s.fix_marks.iter().filter(|f| !f.1).map(|f| f.0).collect();
-    plot::error_vs_time(
+    let marks = FixMarks::of(s);
+    let denied_label = s
+        .gps_denied_at_s
+        .map(|t| format!("GPS denied from {t:.1} s"));
+    let denied = s.gps_denied_at_s.zip(denied_label.as_deref());
+    plot::error_plot(
         &dir.join("error_vs_time.png"),
-        "Horizontal position error, GPS denied (vision-aided)",
-        "horizontal error (m)",
-        &[
-            plot::Series {
-                label: "vision-aided error",
-                points: &aided,
-                color: RGBColor(20, 60, 200),
-            },
-            plot::Series {
-                label: "3σ bound",
-                points: &bound,
-                color: RGBColor(150, 150, 150),
-            },
-        ],
-        &fused,
-        &refused,
+        &plot::ErrorPlot {
+            title: "Horizontal position error, vision-aided",
+            y_label: "horizontal error (m)",
+            series: &[
+                plot::Series {
+                    label: "vision-aided error",
+                    points: &aided,
+                    color: RGBColor(20, 60, 200),
+                },
+                plot::Series {
+                    label: "3σ bound, radial: 3·√(σN² + σE²)",
+                    points: &bound,
+                    color: RGBColor(150, 150, 150),
+                },
+            ],
+            fixes: Some(plot::FixStrip {
+                fused_s: &marks.fused_s,
+                refused_s: &marks.refused_s,
+            }),
+            mark: denied,
+        },
     )?;
-    plot::error_vs_time(
+    plot::error_plot(
         &dir.join("error_ins_only.png"),
-        "Horizontal position error: vision-aided vs INS only",
-        "horizontal error (m)",
-        &[
-            plot::Series {
-                label: "INS only",
-                points: &ins,
-                color: RGBColor(200, 40, 40),
-            },
-            plot::Series {
-                label: "vision-aided",
-                points: &aided,
-                color: RGBColor(20, 60, 200),
-            },
-        ],
-        &[],
-        &[],
+        &plot::ErrorPlot {
+            title: "Horizontal position error: vision-aided vs INS only",
+            y_label: "horizontal error (m)",
+            series: &[
+                plot::Series {
+                    label: "INS only",
+                    points: &ins,
+                    color: RGBColor(200, 40, 40),
+                },
+                plot::Series {
+                    label: "vision-aided",
+                    points: &aided,
+                    color: RGBColor(20, 60, 200),
+                },
+            ],
+            fixes: None,
+            mark: denied,
+        },
     )?;
     let (Some(map), Some(origin)) = (map, s.origin) else {
         return Ok(());
@@ -69,14 +109,18 @@ pub(crate) fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> R
         let g = frame.to_geodetic(&nalgebra::Vector3::new(ne[0], ne[1], 0.0));
         map.crs.from_geodetic(g.lat_rad, g.lon_rad)
     };
-    let est: Vec<(f64, f64)> = s.tracks.iter().map(|t| to_map(t.0)).collect();
-    let ins_t: Vec<(f64, f64)> = s.tracks.iter().map(|t| to_map(t.1)).collect();
-    let refer: Vec<(f64, f64)> = s.tracks.iter().filter_map(|t| t.2.map(to_map)).collect();
-    let fixes: Vec<(f64, f64)> = s
-        .fix_marks
+    let mut est = Vec::with_capacity(s.tracks.len());
+    let mut ins_t = Vec::with_capacity(s.tracks.len());
+    let mut refer = Vec::with_capacity(s.tracks.len());
+    for &(aided_ne, ins_ne, reference_ne) in s.tracks.iter() {
+        est.push(to_map(aided_ne));
+        ins_t.push(to_map(ins_ne));
+        refer.extend(reference_ne.map(to_map));
+    }
+    let fixes: Vec<(f64, f64)> = marks
+        .fused_north_east_m
         .iter()
-        .filter(|f| f.1 && f.2[0].is_finite())
-        .map(|f| to_map(f.2))
+        .map(|&f| to_map(f))
         .collect();
     let gray = &map.gray;
     let value = |c: u32, r: u32| gray.get_pixel(c, r).0[0];
@@ -89,35 +133,54 @@ pub(crate) fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> R
         max_north: max_n,
         pixel_m: map.transform.pixel_size_east,
     };
+    let axes = map_axes(map.crs);
     plot::track_over_map(
         &dir.join("track.png"),
         "Track over the navigation map",
+        [&axes[0], &axes[1]],
         &bg,
+        // Bottom to top: the fixes under the lines, the reference dashed over the track it follows.
         &[
             plot::Track {
-                label: if s.reference_is_truth { "truth" } else { "GPS" },
-                points: &refer,
-                color: RGBColor(0, 170, 0),
-                dots: false,
+                label: "fused fixes",
+                points: &fixes,
+                color: RGBColor(250, 200, 0),
+                style: TrackStyle::Dots,
             },
             plot::Track {
                 label: "INS only",
                 points: &ins_t,
                 color: RGBColor(220, 40, 40),
-                dots: false,
+                style: TrackStyle::Line,
             },
             plot::Track {
                 label: "vision-aided",
                 points: &est,
                 color: RGBColor(30, 80, 230),
-                dots: false,
+                style: TrackStyle::Line,
             },
             plot::Track {
-                label: "fused fixes",
-                points: &fixes,
-                color: RGBColor(250, 200, 0),
-                dots: true,
+                label: if s.reference_is_truth { "truth" } else { "GPS" },
+                points: &refer,
+                color: RGBColor(0, 200, 0),
+                style: TrackStyle::Dashed,
             },
         ],
     )
+}
+
+/// Axis labels of a map in `crs`: easting/northing in metres, or longitude/latitude in degrees.
+fn map_axes(crs: Crs) -> [String; 2] {
+    let epsg = crs.epsg();
+    if crs.is_projected() {
+        [
+            format!("easting (m, EPSG:{epsg})"),
+            format!("northing (m, EPSG:{epsg})"),
+        ]
+    } else {
+        [
+            format!("longitude (°, EPSG:{epsg})"),
+            format!("latitude (°, EPSG:{epsg})"),
+        ]
+    }
 }

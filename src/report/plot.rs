@@ -3,6 +3,7 @@
 
 use crate::error::{Result, ServiceError};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 use std::sync::Once;
 
@@ -65,7 +66,33 @@ pub struct Series<'a> {
     pub color: RGBColor,
 }
 
-/// Error against time with optional bound lines and event marks (accepted / rejected fixes).
+/// Fix events along the time axis of an error plot, drawn in a strip of their own below it.
+pub struct FixStrip<'a> {
+    /// Exposure times of the fixes fused (s).
+    pub fused_s: &'a [f64],
+    /// Exposure times of the frames not fused: refused, rejected by the gate, or late (s).
+    pub refused_s: &'a [f64],
+}
+
+/// An error-vs-time plot: lines, the fix events in a strip below, and a labelled time mark.
+pub struct ErrorPlot<'a> {
+    /// Caption.
+    pub title: &'a str,
+    /// Label of the value axis, with its unit.
+    pub y_label: &'a str,
+    /// The lines.
+    pub series: &'a [Series<'a>],
+    /// Fix events, in a strip under the time axis.
+    pub fixes: Option<FixStrip<'a>>,
+    /// A vertical line at a time (s) with its label, e.g. where GPS is denied.
+    pub mark: Option<(f64, &'a str)>,
+}
+
+/// Label of the time axis of the error plots.
+const TIME_AXIS: &str = "log time (s)";
+
+/// Error against time with optional bound lines and fix events (fused / refused or rejected),
+/// the events in a strip below the time axis.
 pub fn error_vs_time(
     path: &Path,
     title: &str,
@@ -74,38 +101,61 @@ pub fn error_vs_time(
     accepted_fix_times_s: &[f64],
     rejected_fix_times_s: &[f64],
 ) -> Result<()> {
+    let has_fixes = !(accepted_fix_times_s.is_empty() && rejected_fix_times_s.is_empty());
+    error_plot(
+        path,
+        &ErrorPlot {
+            title,
+            y_label,
+            series,
+            fixes: has_fixes.then_some(FixStrip {
+                fused_s: accepted_fix_times_s,
+                refused_s: rejected_fix_times_s,
+            }),
+            mark: None,
+        },
+    )
+}
+
+/// Draws an [`ErrorPlot`] as a PNG.
+pub fn error_plot(path: &Path, p: &ErrorPlot<'_>) -> Result<()> {
     ensure_font();
-    let root = BitMapBackend::new(path, (1200, 600)).into_drawing_area();
+    let (width, height) = (1200u32, 600u32);
+    // The strip of fix events: two rows of ticks above the time axis' labels.
+    let strip_h = if p.fixes.is_some() { 100 } else { 0 };
+    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
-    let t_max = series
+    let times = || p.series.iter().flat_map(|s| s.points.iter().map(|q| q.0));
+    let t_max = times().fold(1.0f64, f64::max);
+    let t_min = times().fold(t_max, f64::min);
+    let t_max = t_max.max(t_min + 1.0);
+    let y_max = p
+        .series
         .iter()
-        .flat_map(|s| s.points.iter().map(|p| p.0))
-        .fold(1.0f64, f64::max);
-    let t_min = series
-        .iter()
-        .flat_map(|s| s.points.iter().map(|p| p.0))
-        .fold(t_max, f64::min);
-    let y_max = series
-        .iter()
-        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .flat_map(|s| s.points.iter().map(|q| q.1))
         .filter(|v| v.is_finite())
         .fold(1.0f64, f64::max)
         * 1.05;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
+    let (top, bottom) = root.split_vertically(height - strip_h);
+    let y_label_area = 70;
+    let mut chart = ChartBuilder::on(&top)
+        .caption(p.title, ("sans-serif", 22))
         .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(t_min..t_max.max(t_min + 1.0), 0.0..y_max)
+        .margin_bottom(if p.fixes.is_some() { 0 } else { 12 })
+        .x_label_area_size(if p.fixes.is_some() { 0 } else { 40 })
+        .y_label_area_size(y_label_area)
+        .build_cartesian_2d(t_min..t_max, 0.0..y_max)
         .map_err(|e| plot_err(path, e))?;
     chart
         .configure_mesh()
-        .x_desc("time (s)")
-        .y_desc(y_label)
+        .x_desc(TIME_AXIS)
+        .y_desc(p.y_label)
+        .x_label_formatter(&|v| tick_label(*v, t_max - t_min))
+        .y_label_formatter(&|v| tick_label(*v, y_max))
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(|e| plot_err(path, e))?;
-    for s in series {
+    for s in p.series {
         let color = s.color;
         chart
             .draw_series(LineSeries::new(
@@ -116,32 +166,124 @@ pub fn error_vs_time(
             .label(s.label)
             .legend(legend_line(color));
     }
-    let mark = y_max * 0.02;
-    if !accepted_fix_times_s.is_empty() {
+    let mark_style = RGBColor(40, 40, 40).stroke_width(2);
+    let mark = p.mark.filter(|(t, _)| (t_min..=t_max).contains(t));
+    if let Some((t, _)) = mark {
         chart
-            .draw_series(
-                accepted_fix_times_s
-                    .iter()
-                    .map(|&t| Circle::new((t, mark), 2, GREEN.filled())),
-            )
-            .map_err(|e| plot_err(path, e))?
-            .label("fix fused")
-            .legend(|(x, y)| Circle::new((x + 10, y), 3, GREEN.filled()));
+            .draw_series(DashedLineSeries::new(
+                [(t, 0.0), (t, y_max)],
+                8,
+                5,
+                mark_style,
+            ))
+            .map_err(|e| plot_err(path, e))?;
     }
-    if !rejected_fix_times_s.is_empty() {
-        chart
-            .draw_series(
-                rejected_fix_times_s
-                    .iter()
-                    .map(|&t| Cross::new((t, mark * 3.0), 3, RED)),
-            )
-            .map_err(|e| plot_err(path, e))?
-            .label("fix refused / rejected")
-            .legend(|(x, y)| Cross::new((x + 10, y), 3, RED));
+    let fused_color = RGBColor(0, 150, 0);
+    let refused_color = RGBColor(210, 30, 30);
+    if let Some(f) = &p.fixes {
+        // Legend entries only: the ticks themselves are in the strip.
+        let tick = |c: RGBColor| {
+            move |(x, y): (i32, i32)| {
+                PathElement::new(vec![(x + 10, y - 6), (x + 10, y + 6)], c.stroke_width(2))
+            }
+        };
+        if !f.fused_s.is_empty() {
+            chart
+                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+                .map_err(|e| plot_err(path, e))?
+                .label("fix fused (strip below)")
+                .legend(tick(fused_color));
+        }
+        if !f.refused_s.is_empty() {
+            chart
+                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+                .map_err(|e| plot_err(path, e))?
+                .label("not fused: refused, gated or late (strip below)")
+                .legend(tick(refused_color));
+        }
     }
     draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, path)?;
+    // The mark's label after the legend, so that the legend never hides it.
+    if let Some((t, label)) = mark {
+        let (x, y) = chart.backend_coord(&(t, y_max));
+        root.draw(&Text::new(
+            label.to_string(),
+            (x + 6, y + 4),
+            ("sans-serif", 15).into_font().color(&RGBColor(40, 40, 40)),
+        ))
+        .map_err(|e| plot_err(path, e))?;
+    }
+    if let Some(f) = &p.fixes {
+        let mut strip = ChartBuilder::on(&bottom)
+            .margin_left(12)
+            .margin_right(12)
+            .margin_bottom(12)
+            .margin_top(6)
+            .x_label_area_size(40)
+            .y_label_area_size(y_label_area)
+            .build_cartesian_2d(t_min..t_max, 0.0..2.0)
+            .map_err(|e| plot_err(path, e))?;
+        strip
+            .configure_mesh()
+            .disable_y_mesh()
+            .y_labels(0)
+            .x_desc(TIME_AXIS)
+            .x_label_formatter(&|v| tick_label(*v, t_max - t_min))
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        let rows = [
+            (1.5, "fused", fused_color, f.fused_s),
+            (0.5, "not fused", refused_color, f.refused_s),
+        ];
+        for (y, name, color, ts) in rows {
+            strip
+                .draw_series(ts.iter().map(|&t| {
+                    PathElement::new(vec![(t, y - 0.4), (t, y + 0.4)], color.stroke_width(1))
+                }))
+                .map_err(|e| plot_err(path, e))?;
+            let (x, py) = strip.backend_coord(&(t_min, y));
+            root.draw(&Text::new(
+                name,
+                (x - 6, py),
+                ("sans-serif", 13)
+                    .into_font()
+                    .color(&color)
+                    .pos(Pos::new(HPos::Right, VPos::Center)),
+            ))
+            .map_err(|e| plot_err(path, e))?;
+        }
+        if let Some((t, _)) = mark {
+            strip
+                .draw_series(DashedLineSeries::new(
+                    [(t, 0.0), (t, 2.0)],
+                    8,
+                    5,
+                    mark_style,
+                ))
+                .map_err(|e| plot_err(path, e))?;
+        }
+    }
     root.present().map_err(|e| plot_err(path, e))?;
     Ok(())
+}
+
+/// A tick label without needless decimals: at most those a span of `span` resolves to a hundredth,
+/// trailing zeros dropped (so map metres and seconds read as integers).
+pub fn tick_label(v: f64, span: f64) -> String {
+    let resolution = (span.abs() / 100.0).max(1e-9);
+    let decimals = (-resolution.log10().floor()).clamp(0.0, 9.0) as usize;
+    let text = format!("{v:.decimals$}");
+    let text = if text.contains('.') {
+        text.trim_end_matches('0').trim_end_matches('.')
+    } else {
+        &text
+    };
+    if text == "-0" {
+        "0".into()
+    } else {
+        text.into()
+    }
 }
 
 /// A gray background raster in map coordinates: `value(col,row)` in 0..1, with the map extent.
@@ -168,14 +310,27 @@ pub struct Track<'a> {
     pub points: &'a [(f64, f64)],
     /// Colour.
     pub color: RGBColor,
-    /// Draw as dots (fixes) rather than a line.
-    pub dots: bool,
+    /// How the points are drawn.
+    pub style: TrackStyle,
 }
 
-/// Tracks over a map background, axes in map metres.
+/// How a [`Track`] is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackStyle {
+    /// A solid line.
+    Line,
+    /// A dashed line: drawn over another that follows it, both stay visible.
+    Dashed,
+    /// Small dots (fixes).
+    Dots,
+}
+
+/// Tracks over a map background, drawn in their order (the last on top); `axes` labels east and
+/// north, with the map's unit and CRS.
 pub fn track_over_map(
     path: &Path,
     title: &str,
+    axes: [&str; 2],
     bg: &Background<'_>,
     tracks: &[Track<'_>],
 ) -> Result<()> {
@@ -240,31 +395,38 @@ pub fn track_over_map(
     chart
         .configure_mesh()
         .disable_mesh()
-        .x_desc("east (m, map CRS)")
-        .y_desc("north (m, map CRS)")
+        .x_desc(axes[0])
+        .y_desc(axes[1])
+        .x_label_formatter(&|v| tick_label(*v, max_e - min_e))
+        .y_label_formatter(&|v| tick_label(*v, max_n - min_n))
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(|e| plot_err(path, e))?;
     for t in tracks {
         let color = t.color;
-        if t.dots {
-            chart
-                .draw_series(t.points.iter().map(|&p| Circle::new(p, 2, color.filled())))
-                .map_err(|e| plot_err(path, e))?
+        let points = t.points.iter().copied();
+        let drawn = match t.style {
+            TrackStyle::Dots => chart
+                .draw_series(points.map(|p| Circle::new(p, 3, color.filled())))
+                .map_err(|e| plot_err(path, e))?,
+            TrackStyle::Line => chart
+                .draw_series(LineSeries::new(points, color.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?,
+            TrackStyle::Dashed => chart
+                .draw_series(DashedLineSeries::new(points, 8, 8, color.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?,
+        };
+        match t.style {
+            TrackStyle::Dots => drawn
                 .label(t.label)
-                .legend(move |(x, y)| Circle::new((x + 10, y), 3, color.filled()));
-        } else {
-            chart
-                .draw_series(LineSeries::new(
-                    t.points.iter().copied(),
-                    color.stroke_width(2),
-                ))
-                .map_err(|e| plot_err(path, e))?
-                .label(t.label)
-                .legend(legend_line(color));
-        }
+                .legend(move |(x, y)| Circle::new((x + 10, y), 3, color.filled())),
+            TrackStyle::Line => drawn.label(t.label).legend(legend_line(color)),
+            TrackStyle::Dashed => drawn.label(t.label).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 8, y)], color.stroke_width(2))
+            }),
+        };
     }
-    draw_legend(&mut chart, SeriesLabelPosition::MiddleRight, path)?;
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight, path)?;
     root.present().map_err(|e| plot_err(path, e))?;
     Ok(())
 }
