@@ -69,10 +69,13 @@ pub(crate) fn write_plots(dir: &Path, s: &InsSummary, map: Option<&GeoMap>) -> R
                     color: RGBColor(150, 150, 150),
                 },
             ],
-            fixes: Some(plot::FixStrip {
-                fused_s: &marks.fused_s,
-                refused_s: &marks.refused_s,
-            }),
+            // No strip without a fix event (vision off, no frames).
+            fixes: (!(marks.fused_s.is_empty() && marks.refused_s.is_empty())).then_some(
+                plot::FixStrip {
+                    fused_s: &marks.fused_s,
+                    refused_s: &marks.refused_s,
+                },
+            ),
             mark: denied,
         },
     )?;
