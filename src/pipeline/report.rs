@@ -24,7 +24,7 @@ pub struct FixReport {
     pub rejected_by_gate: u64,
     /// Frames not offered: before initialisation, by decimation, or in an injected outage.
     pub skipped: u64,
-    /// Of `frames`: not decided when the log ended (exposure after the last IMU sample).
+    /// Of `frames`: not decided when the log ended (its exposure not reached by an IMU step).
     pub undecided_at_end: u64,
     /// Camera frames the INS thread read (vision on): `frames + skipped`.
     pub frames_read: u64,
