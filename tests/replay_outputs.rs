@@ -152,6 +152,10 @@ fn replay_outputs_add_up_name_their_log_and_carry_the_estimates_variances() {
     assert_eq!(n("frames"), total - n("skipped"));
     assert!(n("accepted") > 0, "no fix fused in {SPAN_S} s: {f}");
 
+    for png in ["error_vs_time.png", "error_ins_only.png", "track.png"] {
+        assert!(dir.0.join(png).is_file(), "no {png}");
+    }
+
     // nav.mcap says which log, configuration, map and version it came from.
     let nav = LogReader::open(&dir.0.join("nav.mcap")).expect("open nav.mcap");
     let meta: BTreeMap<String, String> = nav
