@@ -151,7 +151,8 @@ impl NavLocationWire {
 }
 
 /// The provenance of a run, for [`REPLAY_METADATA`]: the log (path, size, SHA-256), the
-/// effective configuration, the navigation map, the span replayed and the orthonav version.
+/// effective configuration (without the timing jitter), the navigation map, the span replayed and
+/// the orthonav version.
 pub(crate) fn replay_metadata(
     log: &Path,
     config: &ServiceConfig,
@@ -159,11 +160,14 @@ pub(crate) fn replay_metadata(
     duration_s: Option<f64>,
 ) -> std::result::Result<BTreeMap<String, String>, String> {
     let (bytes, sha256) = file_sha256(log).map_err(|e| format!("{}: {e}", log.display()))?;
-    let (config_format, config_text) = match toml::to_string(config) {
+    // The vision jitter perturbs thread timing only, which must leave nav.mcap byte-identical.
+    let mut config = config.clone();
+    config.faults.vision_jitter_max_ms = 0;
+    let (config_format, config_text) = match toml::to_string(&config) {
         Ok(t) => ("toml", t),
         Err(_) => (
             "json",
-            serde_json::to_string_pretty(config).map_err(|e| e.to_string())?,
+            serde_json::to_string_pretty(&config).map_err(|e| e.to_string())?,
         ),
     };
     let entries = [
