@@ -2,10 +2,10 @@
 
 use crate::error::{Result, ServiceError};
 use orthonav_filter::config::FilterConfig;
-use orthonav_vision::map::BandSet;
-use serde::{Deserialize, Serialize};
 use orthonav_replay::ImuClass;
 use orthonav_replay::mcap_io::LogReader;
+use orthonav_vision::map::BandSet;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The process noise of an autopilot's MEMS IMU (`data/mems_autopilot.toml`, built in): the
@@ -317,4 +317,3 @@ fn log_imu_class(log: &Path) -> Result<Option<ImuClass>> {
     };
     orthonav_replay::imu_class(&reader).map_err(|e| ServiceError::input(log, e))
 }
-

@@ -66,7 +66,8 @@ fn parse_outage(text: &str) -> Result<(f64, f64)> {
 
 /// `orthonav replay`.
 pub fn run(a: &ReplayArgs) -> Result<()> {
-    let mut config = ServiceConfig::load(a.config.as_deref())?;
+    let log = a.log.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_LOG));
+    let mut config = ServiceConfig::for_log(a.config.as_deref(), &log)?;
     if let Some(s) = a.gps_denied_after {
         if !(s.is_finite() && s >= 0.0) {
             return Err(ServiceError::Usage(format!(
@@ -102,7 +103,7 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         return Err(ServiceError::Usage("--duration must be > 0 s".into()));
     }
     let opts = ReplayOptions {
-        log: a.log.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_LOG)),
+        log,
         config,
         out: Some(a.out.clone()),
         pacing: if a.realtime {
@@ -139,10 +140,22 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             io.rms, io.p95, io.max, io.final_m
         );
         let f = &report.fixes;
-        println!(
-            "fixes          {} frames: {} fused, {} rejected, {} late",
-            f.frames, f.accepted, f.rejected, f.dropped_late
-        );
+        if report.nav_map.is_none() {
+            println!("fixes          none: vision off, or no camera frames in the log");
+        } else {
+            println!(
+                "fixes          {} frames read: {} fused, {} refused by the matcher, \
+                 {} rejected by the gate, {} late, {} skipped (before initialisation / \
+                 decimation / outage), {} undecided at the log's end",
+                f.frames_read,
+                f.accepted,
+                f.refused_by_matcher,
+                f.rejected_by_gate,
+                f.dropped_late,
+                f.skipped,
+                f.undecided_at_end
+            );
+        }
         let n = &report.nees;
         println!(
             "NEES (3 DOF)   mean {:.2}, {:.1} % inside 95 % bound (north-east {:.2}, {:.1} %; down {:.2}, {:.1} %)",
