@@ -76,3 +76,84 @@ fn px4_static_log_drift_is_reported_from_its_still_stretch() {
     assert!(at(calibrated, 0) < at(calibrated, 1) && at(calibrated, 1) < at(calibrated, 2));
     assert!(at(calibrated, 2) < at(&r.runs[0], 2));
 }
+
+/// `orthonav drift` of a freshly imported autopilot log, as a user runs it: without `--config`
+/// it must use the MEMS process noise the import recorded, i.e. give the figures of
+/// `--config data/mems_autopilot.toml`, not those of the simulator's tactical-grade defaults.
+#[test]
+fn drift_of_an_imported_log_uses_the_mems_noise_without_being_told() {
+    let Some(bin) = shared::shared_file("data/logs/ardupilot-copter-log171.bin") else {
+        return;
+    };
+    let tmp = temp::temp_dir("log171-cli");
+    let mcap = tmp.path().join("log171.mcap");
+    let orthonav = env!("CARGO_BIN_EXE_orthonav");
+    let run = |args: &[&std::ffi::OsStr]| -> serde_json::Value {
+        let out = std::process::Command::new(orthonav)
+            .args(args)
+            .output()
+            .expect("run orthonav");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).expect("JSON report")
+    };
+    run(&[
+        "import".as_ref(),
+        bin.as_os_str(),
+        "-o".as_ref(),
+        mcap.as_os_str(),
+        "--json".as_ref(),
+    ]);
+    let drift_args = |extra: &[&std::ffi::OsStr]| {
+        let out = tmp.path().join(format!("drift{}", extra.len()));
+        let mut a: Vec<std::ffi::OsString> = vec!["drift".into(), mcap.clone().into()];
+        a.extend(["--json".into(), "--out".into(), out.into()]);
+        a.extend(extra.iter().map(|s| s.to_os_string()));
+        a
+    };
+    let figures = |v: &serde_json::Value| {
+        (
+            v["aided_horizontal_error_m"]["rms"]
+                .as_f64()
+                .expect("aided rms"),
+            v["horizontal_drift_30s_m"]["median"]
+                .as_f64()
+                .expect("30 s median"),
+        )
+    };
+    let untold = run(&drift_args(&[])
+        .iter()
+        .map(|s| s.as_os_str())
+        .collect::<Vec<_>>());
+    let profile = root().join("data/mems_autopilot.toml");
+    let told = run(&drift_args(&["--config".as_ref(), profile.as_os_str()])
+        .iter()
+        .map(|s| s.as_os_str())
+        .collect::<Vec<_>>());
+    assert_eq!(
+        figures(&untold),
+        figures(&told),
+        "without --config: not the MEMS figures"
+    );
+    // An empty configuration is the defaults (a tactical-grade IMU's noise): they must differ,
+    // or the comparison above would prove nothing.
+    let empty = tmp.path().join("defaults.toml");
+    std::fs::write(&empty, "").expect("write the empty configuration");
+    let tactical = run(&drift_args(&[
+        "--config".as_ref(),
+        empty.as_os_str(),
+        "--every".as_ref(),
+        "20".as_ref(),
+    ])
+    .iter()
+    .map(|s| s.as_os_str())
+    .collect::<Vec<_>>());
+    assert_ne!(
+        figures(&untold),
+        figures(&tactical),
+        "the MEMS profile changes nothing"
+    );
+}
