@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Soak benchmark: a 2-hour simulated flight replayed as fast as possible, memory sampled every
 # second. The acceptance figures (reliability issue): peak RSS ≤ 300 MB and no growth after the
-# first minute. A benchmark for the README, not a CI test.
+# first minute. A benchmark (docs/results/soak_and_fuzzing.md), not a CI test.
 #
 #   scripts/soak.sh            (DURATION_S=7200 by default; reuses the log while the scenario is unchanged)
 #

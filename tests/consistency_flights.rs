@@ -2,13 +2,12 @@
 //! the default scenario, each with its own seed and over its own ground (the pattern's centre
 //! moved up to 500 m east and 600 m north of the map's centre), simulated and replayed
 //! GPS-denied. One flight says little of consistency, since its errors are slow and every
-//! flight over one track sees the same misregistration between the two years (README:
-//! "Consistency over many flights"); averaged over the eight, the horizontal NEES must be near
+//! flight over one track sees the same misregistration between the two years
+//! (`docs/results/consistency.md`); averaged over the eight, the horizontal NEES must be near
 //! the 2 of a consistent filter, and most epochs inside its 95 % bound.
 //!
-//! Measured: mean 2.11, 0.917 of epochs inside (2.57 and 0.857 with the map's luma as the
-//! matcher's structure). The README's 16 flights of 200 s give 1.50 and 0.97; means of so few
-//! flights spread by about ±0.5. `KEEP=1` keeps the logs in
+//! Means of so few flights spread by about ±0.5 (figures: `docs/results/consistency.md`).
+//! `KEEP=1` keeps the logs in
 //! `target/test-output/consistency_flights` for a look.
 
 mod common;
