@@ -156,8 +156,8 @@ pub fn metres_per_degree(lat_rad: f64) -> (f64, f64) {
 /// The EPSG codes [`Crs::from_epsg`] accepts, for error messages.
 pub const SUPPORTED_EPSG: &str = "32601-32660, 32701-32760 (WGS 84 / UTM), 26901-26923 (NAD83 / UTM, treated as WGS84), 4326 (WGS 84), 4269 (NAD83, treated as WGS84)";
 
-/// Wraps an angle to (−π, π].
-fn wrap_pi(a: f64) -> f64 {
+/// Wraps an angle (rad) to (−π, π]; the workspace's one angle wrap (the simulator uses it too).
+pub fn wrap_pi(a: f64) -> f64 {
     let mut r = a.rem_euclid(2.0 * std::f64::consts::PI);
     if r > std::f64::consts::PI {
         r -= 2.0 * std::f64::consts::PI;

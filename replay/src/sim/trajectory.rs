@@ -217,7 +217,7 @@ impl Trajectory {
                             waypoints_ne[(i + 1) % n],
                             waypoints_ne[(i + 2) % n],
                         );
-                        let turn = wrap_pi(bearing(b, c) - bearing(a, b));
+                        let turn = orthonav_vision::crs::wrap_pi(bearing(b, c) - bearing(a, b));
                         let d = radius * (turn.abs() / 2.0).tan();
                         let straight = dist(a, b) - prev_d - d;
                         if straight < 0.0 || dist(a, b) < 1.0 {
@@ -433,16 +433,6 @@ fn time_legs(
         }
     }
     Ok(out)
-}
-
-fn wrap_pi(a: f64) -> f64 {
-    let mut x = a % (2.0 * PI);
-    if x > PI {
-        x -= 2.0 * PI;
-    } else if x < -PI {
-        x += 2.0 * PI;
-    }
-    x
 }
 
 /// Rotation about the down axis by `a` (yaw).
