@@ -192,17 +192,19 @@ mod tests {
     use crate::mcap_io::LogMessage;
     use crate::messages::{ImuSample, Stamped};
     use orthonav_filter::TimeNs;
-    use std::path::PathBuf;
+    use std::path::Path;
 
-    fn tmp(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("orthonav-source-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir.join(name)
+    /// A scratch folder, removed when dropped.
+    fn scratch() -> tempfile::TempDir {
+        tempfile::Builder::new()
+            .prefix("orthonav-source-")
+            .tempdir()
+            .unwrap()
     }
 
-    /// A one-message log with the metadata record `meta`, if any.
-    fn log_with(name: &str, meta: Option<BTreeMap<String, String>>) -> LogReader {
-        let path = tmp(name);
+    /// A one-message log in `dir` with the metadata record `meta`, if any.
+    fn log_with(dir: &Path, name: &str, meta: Option<BTreeMap<String, String>>) -> LogReader {
+        let path = dir.join(name);
         let mut w = LogWriter::create(&path).unwrap();
         if let Some(m) = meta {
             w.write_metadata(SOURCE_METADATA, m).unwrap();
@@ -227,7 +229,8 @@ mod tests {
             gps_altitude_datum: AltitudeDatum::Wgs84Ellipsoid,
             gps_altitude_method: "AMSL + EGM96 geoid undulation".into(),
         };
-        let path = tmp("round_trip.mcap");
+        let dir = scratch();
+        let path = dir.path().join("round_trip.mcap");
         let mut w = LogWriter::create(&path).unwrap();
         src.write(&mut w).unwrap();
         w.finish().unwrap();
@@ -243,12 +246,13 @@ mod tests {
 
     #[test]
     fn no_record_is_none_and_an_unknown_class_is_an_error() {
-        let r = log_with("none.mcap", None);
+        let dir = scratch();
+        let r = log_with(dir.path(), "none.mcap", None);
         assert_eq!(imu_class(&r).unwrap(), None);
         assert_eq!(LogSource::read(&r).unwrap(), None);
         let mut m = LogSource::simulated(5.0).to_metadata();
         m.insert(SOURCE_IMU_CLASS.into(), "navigation".into());
-        let r = log_with("unknown.mcap", Some(m));
+        let r = log_with(dir.path(), "unknown.mcap", Some(m));
         let e = imu_class(&r).unwrap_err().to_string();
         assert!(e.contains("imu_class \"navigation\""), "{e}");
         assert!(LogSource::read(&r).is_err());

@@ -16,10 +16,34 @@ fn same(a: &[LogMessage], b: &[LogMessage]) -> Result<(), String> {
     Ok(())
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("orthonav-mcap-{}", std::process::id()));
-    let _ = std::fs::create_dir_all(&dir);
-    dir.join(name)
+/// A scratch file in a folder of its own, removed with the folder when dropped.
+struct Scratch {
+    path: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.path
+    }
+}
+
+impl AsRef<std::path::Path> for Scratch {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.path
+    }
+}
+
+fn tmp(name: &str) -> Scratch {
+    let dir = tempfile::Builder::new()
+        .prefix("orthonav-mcap-")
+        .tempdir()
+        .unwrap();
+    Scratch {
+        path: dir.path().join(name),
+        _dir: dir,
+    }
 }
 
 /// One message of every type, with awkward values (negative zero, tiny, large).

@@ -100,8 +100,11 @@ mod tests {
 
     #[test]
     fn png_with_world_file_round_trip() {
-        let dir = std::env::temp_dir().join(format!("orthonav-map-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let scratch = tempfile::Builder::new()
+            .prefix("orthonav-map-test-")
+            .tempdir()
+            .unwrap();
+        let dir = scratch.path();
         let png = dir.join("m.png");
         let img = image::RgbImage::from_fn(6, 4, |x, y| {
             image::Rgb([(x * 40) as u8, (y * 60) as u8, 10])
@@ -133,7 +136,6 @@ mod tests {
             },
         );
         assert!(nir.unwrap_err().to_string().contains("band 4"));
-        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
