@@ -1,6 +1,9 @@
 //! What `orthonav replay` writes, checked from outside: a summary whose parts add up, a
 //! `nav.mcap` that names its log, and a `/nav/location` that carries the estimate's own variances.
 
+#[path = "common/temp.rs"]
+mod temp;
+
 use orthonav::config::ServiceConfig;
 use orthonav_replay::mcap_io::{LogMessage, LogReader, topics};
 use sha2::{Digest, Sha256};
@@ -10,24 +13,6 @@ use std::process::Command;
 
 /// Seconds of the default flight replayed: past the GPS-aided start, so that fixes are fused.
 const SPAN_S: f64 = 30.0;
-
-/// A folder removed when the test ends, pass or fail.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> TempDir {
-        let p = std::env::temp_dir().join(format!("orthonav-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).expect("temp dir");
-        TempDir(p)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -99,8 +84,8 @@ fn sha256_hex(path: &Path) -> String {
 
 #[test]
 fn replay_outputs_add_up_name_their_log_and_carry_the_estimates_variances() {
-    let dir = TempDir::new("replay-outputs");
-    let stdout = replay(&dir.0);
+    let dir = temp::temp_dir("replay-outputs");
+    let stdout = replay(dir.path());
     let log = root().join("data/default.mcap");
 
     // The summary's parts add up to the frames the log holds in the span, and to the report's.
@@ -127,7 +112,7 @@ fn replay_outputs_add_up_name_their_log_and_carry_the_estimates_variances() {
         "frames read vs frames in the log"
     );
     let report: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.0.join("report.json")).expect("report.json"),
+        &std::fs::read_to_string(dir.path().join("report.json")).expect("report.json"),
     )
     .expect("report.json parses");
     let f = &report["fixes"];
@@ -153,11 +138,11 @@ fn replay_outputs_add_up_name_their_log_and_carry_the_estimates_variances() {
     assert!(n("accepted") > 0, "no fix fused in {SPAN_S} s: {f}");
 
     for png in ["error_vs_time.png", "error_ins_only.png", "track.png"] {
-        assert!(dir.0.join(png).is_file(), "no {png}");
+        assert!(dir.path().join(png).is_file(), "no {png}");
     }
 
     // nav.mcap says which log, configuration, map and version it came from.
-    let nav = LogReader::open(&dir.0.join("nav.mcap")).expect("open nav.mcap");
+    let nav = LogReader::open(&dir.path().join("nav.mcap")).expect("open nav.mcap");
     let meta: BTreeMap<String, String> = nav
         .metadata("orthonav.replay")
         .expect("read the metadata")
