@@ -147,10 +147,7 @@ pub(crate) fn build_report(
     decode_errors: u64,
 ) -> ReplayReport {
     let c = &s.counters;
-    let duration_s = s
-        .time_range
-        .map(|(a, b)| (b - a).as_secs_f64())
-        .unwrap_or(0.0);
+    let duration_s = s.time_range.map_or(0.0, |span| span.duration_s());
     let mut m = match_ms.to_vec();
     m.sort_by(f64::total_cmp);
     ReplayReport {

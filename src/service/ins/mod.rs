@@ -17,4 +17,4 @@ pub mod startup;
 pub mod summary;
 
 pub use nav_loop::{MapGeometry, NavLoop};
-pub use summary::{Counters, ErrorSample, FixMark, InsSummary, RunningErrors, TrackPoint};
+pub use summary::{Counters, ErrorSample, FixMark, ImuSpan, InsSummary, RunningErrors, TrackPoint};

@@ -1,6 +1,6 @@
 //! The loop itself: message dispatch, the fixed-rate IMU step and publishing.
 
-use super::summary::{InsSummary, TrackPoint};
+use super::summary::{ImuSpan, InsSummary, TrackPoint};
 use crate::config::ServiceConfig;
 use crate::report::metrics::NeesAccumulator;
 use crate::service::vision::VisionLink;
@@ -308,7 +308,10 @@ impl NavLoop {
         if let Some(last) = self.last_imu {
             self.fuse_due_fixes(last + TimeNs::from_secs_f64(3600.0), vision);
         }
-        self.summary.time_range = self.first_imu.zip(self.last_imu);
+        self.summary.time_range = self
+            .first_imu
+            .zip(self.last_imu)
+            .map(|(first, last)| ImuSpan { first, last });
         if self.state.is_none() {
             self.summary.not_started = Some(if self.last_imu.is_none() {
                 "no IMU samples".into()

@@ -78,6 +78,22 @@ pub struct TrackPoint {
     pub reference_ne_m: Option<[f64; 2]>,
 }
 
+/// The log time the IMU samples cover.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuSpan {
+    /// Stamp of the first valid IMU sample.
+    pub first: TimeNs,
+    /// Stamp of the last one.
+    pub last: TimeNs,
+}
+
+impl ImuSpan {
+    /// Its length (s).
+    pub fn duration_s(&self) -> f64 {
+        (self.last - self.first).as_secs_f64()
+    }
+}
+
 /// One camera fix as the plots mark it.
 #[derive(Debug, Clone, Copy)]
 pub struct FixMark {
@@ -126,7 +142,7 @@ pub struct InsSummary {
     /// Log time of GPS denial (s), if it happened.
     pub gps_denied_at_s: Option<f64>,
     /// First and last IMU stamps.
-    pub time_range: Option<(TimeNs, TimeNs)>,
+    pub time_range: Option<ImuSpan>,
     /// The fixes, fused and refused or rejected.
     pub fix_marks: Decimated<FixMark>,
     /// Local frame origin used.
