@@ -107,14 +107,20 @@ fn drift_of_an_imported_log_uses_the_mems_noise_without_being_told() {
         mcap.as_os_str(),
         "--json".as_ref(),
     ]);
-    let drift_args = |extra: &[&std::ffi::OsStr]| {
-        let out = tmp.path().join(format!("drift{}", extra.len()));
-        let mut a: Vec<std::ffi::OsString> = vec!["drift".into(), mcap.clone().into()];
-        a.extend(["--json".into(), "--out".into(), out.into()]);
-        a.extend(extra.iter().map(|s| s.to_os_string()));
-        a
-    };
-    let figures = |v: &serde_json::Value| {
+    // The aided RMS and the 30 s drift median of `orthonav drift`, with `config` if given.
+    let drift = |config: Option<&std::path::Path>| {
+        let out = tmp.path().join(format!("drift-{}", config.is_some()));
+        let mut args = vec![
+            "drift".as_ref(),
+            mcap.as_os_str(),
+            "--json".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ];
+        if let Some(c) = config {
+            args.extend(["--config".as_ref(), c.as_os_str()]);
+        }
+        let v = run(&args);
         (
             v["aided_horizontal_error_m"]["rms"]
                 .as_f64()
@@ -124,36 +130,16 @@ fn drift_of_an_imported_log_uses_the_mems_noise_without_being_told() {
                 .expect("30 s median"),
         )
     };
-    let untold = run(&drift_args(&[])
-        .iter()
-        .map(|s| s.as_os_str())
-        .collect::<Vec<_>>());
-    let profile = root().join("data/mems_autopilot.toml");
-    let told = run(&drift_args(&["--config".as_ref(), profile.as_os_str()])
-        .iter()
-        .map(|s| s.as_os_str())
-        .collect::<Vec<_>>());
-    assert_eq!(
-        figures(&untold),
-        figures(&told),
-        "without --config: not the MEMS figures"
-    );
+    let untold = drift(None);
+    let told = drift(Some(&root().join("data/mems_autopilot.toml")));
+    assert_eq!(untold, told, "without --config: not the MEMS figures");
     // An empty configuration is the defaults (a tactical-grade IMU's noise): they must differ,
     // or the comparison above would prove nothing.
     let empty = tmp.path().join("defaults.toml");
     std::fs::write(&empty, "").expect("write the empty configuration");
-    let tactical = run(&drift_args(&[
-        "--config".as_ref(),
-        empty.as_os_str(),
-        "--every".as_ref(),
-        "20".as_ref(),
-    ])
-    .iter()
-    .map(|s| s.as_os_str())
-    .collect::<Vec<_>>());
     assert_ne!(
-        figures(&untold),
-        figures(&tactical),
+        untold,
+        drift(Some(&empty)),
         "the MEMS profile changes nothing"
     );
 }

@@ -325,18 +325,21 @@ mod tests {
         v
     }
 
-    fn synthetic(n: usize) -> Vec<u8> {
+    /// A ULog header, one format definition and its subscription as `msg_id` under `name`.
+    fn header_with_topic(format: &[u8], msg_id: u16, name: &[u8]) -> Vec<u8> {
         let mut b = MAGIC.to_vec();
         b.push(1);
         b.extend_from_slice(&0u64.to_le_bytes());
-        b.extend(msg(
-            b'F',
-            b"sensor_combined:uint64_t timestamp;float[3] gyro_rad;uint32_t gyro_integral_dt;int32_t accelerometer_timestamp_relative;float[3] accelerometer_m_s2;uint8_t[4] _padding0",
-        ));
+        b.extend(msg(b'F', format));
         let mut a = vec![0u8];
-        a.extend_from_slice(&7u16.to_le_bytes());
-        a.extend_from_slice(b"sensor_combined");
+        a.extend_from_slice(&msg_id.to_le_bytes());
+        a.extend_from_slice(name);
         b.extend(msg(b'A', &a));
+        b
+    }
+
+    fn synthetic(n: usize) -> Vec<u8> {
+        let mut b = header_with_topic(b"sensor_combined:uint64_t timestamp;float[3] gyro_rad;uint32_t gyro_integral_dt;int32_t accelerometer_timestamp_relative;float[3] accelerometer_m_s2;uint8_t[4] _padding0", 7, b"sensor_combined");
         for k in 0..n {
             let mut p = 7u16.to_le_bytes().to_vec();
             p.extend_from_slice(&(1_000 + 4_000 * k as u64).to_le_bytes());
@@ -388,31 +391,14 @@ mod tests {
 
     #[test]
     fn self_nested_format_does_not_recurse_forever() {
-        let mut b = MAGIC.to_vec();
-        b.push(1);
-        b.extend_from_slice(&0u64.to_le_bytes());
-        b.extend(msg(b'F', b"loop:uint64_t timestamp;loop[2] inner"));
-        let mut a = vec![0u8];
-        a.extend_from_slice(&1u16.to_le_bytes());
-        a.extend_from_slice(b"loop");
-        b.extend(msg(b'A', &a));
+        let b = header_with_topic(b"loop:uint64_t timestamp;loop[2] inner", 1, b"loop");
         let log = import_ulog(&b).unwrap();
         assert!(log.report.damage.is_some());
     }
 
     #[test]
     fn gps_height_is_the_logged_ellipsoidal_one_else_amsl_plus_egm96() {
-        let mut b = MAGIC.to_vec();
-        b.push(1);
-        b.extend_from_slice(&0u64.to_le_bytes());
-        b.extend(msg(
-            b'F',
-            b"vehicle_gps_position:uint64_t timestamp;int32_t lat;int32_t lon;int32_t alt;int32_t alt_ellipsoid;float eph;float epv;uint8_t fix_type;uint8_t[7] _padding0",
-        ));
-        let mut a = vec![0u8];
-        a.extend_from_slice(&3u16.to_le_bytes());
-        a.extend_from_slice(b"vehicle_gps_position");
-        b.extend(msg(b'A', &a));
+        let mut b = header_with_topic(b"vehicle_gps_position:uint64_t timestamp;int32_t lat;int32_t lon;int32_t alt;int32_t alt_ellipsoid;float eph;float epv;uint8_t fix_type;uint8_t[7] _padding0", 3, b"vehicle_gps_position");
         let (lat, lon) = (634_170_622i32, 104_082_151i32);
         // Second fix: a driver that leaves alt_ellipsoid unset (0).
         for (k, h_mm) in [(0u64, 107_500i32), (1, 0)] {
