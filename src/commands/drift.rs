@@ -66,13 +66,15 @@ pub fn run(a: &DriftArgs) -> Result<()> {
             color: palette[i % palette.len()],
         })
         .collect();
-    plot::error_vs_time(
+    plot::error_plot(
         &a.out.join("drift.png"),
-        "GPS-denied drift per window (against GPS)",
-        "horizontal error (m)",
-        &series,
-        &[],
-        &[],
+        &plot::ErrorPlot {
+            title: "GPS-denied drift per window (against GPS)",
+            y_label: "horizontal error (m)",
+            series: &series,
+            fixes: None,
+            mark: None,
+        },
     )?;
     if a.json {
         println!("{}", serde_json::to_string(&report).unwrap_or_default());

@@ -69,13 +69,15 @@ pub fn run(a: &StaticDriftArgs) -> Result<()> {
             color,
         })
         .collect();
-    plot::error_vs_time(
+    plot::error_plot(
         &a.out.join("static_drift.png"),
-        "Free-INS drift at rest",
-        "horizontal distance from the start (m)",
-        &series,
-        &[],
-        &[],
+        &plot::ErrorPlot {
+            title: "Free-INS drift at rest",
+            y_label: "horizontal distance from the start (m)",
+            series: &series,
+            fixes: None,
+            mark: None,
+        },
     )?;
     if a.json {
         println!("{}", serde_json::to_string(&report).unwrap_or_default());

@@ -91,33 +91,8 @@ pub struct ErrorPlot<'a> {
 /// Label of the time axis of the error plots.
 const TIME_AXIS: &str = "log time (s)";
 
-/// Error against time with optional bound lines and fix events (fused / refused or rejected),
-/// the events in a strip below the time axis.
-pub fn error_vs_time(
-    path: &Path,
-    title: &str,
-    y_label: &str,
-    series: &[Series<'_>],
-    accepted_fix_times_s: &[f64],
-    rejected_fix_times_s: &[f64],
-) -> Result<()> {
-    let has_fixes = !(accepted_fix_times_s.is_empty() && rejected_fix_times_s.is_empty());
-    error_plot(
-        path,
-        &ErrorPlot {
-            title,
-            y_label,
-            series,
-            fixes: has_fixes.then_some(FixStrip {
-                fused_s: accepted_fix_times_s,
-                refused_s: rejected_fix_times_s,
-            }),
-            mark: None,
-        },
-    )
-}
-
-/// Draws an [`ErrorPlot`] as a PNG.
+/// Draws an [`ErrorPlot`] as a PNG: error against time, with optional bound lines and fix events
+/// (fused / refused or rejected) in a strip below the time axis.
 pub fn error_plot(path: &Path, p: &ErrorPlot<'_>) -> Result<()> {
     ensure_font();
     let (width, height) = (1200u32, 600u32);
