@@ -258,6 +258,9 @@ pub struct Miss {
     /// The INS core's steal time in `/proc/stat` over the sampling interval around the miss (ms,
     /// 10 ms resolution; `None` without samples).
     pub proc_steal_ms: Option<f64>,
+    /// The INS core's interrupt time (`irq` + `softirq`) in `/proc/stat` over the same interval
+    /// (ms, 10 ms resolution): time the kernel may have charged to the loop's clock.
+    pub proc_interrupt_ms: Option<f64>,
 }
 
 /// The misses of a trial by cause, and each of them.
@@ -274,6 +277,12 @@ pub struct Misses {
     pub events: Vec<Miss>,
     /// Misses counted but not listed (over the limit).
     pub unlisted: u64,
+    /// Misses counted as `cyclictest` counts late wake-ups: one per stall, the steps released
+    /// before the previous miss was published being that stall's (cyclictest skips the periods
+    /// that passed while it was late), so the two counts compare.
+    pub late_wakeups: u64,
+    /// Of [`Misses::late_wakeups`], those whose first miss the platform caused.
+    pub platform_late_wakeups: u64,
 }
 
 impl Misses {
@@ -290,6 +299,8 @@ pub struct MissRecorder {
     len: usize,
     /// When the loop would have been free had every release come on time (ns).
     free_on_time_ns: u64,
+    /// When the last late step was published (ns), to count late wake-ups by stall.
+    last_miss_end_ns: Option<u64>,
     misses: Misses,
 }
 
@@ -305,6 +316,7 @@ impl MissRecorder {
             next: 0,
             len: 0,
             free_on_time_ns: 0,
+            last_miss_end_ns: None,
             misses: Misses {
                 events: Vec::with_capacity(max_listed),
                 ..Misses::default()
@@ -353,6 +365,13 @@ impl MissRecorder {
             Cause::PlatformGuest => m.platform_guest += 1,
             Cause::PlatformHost => m.platform_host += 1,
         }
+        if self.last_miss_end_ns.is_none_or(|e| due_ns >= e) {
+            m.late_wakeups += 1;
+            if cause != Cause::Loop {
+                m.platform_late_wakeups += 1;
+            }
+        }
+        self.last_miss_end_ns = Some(end_ns);
         if m.events.len() < m.events.capacity() {
             m.events.push(Miss {
                 step,
@@ -365,6 +384,7 @@ impl MissRecorder {
                 backlog_us: backlog_ns as f64 * 1e-3,
                 cause,
                 proc_steal_ms: None,
+                proc_interrupt_ms: None,
             });
         } else {
             m.unlisted += 1;
@@ -418,12 +438,26 @@ impl ThreadProbe {
 /// The steal time of `cpu` in the text of `/proc/stat` (ns), from its `cpuN` line's eighth field
 /// (in clock ticks of `tick_ns`).
 pub fn proc_stat_steal_ns(text: &str, cpu: usize, tick_ns: u64) -> Option<u64> {
+    proc_stat_fields_ns(text, cpu, tick_ns, &[8])
+}
+
+/// The interrupt time of `cpu` in the text of `/proc/stat` (ns): its `irq` and `softirq` fields.
+/// Without `CONFIG_IRQ_TIME_ACCOUNTING` the kernel charges this time to the thread it interrupted,
+/// so it shows in the thread's clock as though the thread ran.
+pub fn proc_stat_interrupt_ns(text: &str, cpu: usize, tick_ns: u64) -> Option<u64> {
+    proc_stat_fields_ns(text, cpu, tick_ns, &[6, 7])
+}
+
+fn proc_stat_fields_ns(text: &str, cpu: usize, tick_ns: u64, fields: &[usize]) -> Option<u64> {
     let name = format!("cpu{cpu}");
     let line = text
         .lines()
         .find(|l| l.split_ascii_whitespace().next() == Some(name.as_str()))?;
-    let steal: u64 = line.split_ascii_whitespace().nth(8)?.parse().ok()?;
-    Some(steal * tick_ns)
+    let mut sum = 0u64;
+    for &f in fields {
+        sum += line.split_ascii_whitespace().nth(f)?.parse::<u64>().ok()?;
+    }
+    Some(sum * tick_ns)
 }
 
 /// The length of a clock tick of `/proc/stat` (ns).
@@ -437,40 +471,45 @@ pub fn clock_tick_ns() -> u64 {
     }
 }
 
-/// Samples the steal time of `cpu` from `/proc/stat` every `period` until `stop`: (ns since `start`,
-/// steal ns). Empty where the file cannot be read.
+/// A `/proc/stat` sample of one CPU: ns since the start, its steal and its interrupt time (ns).
+pub type ProcSample = (u64, u64, u64);
+
+/// Samples the steal and interrupt time of `cpu` from `/proc/stat` every `period` until `stop`.
+/// Empty where the file cannot be read.
 pub fn sample_steal(
     cpu: usize,
     start: std::time::Instant,
     period: std::time::Duration,
     capacity: usize,
     stop: &std::sync::atomic::AtomicBool,
-) -> Vec<(u64, u64)> {
+) -> Vec<ProcSample> {
     let tick = clock_tick_ns();
+    let read = || {
+        let t = std::fs::read_to_string("/proc/stat").ok()?;
+        Some((
+            start.elapsed().as_nanos() as u64,
+            proc_stat_steal_ns(&t, cpu, tick)?,
+            proc_stat_interrupt_ns(&t, cpu, tick).unwrap_or(0),
+        ))
+    };
     let mut out = Vec::with_capacity(capacity);
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-        let Some(steal) = std::fs::read_to_string("/proc/stat")
-            .ok()
-            .and_then(|t| proc_stat_steal_ns(&t, cpu, tick))
-        else {
+        let Some(s) = read() else {
             break;
         };
-        out.push((start.elapsed().as_nanos() as u64, steal));
+        out.push(s);
         std::thread::sleep(period);
     }
-    if let Ok(Some(steal)) =
-        std::fs::read_to_string("/proc/stat").map(|t| proc_stat_steal_ns(&t, cpu, tick))
-    {
-        out.push((start.elapsed().as_nanos() as u64, steal));
-    }
+    out.extend(read());
     out
 }
 
-/// The steal over the smallest sampled interval that holds `[from_ns, to_ns]` (ns), or `None`.
-pub fn steal_over(samples: &[(u64, u64)], from_ns: u64, to_ns: u64) -> Option<u64> {
-    let a = samples.iter().rev().find(|(t, _)| *t <= from_ns)?;
-    let b = samples.iter().find(|(t, _)| *t >= to_ns)?;
-    Some(b.1.saturating_sub(a.1))
+/// The steal and the interrupt time over the smallest sampled interval that holds
+/// `[from_ns, to_ns]` (ns), or `None`.
+pub fn steal_over(samples: &[ProcSample], from_ns: u64, to_ns: u64) -> Option<(u64, u64)> {
+    let a = samples.iter().rev().find(|s| s.0 <= from_ns)?;
+    let b = samples.iter().find(|s| s.0 >= to_ns)?;
+    Some((b.1.saturating_sub(a.1), b.2.saturating_sub(a.2)))
 }
 
 #[cfg(test)]
@@ -632,8 +671,8 @@ mod tests {
 
     /// Feeds the recorder as the INS thread does: a step due every `period_ms`, starting at the
     /// later of its due time and the previous end, taking `own_ms`; the core taken by the host
-    /// for `stall_ms` from 0. Returns the causes of the late steps.
-    fn run(period_us: u64, own_us: u64, stall_us: u64, steps: u64) -> Vec<Cause> {
+    /// for `stall_ms` from 0. Returns the causes of the late steps, and the recorder's totals.
+    fn run(period_us: u64, own_us: u64, stall_us: u64, steps: u64) -> (Vec<Cause>, Misses) {
         const US: u64 = 1_000;
         let mut rec = MissRecorder::new(64);
         let (mut end, mut causes) = (0u64, Vec::new());
@@ -662,7 +701,7 @@ mod tests {
             }
             rec.handled(due, own_us * US);
         }
-        causes
+        (causes, rec.finish())
     }
 
     #[test]
@@ -670,19 +709,52 @@ mod tests {
         // 4×: 1250 µs period, 300 µs steps, the host takes 10 ms. Eight releases wait; working
         // them off makes the later ones late by the loop's own time, which without the stall
         // would have come at each one's due time.
-        let causes = run(1250, 300, 10_000, 40);
+        let (causes, _) = run(1250, 300, 10_000, 40);
         assert!(causes.len() >= 8, "{causes:?}");
         assert!(
             causes.iter().all(|&c| c == Cause::PlatformHost),
             "{causes:?}"
         );
         // Steps longer than the period: late with the platform taking nothing, the loop's.
-        let causes = run(1250, 1400, 0, 40);
+        let (causes, _) = run(1250, 1400, 0, 40);
         assert!(!causes.is_empty());
         assert!(causes.iter().all(|&c| c == Cause::Loop), "{causes:?}");
         // Both: after the stall, an overload still makes the loop's own misses.
-        let causes = run(1250, 1300, 10_000, 60);
+        let (causes, _) = run(1250, 1300, 10_000, 60);
         assert_eq!(causes.last(), Some(&Cause::Loop));
+    }
+
+    #[test]
+    fn one_stall_is_one_late_wakeup_as_cyclictest_counts_it() {
+        // A 10 ms stall at 4× makes eight or more steps late, which cyclictest, skipping the
+        // periods that passed while it slept, would count once.
+        let (causes, m) = run(1250, 300, 10_000, 40);
+        assert!(causes.len() >= 8, "{causes:?}");
+        assert_eq!((m.late_wakeups, m.platform_late_wakeups), (1, 1));
+        // Steps longer than the period chain into one overrun, as cyclictest's would.
+        let (causes, m) = run(1250, 1400, 0, 40);
+        assert_eq!(m.late_wakeups, 1, "{causes:?}");
+        assert_eq!(m.platform_late_wakeups, 0);
+    }
+
+    #[test]
+    fn stalls_apart_are_late_wakeups_apart() {
+        let mut rec = MissRecorder::new(8);
+        // Two 12 ms host stalls 100 ms apart, each followed by a 0.1 ms step.
+        for (k, t) in [0u64, 100].into_iter().enumerate() {
+            rec.push(seg(t, t + 12, 0, 12));
+            rec.push(Segment {
+                start_ns: (t + 12) * MS,
+                end_ns: (t + 12) * MS + 100_000,
+                ..Segment::default()
+            });
+            rec.miss(k as u64, t * MS, (t + 12) * MS + 100_000, 5 * MS, 100_000);
+        }
+        let m = rec.finish();
+        assert_eq!(
+            (m.platform_host, m.late_wakeups, m.platform_late_wakeups),
+            (2, 2, 2)
+        );
     }
 
     #[test]
@@ -693,13 +765,16 @@ mod tests {
         assert_eq!(proc_stat_steal_ns(text, 1, 10 * MS), Some(70 * MS));
         assert_eq!(proc_stat_steal_ns(text, 2, 10 * MS), None);
         assert_eq!(proc_stat_steal_ns("cpu0 1 2", 0, 1), None);
+        assert_eq!(proc_stat_interrupt_ns(text, 0, 10 * MS), Some(0));
+        let text = "cpu0 10 0 0 0 0 3 4 42 0 0\n";
+        assert_eq!(proc_stat_interrupt_ns(text, 0, 10 * MS), Some(70 * MS));
     }
 
     #[test]
     fn steal_over_takes_the_interval_around_the_window() {
-        let s = [(0, 0), (50, 10), (100, 30), (150, 30)];
-        assert_eq!(steal_over(&s, 60, 90), Some(20));
-        assert_eq!(steal_over(&s, 40, 120), Some(30));
+        let s = [(0, 0, 0), (50, 10, 1), (100, 30, 1), (150, 30, 5)];
+        assert_eq!(steal_over(&s, 60, 90), Some((20, 0)));
+        assert_eq!(steal_over(&s, 40, 120), Some((30, 5)));
         assert_eq!(steal_over(&s, 60, 200), None);
     }
 }

@@ -128,6 +128,8 @@ pub struct LoopReport {
     pub attributed: bool,
     /// The INS core's steal time in `/proc/stat` over the run (ms).
     pub steal_ms: Option<f64>,
+    /// The INS core's interrupt time (`irq` + `softirq`) in `/proc/stat` over the run (ms).
+    pub interrupt_ms: Option<f64>,
     /// IMU sample rate replayed (Hz).
     pub imu_rate_hz: f64,
     /// Camera frame rate replayed (Hz; `None`: no frames).
@@ -717,15 +719,17 @@ pub fn trial(
     })?;
     for m in &mut ins.misses_by_cause.events {
         let from = (m.t_s * 1e9) as u64;
-        m.proc_steal_ms =
-            attribution::steal_over(&steal_samples, from, from + (m.latency_us * 1e3) as u64)
-                .map(|s| s as f64 * 1e-6);
+        let around =
+            attribution::steal_over(&steal_samples, from, from + (m.latency_us * 1e3) as u64);
+        m.proc_steal_ms = around.map(|(s, _)| s as f64 * 1e-6);
+        m.proc_interrupt_ms = around.map(|(_, i)| i as f64 * 1e-6);
     }
-    let steal_ms = match (steal_samples.first(), steal_samples.last()) {
-        (Some(a), Some(b)) if steal_samples.len() > 1 => {
-            Some(b.1.saturating_sub(a.1) as f64 * 1e-6)
-        }
-        _ => None,
+    let (steal_ms, interrupt_ms) = match (steal_samples.first(), steal_samples.last()) {
+        (Some(a), Some(b)) if steal_samples.len() > 1 => (
+            Some(b.1.saturating_sub(a.1) as f64 * 1e-6),
+            Some(b.2.saturating_sub(a.2) as f64 * 1e-6),
+        ),
+        _ => (None, None),
     };
     let (laps, reader_pinned, reader_rt, release_late, reader_cpu_s) =
         reader_res.map_err(|_| ServiceError::Worker {
@@ -795,6 +799,7 @@ pub fn trial(
             misses: ins.misses_by_cause,
             attributed: ins.attributed,
             steal_ms,
+            interrupt_ms,
             imu_rate_hz: 1.0 / imu_period.as_secs_f64(),
             camera_rate_hz: None,
             cyclictest: None,

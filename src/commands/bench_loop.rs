@@ -285,6 +285,10 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
             r.imu_latency_us.max
         );
         println!(
+            "  late wake-ups as cyclictest counts them (one per stall): {} ({} platform)",
+            r.misses.late_wakeups, r.misses.platform_late_wakeups
+        );
+        println!(
             "  of which the step: p99 {:.0} µs max {:.0} µs; the release's lateness: p99 {:.0} µs max {:.0} µs; INS page faults {}",
             r.imu_step_us.p99,
             r.imu_step_us.max,
@@ -326,7 +330,10 @@ pub fn run(a: &BenchLoopArgs) -> Result<()> {
             _ => {}
         }
         if let Some(s) = r.steal_ms {
-            println!("the INS core's steal time (/proc/stat): {s:.0} ms");
+            println!(
+                "the INS core's steal time (/proc/stat): {s:.0} ms; interrupt time {:.0} ms",
+                r.interrupt_ms.unwrap_or(0.0)
+            );
         }
         if let (Some(m), Some(b)) = (r.max_speed, &r.max_speed_trial) {
             println!(
