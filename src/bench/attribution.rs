@@ -7,7 +7,8 @@
 //! (`/proc/<tid>/schedstat`), which cuts the core's time into segments:
 //! - *idle*, the INS thread waiting for the next release: the reader's run delay is another guest
 //!   task's time; the reader's wall time that it neither ran nor waited is the host's (it never
-//!   sleeps when it spins);
+//!   sleeps when it spins; a sleeping reader's only after the due time its timer should have
+//!   woken it by);
 //! - *busy*, the INS thread handling a message: its run delay is another guest task's time; the
 //!   time it neither ran nor waited is the host's, unless it blocked (a voluntary context switch:
 //!   one of its own channels or locks), which is the loop's.
@@ -60,28 +61,42 @@ pub struct ThreadReading {
     pub wait_ns: u64,
 }
 
+/// How the reader waited for the release that ends an idle segment, for [`idle_segment`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReaderWait {
+    /// It spun: it never leaves the core of its own accord.
+    Spins,
+    /// It slept on a timer set before the due time, and sent `overslept_ns` after the due time.
+    Sleeps {
+        /// Sent time less due time (ns).
+        overslept_ns: u64,
+    },
+}
+
 /// The idle segment `[start_ns, end_ns]` from the reader's readings at its ends. `ins_cpu_ns`: the
 /// INS thread's own CPU time in it (it finishes its bookkeeping while the reader waits), which is
 /// not another task's; `reader_blocked_ns`: the reader's time blocked on the bench's own channels,
-/// not the host's. Without `reader_spins` (the reader sleeps) its time off the core is no
-/// evidence of the host, and counts for nothing.
+/// not the host's. A spinning reader's time off the core is the host's. A sleeping reader's is its
+/// own sleep, except after the due time, when its timer should have woken it: there it is a late
+/// wake-up, what cyclictest measures, counted as the host's (the hypervisor delivers the timer).
 pub fn idle_segment(
     (start_ns, end_ns): (u64, u64),
     before: ThreadReading,
     after: ThreadReading,
     ins_cpu_ns: u64,
     reader_blocked_ns: u64,
-    reader_spins: bool,
+    reader: ReaderWait,
 ) -> Segment {
     let wall = end_ns.saturating_sub(start_ns);
     let waited = after.wait_ns.saturating_sub(before.wait_ns);
     let ran = after.cpu_ns.saturating_sub(before.cpu_ns);
     let guest_ns = waited.saturating_sub(ins_cpu_ns).min(wall);
-    let host_ns = if reader_spins {
-        wall.saturating_sub(ran + waited + reader_blocked_ns)
-            .min(wall - guest_ns)
-    } else {
-        0
+    let off_core = wall
+        .saturating_sub(ran + waited + reader_blocked_ns)
+        .min(wall - guest_ns);
+    let host_ns = match reader {
+        ReaderWait::Spins => off_core,
+        ReaderWait::Sleeps { overslept_ns } => off_core.min(overslept_ns),
     };
     Segment {
         start_ns,
@@ -606,14 +621,22 @@ mod tests {
             wait_ns: wait_ms * MS,
         };
         // The reader over 10 ms ran 3, waited 2 (of which 1 for the INS thread): 1 guest, 5 host.
-        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 0, true);
+        let spins = ReaderWait::Spins;
+        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 0, spins);
         assert_eq!((s.guest_ns, s.host_ns), (MS, 5 * MS));
         // Of those 5 ms, 2 blocked on the bench's own queue are not the host's.
-        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 2 * MS, true);
+        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 2 * MS, spins);
         assert_eq!((s.guest_ns, s.host_ns), (MS, 3 * MS));
-        // A sleeping reader's time off the core is not the host's.
-        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 0, false);
+        // A sleeping reader's time off the core is its sleep, but for the wake-up after the
+        // due time: on time, nothing is the host's; 2 ms late, those 2 ms are.
+        let on_time = ReaderWait::Sleeps { overslept_ns: 0 };
+        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 0, on_time);
         assert_eq!((s.guest_ns, s.host_ns), (MS, 0));
+        let late = ReaderWait::Sleeps {
+            overslept_ns: 2 * MS,
+        };
+        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 0, late);
+        assert_eq!((s.guest_ns, s.host_ns), (MS, 2 * MS));
         // The INS thread over 10 ms ran 1, waited 4: 4 guest, 5 host; blocked: 4 guest, 0 host.
         let s = busy_segment((0, 10 * MS), r(0, 0), r(1, 4), false);
         assert_eq!((s.guest_ns, s.host_ns), (4 * MS, 5 * MS));

@@ -21,7 +21,9 @@
 //! the reader at the lap boundary; finished laps are dropped on the calling thread; the vision link
 //! never blocks on a full request queue ([`ThreadLink::real_time`]).
 
-use crate::bench::attribution::{self, MissRecorder, Misses, ThreadProbe, ThreadReading};
+use crate::bench::attribution::{
+    self, MissRecorder, Misses, ReaderWait, ThreadProbe, ThreadReading,
+};
 use crate::bench::cyclictest::CyclictestReport;
 use crate::bench::realtime;
 use crate::config::ServiceConfig;
@@ -518,7 +520,13 @@ pub fn trial(
                                 ra,
                                 ia.cpu_ns.saturating_sub(prev_ins.cpu_ns),
                                 blocked.saturating_sub(prev_blocked),
-                                reader_spins,
+                                if reader_spins {
+                                    ReaderWait::Spins
+                                } else {
+                                    ReaderWait::Sleeps {
+                                        overslept_ns: ns(sent).saturating_sub(ns(release)),
+                                    }
+                                },
                             );
                             let (before, after) =
                                 attribution::split_at_release(idle, ns(release), ns(sent));
