@@ -66,10 +66,16 @@ pub struct ThreadReading {
 pub enum ReaderWait {
     /// It spun: it never leaves the core of its own accord.
     Spins,
-    /// It slept on a timer set before the due time, and sent `overslept_ns` after the due time.
+    /// It slept on a timer set before the due time, and sent `overslept_ns` after the due time;
+    /// the INS thread, blocked on the channel meanwhile, began `delivery_ns` after the send, having
+    /// run and waited runnable `ins_busy_ns` in the segment.
     Sleeps {
         /// Sent time less due time (ns).
         overslept_ns: u64,
+        /// The INS thread's start less the sent time (ns).
+        delivery_ns: u64,
+        /// The INS thread's CPU time and run delay in the segment (ns).
+        ins_busy_ns: u64,
     },
 }
 
@@ -79,6 +85,8 @@ pub enum ReaderWait {
 /// not the host's. A spinning reader's time off the core is the host's. A sleeping reader's is its
 /// own sleep, except after the due time, when its timer should have woken it: there it is a late
 /// wake-up, what cyclictest measures, counted as the host's (the hypervisor delivers the timer).
+/// So is the INS thread's start after the send, less all it ran or waited runnable in the
+/// segment (the lower bound: a thread woken at a higher priority on its own core starts at once).
 pub fn idle_segment(
     (start_ns, end_ns): (u64, u64),
     before: ThreadReading,
@@ -96,7 +104,12 @@ pub fn idle_segment(
         .min(wall - guest_ns);
     let host_ns = match reader {
         ReaderWait::Spins => off_core,
-        ReaderWait::Sleeps { overslept_ns } => off_core.min(overslept_ns),
+        ReaderWait::Sleeps {
+            overslept_ns,
+            delivery_ns,
+            ins_busy_ns,
+        } => (off_core.min(overslept_ns) + delivery_ns.saturating_sub(ins_busy_ns))
+            .min(wall - guest_ns),
     };
     Segment {
         start_ns,
@@ -629,14 +642,18 @@ mod tests {
         assert_eq!((s.guest_ns, s.host_ns), (MS, 3 * MS));
         // A sleeping reader's time off the core is its sleep, but for the wake-up after the
         // due time: on time, nothing is the host's; 2 ms late, those 2 ms are.
-        let on_time = ReaderWait::Sleeps { overslept_ns: 0 };
-        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 0, on_time);
-        assert_eq!((s.guest_ns, s.host_ns), (MS, 0));
-        let late = ReaderWait::Sleeps {
-            overslept_ns: 2 * MS,
+        let sleeps = |overslept_ms: u64, delivery_ms: u64| ReaderWait::Sleeps {
+            overslept_ns: overslept_ms * MS,
+            delivery_ns: delivery_ms * MS,
+            ins_busy_ns: MS,
         };
-        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 0, late);
+        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 0, sleeps(0, 0));
+        assert_eq!((s.guest_ns, s.host_ns), (MS, 0));
+        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 0, sleeps(2, 0));
         assert_eq!((s.guest_ns, s.host_ns), (MS, 2 * MS));
+        // Sent on time, but the INS thread started 4 ms later, of which it ran or waited 1.
+        let s = idle_segment((0, 10 * MS), r(0, 0), r(3, 2), MS, 0, sleeps(0, 4));
+        assert_eq!((s.guest_ns, s.host_ns), (MS, 3 * MS));
         // The INS thread over 10 ms ran 1, waited 4: 4 guest, 5 host; blocked: 4 guest, 0 host.
         let s = busy_segment((0, 10 * MS), r(0, 0), r(1, 4), false);
         assert_eq!((s.guest_ns, s.host_ns), (4 * MS, 5 * MS));

@@ -525,6 +525,9 @@ pub fn trial(
                                 } else {
                                     ReaderWait::Sleeps {
                                         overslept_ns: ns(sent).saturating_sub(ns(release)),
+                                        delivery_ns: seg_start.saturating_sub(ns(sent)),
+                                        ins_busy_ns: (ia.cpu_ns + ia.wait_ns)
+                                            .saturating_sub(prev_ins.cpu_ns + prev_ins.wait_ns),
                                     }
                                 },
                             );
