@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Camera fixes against the truth, from a replay's nav.mcap of a simulated log.
 
-    python3 scripts/fix_errors.py [--denied-after S] [--csv OUT.csv] NAV.mcap...
+    python3 scripts/fix_errors.py [--denied-after S] [--csv OUT.csv] [--json] NAV.mcap...
 
 For every matched fix (`/nav/fix`: local north/east, 1-sigma, exposure time) the truth at the
 exposure (`/truth/location`, interpolated) is put in the same local frame through the nearest
@@ -9,12 +9,15 @@ published state (`/nav/state` carries both its geodetic and its local position; 
 between them are converted with the ellipsoid's radii of curvature). Prints, before and after
 GPS denial: the fixes' mean error north/east (a bias), their scatter about it, the error along
 and across the track, the median 1-sigma the fixes were given, and the mean of the squared
-normalised error (2 for fixes whose sigma is right). Needs the `mcap` package (pip).
+normalised error (2 for fixes whose sigma is right). The denial time is the replay's
+`gps_denied_after_s` from the report.json beside the nav.mcap, unless given. Needs the `mcap`
+package (pip).
 """
 import argparse
 import bisect
 import json
 import math
+import os
 import statistics as stats
 import sys
 
@@ -122,18 +125,26 @@ def summary(rows):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("mcap", nargs="+", metavar="NAV.mcap")
-    ap.add_argument("--denied-after", type=float, default=50.0, metavar="S", help="GPS denial time (s), default 50")
+    ap.add_argument("--denied-after", type=float, metavar="S", help="GPS denial time (s); default: report.json's")
     ap.add_argument("--csv", metavar="OUT.csv", help="write every fix's error (of the first file)")
     ap.add_argument("--json", action="store_true", help="one JSON object per file and phase")
     a = ap.parse_args()
     for i, path in enumerate(a.mcap):
         rows = fix_rows(path)
+        denied = a.denied_after
+        if denied is None:
+            report = os.path.join(os.path.dirname(path), "report.json")
+            try:
+                with open(report) as f:
+                    denied = json.load(f)["gps_denied_after_s"]
+            except (OSError, KeyError, ValueError):
+                sys.exit(f"{path}: no report.json beside it with gps_denied_after_s: give --denied-after")
         if a.csv and i == 0:
             with open(a.csv, "w") as f:
                 f.write("exposure_s,error_north_m,error_east_m,sigma_north_m,sigma_east_m,fused\n")
                 for r in rows:
                     f.write(f"{r['t']:.3f},{r['en']:.4f},{r['ee']:.4f},{r['sn']:.4f},{r['se']:.4f},{int(r['fused'])}\n")
-        for phase, sel in (("before_denial", lambda r: r["t"] < a.denied_after), ("after_denial", lambda r: r["t"] >= a.denied_after)):
+        for phase, sel in (("before_denial", lambda r: r["t"] < denied), ("after_denial", lambda r: r["t"] >= denied)):
             part = [r for r in rows if sel(r)]
             if not part:
                 continue
