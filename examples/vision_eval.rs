@@ -633,7 +633,7 @@ fn main() -> Result<(), String> {
                 }
                 let t1 = Instant::now();
                 let s = loc.score(&p);
-                let ex = cfg.exclusion_m / p.level.pixel_m;
+                let ex = loc.exclusion_px(&p);
                 let pa = s.ok().and_then(|s| trust::analyse(&s, ex));
                 t_match.push(t1.elapsed().as_secs_f64() * 1e3);
                 if let Some(pa) = pa {

@@ -4,6 +4,7 @@
 #
 #   scripts/map_scale_bench.sh [WORK_DIR]        (default /tmp/orthonav-map-scale)
 #   KEEP=1 scripts/map_scale_bench.sh            keep the generated mosaics afterwards
+#   RESOLUTIONS=1 BUILD_ONLY=1 KEEP=1 scripts/map_scale_bench.sh   only build the 1 m set
 #
 # The mosaics are built as real ones are: each shared NAIP year (5 m) resampled (bilinear, so
 # more pixels but no finer detail) to 1 m and to 0.5 m by gdal_translate as a tiled (512 px),
@@ -100,9 +101,10 @@ EOF
 
 run() { echo "$("$BIN" --n "$N" --agl "$AGL" "$@")"; }
 
-for res in 1 0.5; do
+for res in ${RESOLUTIONS:-1 0.5}; do
   build $res
   d=$WORK/r$res
+  [ "${BUILD_ONLY:-0}" = 1 ] && continue
   tile=(--map "$d/year_${YEARS[1]}.tif" --frames "$d/year_${YEARS[2]}.tif")
   echo "# $res m: one tile (tiled GeoTIFF), the same as a COG, 2 × 2 tiles, 6 × 4 tiles" >&2
   for frames in "" --track; do
@@ -114,8 +116,9 @@ for res in 1 0.5; do
   echo "# $res m: the whole-map design on one tile" >&2
   run "${tile[@]}" --whole
   run "${tile[@]}" --whole --track
-  rm -rf "$d"
+  [ "${KEEP:-0}" = 1 ] || rm -rf "$d"
 done
+[ "${BUILD_ONLY:-0}" = 1 ] && exit 0
 echo "# 5 m: the shared tile itself (held whole under the default budget)" >&2
 run --map "$SHARED/m_4709963_se_14_1_${YEARS[1]}.tif" --frames "$SHARED/m_4709963_se_14_1_${YEARS[2]}.tif"
 run --map "$SHARED/m_4709963_se_14_1_${YEARS[1]}.tif" --frames "$SHARED/m_4709963_se_14_1_${YEARS[2]}.tif" --track

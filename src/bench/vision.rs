@@ -55,9 +55,10 @@ pub fn run(locator: &Locator, cases: &[VisionCase], repeats: usize) -> VisionBen
             std::hint::black_box(&r);
             if let Ok(p) = locator.prepare_bands(&frame, &c.cam, &c.prior, c.window, 1.0) {
                 let t1 = Instant::now();
-                let s = locator.score(&p).ok().and_then(|s| {
-                    trust::analyse(&s, locator.config().exclusion_m / p.level.pixel_m)
-                });
+                let s = locator
+                    .score(&p)
+                    .ok()
+                    .and_then(|s| trust::analyse(&s, locator.exclusion_px(&p)));
                 mat.push(t1.elapsed().as_secs_f64() * 1e3);
                 std::hint::black_box(&s);
             }

@@ -242,12 +242,15 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         }
         (joined, outs, stop_reason, decode_errors, map_fault)
     });
-    if let (Some(fault), Some(path)) = (map_fault, &nav_map) {
-        return Err(ServiceError::input(
-            path,
-            format!("map unreadable: {fault}"),
-        ));
-    }
+    // A map found unreadable during the run: the report is written (incomplete, saying so)
+    // beside the outputs so far, then the run fails naming the map.
+    let map_fault = map_fault
+        .zip(nav_map.clone())
+        .map(|(fault, path)| (path, format!("map unreadable: {fault}")));
+    let stop_reason = match &map_fault {
+        Some((path, why)) => Some(format!("{path}: {why}")),
+        None => stop_reason,
+    };
     let (summary, match_ms) = ins.map_err(|what| ServiceError::Worker {
         thread: "ins",
         what,
@@ -275,6 +278,9 @@ pub fn run(opts: &ReplayOptions) -> Result<ReplayReport> {
         if opts.config.output.plots {
             write_plots(dir, &summary, map_for_plots.as_deref())?;
         }
+    }
+    if let Some((path, why)) = map_fault {
+        return Err(ServiceError::input(&path, why));
     }
     if let Some(why) = &summary.not_started {
         return Err(ServiceError::input(

@@ -226,7 +226,7 @@ fn run(a: &Args) -> Result<(), String> {
     let median_err = median(&mut errors);
     let area_km2 = (e1 - e0) * (n1 - n0) / 1e6;
     println!(
-        "{{\"map\":{:?},\"design\":\"{design}\",\"frames\":\"{}\",\"width_px\":{},\"height_px\":{},\"pixel_m\":{px},\"gpx\":{:.3},\"area_km2\":{area_km2:.1},\"agl_m\":{},\"n\":{},\"map_cache_mb\":{},\"open_s\":{open_s:.3},\"rss_after_open_mb\":{rss_open_mb:.1},\"first_frame_ms\":{first_ms:.2},\"frame_ms_median\":{median_ms:.2},\"found_10m\":{found},\"accepted\":{accepted},\"median_error_m\":{median_err:.2},\"peak_rss_mb\":{:.1}}}",
+        "{{\"map\":{:?},\"design\":\"{design}\",\"frames\":\"{}\",\"width_px\":{},\"height_px\":{},\"pixel_m\":{px},\"gpx\":{:.3},\"area_km2\":{area_km2:.1},\"agl_m\":{},\"n\":{},\"map_cache_mb\":{},\"open_s\":{open_s:.3},\"rss_after_open_mb\":{rss_open_mb:.1},\"first_frame_ms\":{first_ms:.2},\"frame_ms_median\":{median_ms:.2},\"found_10m\":{found},\"accepted\":{accepted},\"median_error_m\":{median_err:.2},\"regions_built\":{},\"peak_rss_mb\":{:.1}}}",
         a.map.display().to_string(),
         if a.track { "track" } else { "scattered" },
         grid.width,
@@ -235,6 +235,7 @@ fn run(a: &Args) -> Result<(), String> {
         a.agl_m,
         a.n,
         a.cache_mb,
+        locator.regions_built(),
         peak_rss_mb()
     );
     Ok(())

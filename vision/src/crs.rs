@@ -671,6 +671,96 @@ mod tests {
         assert!(Crs::from_epsg(3857).is_ok() && Crs::from_epsg(2056).is_ok());
     }
 
+    /// Ground metres (north, east) of one grid unit east and one north at a grid point, through
+    /// the inverse: what the service's Jacobian of a fix is made of.
+    fn ground_of_grid_steps(crs: &Crs, e: f64, n: f64) -> [[f64; 2]; 2] {
+        let (m_lat, m_lon) = metres_per_degree(crs.to_geodetic(e, n).0);
+        // Central differences over ±5 units: the inverse's own rounding (1e-8 m) stays small.
+        let d = 5.0;
+        let step = |de: f64, dn: f64| {
+            let (lat1, lon1) = crs.to_geodetic(e + de * d, n + dn * d);
+            let (lat0, lon0) = crs.to_geodetic(e - de * d, n - dn * d);
+            [
+                (lat1 - lat0).to_degrees() * m_lat / (2.0 * d),
+                (lon1 - lon0).to_degrees() * m_lon / (2.0 * d),
+            ]
+        };
+        [step(1.0, 0.0), step(0.0, 1.0)]
+    }
+
+    #[test]
+    fn web_mercator_spans_one_over_cos_latitude_grid_units_per_ground_metre() {
+        let crs = Crs::from_epsg(3857).unwrap();
+        let e2 = WGS84_F * (2.0 - WGS84_F);
+        for lat_deg in [0.0f64, 47.0, 60.0, 70.0, 80.0] {
+            let lat = lat_deg.to_radians();
+            let (e, n) = crs.from_geodetic(lat, 10f64.to_radians());
+            let f = crs.factors(e, n);
+            // The sphere's formulae on ellipsoidal latitude: k = w / cos φ along the parallel,
+            // h = w³ / ((1 − e²) cos φ) along the meridian, w = √(1 − e² sin² φ).
+            let w = (1.0 - e2 * lat.sin().powi(2)).sqrt();
+            let k = w / lat.cos();
+            let h = w.powi(3) / ((1.0 - e2) * lat.cos());
+            assert!(
+                (f.parallel_scale - k).abs() < 1e-8 * k,
+                "{lat_deg}°: k {f:?}"
+            );
+            assert!(
+                (f.meridional_scale - h).abs() < 1e-8 * h,
+                "{lat_deg}°: h {f:?}"
+            );
+            let s = crs.grid_scale(e, n);
+            assert!((s - (h * k).sqrt()).abs() < 1e-8 * s, "{lat_deg}°: {s}");
+            // Within 0.7 % of 1/cos φ everywhere (the ellipsoid's share), 2.92 at 70° N.
+            assert!((s * lat.cos() - 1.0).abs() < 7e-3, "{lat_deg}°: {s}");
+            assert!(crs.grid_convergence_rad(e, n).abs() < 1e-9);
+        }
+        let (e, n) = crs.from_geodetic(70f64.to_radians(), 25f64.to_radians());
+        let s = crs.grid_scale(e, n);
+        assert!((s - 2.9238).abs() < 0.02, "{s}");
+        // A grid unit spans 1/s ground metres along each axis (±0.7 %: not conformal), no turn.
+        let g = ground_of_grid_steps(&crs, e, n);
+        assert!(
+            (g[0][1] * s - 1.0).abs() < 7e-3 && g[0][0].abs() < 1e-8,
+            "{g:?}"
+        );
+        assert!(
+            (g[1][0] * s - 1.0).abs() < 7e-3 && g[1][1].abs() < 1e-8,
+            "{g:?}"
+        );
+    }
+
+    #[test]
+    fn a_grid_in_us_survey_feet_spans_3_28_units_per_ground_metre_turned_by_its_convergence() {
+        // NAD83 / North Carolina (ftUS): Lambert conformal conic, unit 1200/3937 m.
+        let crs = Crs::from_epsg(2264).unwrap();
+        let (e, n) = crs.from_geodetic(35.5f64.to_radians(), (-82.5f64).to_radians());
+        let f = crs.factors(e, n);
+        assert!((f.unit_m - 1200.0 / 3937.0).abs() < 1e-12, "{f:?}");
+        // Conformal: h = k, close to 1 inside the zone.
+        assert!(
+            (f.meridional_scale - f.parallel_scale).abs() < 1e-8,
+            "{f:?}"
+        );
+        assert!((f.point_scale() - 1.0).abs() < 2e-4, "{f:?}");
+        let s = crs.grid_scale(e, n);
+        assert!((s - f.point_scale() * 3937.0 / 1200.0).abs() < 1e-9, "{s}");
+        assert!((s - 3.2808).abs() < 1e-3, "{s}");
+        // West of the central meridian (79° W): grid north is turned anticlockwise of true north.
+        let gamma = crs.grid_convergence_rad(e, n);
+        assert!(gamma < -0.01, "{gamma}");
+        // A grid unit east is 1/s ground metres at bearing 90° + γ, one north at bearing γ.
+        let g = ground_of_grid_steps(&crs, e, n);
+        let (len_e, len_n) = (g[0][0].hypot(g[0][1]), g[1][0].hypot(g[1][1]));
+        assert!((len_e * s - 1.0).abs() < 1e-6 && (len_n * s - 1.0).abs() < 1e-6);
+        let bearing = |v: [f64; 2]| v[1].atan2(v[0]);
+        assert!((bearing(g[1]) - gamma).abs() < 1e-6, "{g:?} γ {gamma}");
+        assert!(
+            (bearing(g[0]) - gamma - std::f64::consts::FRAC_PI_2).abs() < 1e-6,
+            "{g:?}"
+        );
+    }
+
     #[test]
     fn zones_and_hemispheres() {
         assert_eq!(

@@ -158,6 +158,118 @@ impl LevelBlocks {
     }
 }
 
+/// Share of `map_cache_mb` for the matcher's rasters of recent search regions
+/// ([`RegionIndexes`]), on levels too large to index whole.
+pub const REGION_CACHE_SHARE: f64 = 0.125;
+
+/// The matcher's rasters of recent search regions ([`window_region`]) on levels too large to
+/// index whole, in a least-recently-used cache bounded in bytes: frames along a track ask for
+/// the same region for tens of frames, and the rasters of a region (gradients, edges, distance
+/// transform, the structure's orientation) cost more than the match itself. A region's rasters
+/// depend on the region alone, so a hit gives what a rebuild would.
+pub struct RegionIndexes {
+    budget_bytes: usize,
+    inner: Mutex<RegionCache>,
+}
+
+#[derive(Default)]
+struct RegionCache {
+    entries: Vec<RegionEntry>,
+    bytes: usize,
+    tick: u64,
+    built: u64,
+}
+
+struct RegionEntry {
+    factor: usize,
+    rect: WindowRect,
+    index: Arc<MapIndex>,
+    bytes: usize,
+    last_use: u64,
+}
+
+impl std::fmt::Debug for RegionIndexes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RegionIndexes")
+            .field("budget_bytes", &self.budget_bytes)
+            .finish()
+    }
+}
+
+impl RegionIndexes {
+    /// An empty cache of at most `budget_mb` MiB.
+    pub fn new(budget_mb: f64) -> Self {
+        Self {
+            budget_bytes: (budget_mb.max(0.0) * 1024.0 * 1024.0) as usize,
+            inner: Mutex::new(RegionCache::default()),
+        }
+    }
+
+    /// The budget, bytes.
+    pub fn budget_bytes(&self) -> usize {
+        self.budget_bytes
+    }
+
+    /// Bytes held now.
+    pub fn cached_bytes(&self) -> usize {
+        self.inner.lock().map_or(0, |c| c.bytes)
+    }
+
+    /// Regions built so far (misses).
+    pub fn built(&self) -> u64 {
+        self.inner.lock().map_or(0, |c| c.built)
+    }
+
+    /// The rasters of `rect` on the level of `factor`: the cached ones, else `build`'s, kept
+    /// if they fit the budget (evicting the least recently used).
+    pub fn get_or_build(
+        &self,
+        factor: usize,
+        rect: WindowRect,
+        build: impl FnOnce() -> Result<MapIndex, WindowError>,
+    ) -> Result<Arc<MapIndex>, WindowError> {
+        {
+            let mut c = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+            c.tick += 1;
+            let tick = c.tick;
+            if let Some(e) = c
+                .entries
+                .iter_mut()
+                .find(|e| e.factor == factor && e.rect == rect)
+            {
+                e.last_use = tick;
+                return Ok(e.index.clone());
+            }
+        }
+        let index = Arc::new(build()?);
+        let bytes = index.derived_bytes() + index.gray.len() * 4;
+        let mut c = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        c.built += 1;
+        if bytes <= self.budget_bytes {
+            while c.bytes + bytes > self.budget_bytes && !c.entries.is_empty() {
+                let k = c
+                    .entries
+                    .iter()
+                    .enumerate()
+                    .min_by_key(|(_, e)| e.last_use)
+                    .map_or(0, |(k, _)| k);
+                let old = c.entries.swap_remove(k);
+                c.bytes -= old.bytes;
+            }
+            let last_use = c.tick;
+            c.bytes += bytes;
+            c.entries.push(RegionEntry {
+                factor,
+                rect,
+                index: index.clone(),
+                bytes,
+                last_use,
+            });
+        }
+        Ok(index)
+    }
+}
+
 /// Why the rasters of a window could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum WindowError {
@@ -429,24 +541,69 @@ pub fn window_index(
     let y0 = window.y0.saturating_sub(m);
     let x1 = (window.x0 + window.width + m).min(level.width);
     let y1 = (window.y0 + window.height + m).min(level.height);
+    let rect = WindowRect {
+        x0,
+        y0,
+        width: x1.saturating_sub(x0),
+        height: y1.saturating_sub(y0),
+    };
+    let index = rect_index(pixels, level, rect, cfg)?;
+    Ok((index, inner_window(rect, window)))
+}
+
+/// `window` in the pixels of an index over `rect` (which holds it).
+pub fn inner_window(rect: WindowRect, window: WindowRect) -> WindowRect {
+    WindowRect {
+        x0: window.x0 - rect.x0,
+        y0: window.y0 - rect.y0,
+        ..window
+    }
+}
+
+/// The rectangle whose rasters serve a search window on a level too large to index whole: the
+/// window and its margin widened outwards to the level blocks' grid (64 level pixels), whose
+/// pixels are box-averaged for the window anyway. A function of the window alone, so the
+/// rasters do not depend on what was cached before, and frames along a track ask for the same
+/// rectangle until their window crosses a block's edge.
+pub fn window_region(level: Level, window: WindowRect) -> WindowRect {
+    let m = WINDOW_MARGIN_PX;
+    let x0 = window.x0.saturating_sub(m) / BLOCK_PX * BLOCK_PX;
+    let y0 = window.y0.saturating_sub(m) / BLOCK_PX * BLOCK_PX;
+    let x1 = ((window.x0 + window.width + m).div_ceil(BLOCK_PX) * BLOCK_PX).min(level.width);
+    let y1 = ((window.y0 + window.height + m).div_ceil(BLOCK_PX) * BLOCK_PX).min(level.height);
+    WindowRect {
+        x0,
+        y0,
+        width: x1.saturating_sub(x0),
+        height: y1.saturating_sub(y0),
+    }
+}
+
+/// The matcher's rasters of exactly `rect` (level pixels, inside the level), its adaptive
+/// thresholds its own.
+pub fn rect_index(
+    pixels: &MapPixels,
+    level: Level,
+    rect: WindowRect,
+    cfg: &FeatureConfig,
+) -> Result<MapIndex, WindowError> {
     let empty = match pixels {
         MapPixels::Whole { maps, .. } => maps.is_empty(),
         MapPixels::Windowed { bands, .. } => bands.is_empty(),
     };
-    if empty || x1 <= x0 || y1 <= y0 {
+    if empty
+        || rect.width == 0
+        || rect.height == 0
+        || rect.x0 + rect.width > level.width
+        || rect.y0 + rect.height > level.height
+    {
         return Err(MatchError::BadRaster {
-            width: x1.saturating_sub(x0),
-            height: y1.saturating_sub(y0),
+            width: rect.width,
+            height: rect.height,
             len: 0,
         }
         .into());
     }
-    let rect = WindowRect {
-        x0,
-        y0,
-        width: x1 - x0,
-        height: y1 - y0,
-    };
     let f = level.factor;
     let (gray, structure, valid) = match pixels {
         MapPixels::Whole { maps, structure } => {
@@ -482,12 +639,7 @@ pub fn window_index(
     if let Some(sb) = structure {
         index.set_structure(&sb, valid.as_deref(), cfg)?;
     }
-    let inner = WindowRect {
-        x0: window.x0 - x0,
-        y0: window.y0 - y0,
-        ..window
-    };
-    Ok((index, inner))
+    Ok(index)
 }
 
 #[cfg(test)]

@@ -19,8 +19,9 @@ use nalgebra::Vector3;
 use crate::camera::{CameraPose, GridAxis, Intrinsics};
 use crate::crs::Crs;
 use crate::level::{
-    BLOCK_CACHE_SHARE, Level, LevelBlocks, MapPixels, WindowError, level_factor, level_valid_count,
-    window_index,
+    BLOCK_CACHE_SHARE, Level, LevelBlocks, MapPixels, REGION_CACHE_SHARE, RegionIndexes,
+    WindowError, inner_window, level_factor, level_valid_count, rect_index, window_index,
+    window_region,
 };
 use crate::map::{GeoMap, GeoTransform, GrayConversion, WindowedMap};
 use crate::matcher::{
@@ -28,14 +29,15 @@ use crate::matcher::{
     matcher_by_name, trust,
 };
 
-/// Where to search: the prior's standard deviations and a hard radius.
+/// Where to search: the prior's standard deviations and a hard radius, in the map's grid units
+/// (ground metres times [`Crs::grid_scale`] at the prior, as the pose's height is).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SearchWindow {
-    /// 1-σ of the prior easting, metres.
+    /// 1-σ of the prior easting, grid units.
     pub sigma_east_m: f64,
-    /// 1-σ of the prior northing, metres.
+    /// 1-σ of the prior northing, grid units.
     pub sigma_north_m: f64,
-    /// Largest half-width searched, metres.
+    /// Largest half-width searched, grid units.
     pub radius_m: f64,
 }
 
@@ -49,7 +51,8 @@ pub struct LocateConfig {
     pub features: FeatureConfig,
     /// Search half-width = clamp(k·σ, min_search_m, radius_m) per axis.
     pub k_sigma: f64,
-    /// Smallest search half-width, metres.
+    /// Smallest search half-width, ground metres (every `_m` setting here is in ground metres,
+    /// turned into grid units by the map's point scale at the prior: [`Locator::grid_units_per_m`]).
     pub min_search_m: f64,
     /// Height multipliers tried (1.0 = the told height).
     pub scales: Vec<f64>,
@@ -59,7 +62,7 @@ pub struct LocateConfig {
     /// `height · tilt` and cannot be seen in the score surface, so it is added to the covariance
     /// (0 when the filter models it: `docs/decisions/tilt-in-filter-not-matcher.md`).
     pub tilt_sigma_rad: f64,
-    /// Radius around the peak outside which the runner-up is sought, metres.
+    /// Radius around the peak outside which the runner-up is sought, ground metres.
     pub exclusion_m: f64,
     /// Largest accepted `peak_ratio` (0 unique … 1 ambiguous).
     pub max_peak_ratio: f64,
@@ -75,7 +78,7 @@ pub struct LocateConfig {
     pub min_texture: f64,
     /// Smallest fraction of the footprint that must lie on the map.
     pub min_on_map: f64,
-    /// Floor of the fix standard deviation per axis, metres.
+    /// Floor of the fix standard deviation per axis, ground metres.
     pub sigma_floor_m: f64,
     /// A frame is matched on the map box-averaged by the largest whole factor that leaves its
     /// nadir footprint at least this many (coarser) pixels ([`crate::level`]): a finer map then
@@ -171,11 +174,12 @@ impl LocateConfig {
 /// A position fix of the camera on the map.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fix {
-    /// Easting of the camera, map metres.
+    /// Easting of the camera, grid units of the map's CRS.
     pub east_m: f64,
-    /// Northing of the camera, map metres.
+    /// Northing of the camera, grid units.
     pub north_m: f64,
-    /// Covariance of (east, north), m².
+    /// Covariance of (grid east, grid north), grid units²: the caller takes it to the ground
+    /// through the CRS (its scale and convergence), as the service does.
     pub cov_en_m2: [[f64; 2]; 2],
     /// Best score (matcher units, higher is better).
     pub score: f64,
@@ -296,6 +300,8 @@ pub struct Locator {
     index: Option<Arc<MapIndex>>,
     /// The whole map's index at each coarser level asked for so far that fits the cache.
     levels: Mutex<BTreeMap<usize, Arc<MapIndex>>>,
+    /// The rasters of recent search regions on levels that do not fit whole.
+    regions: RegionIndexes,
     matcher: Box<dyn Matcher>,
     cfg: LocateConfig,
 }
@@ -363,6 +369,9 @@ pub struct Prepared {
     /// The grid matched on: the map box-averaged by `level.factor`; the template, window and
     /// offsets are in its pixels.
     pub level: Level,
+    /// Grid units per ground metre at the search centre ([`Locator::grid_units_per_m`]): what
+    /// turns the configuration's ground metres into the level's pixels.
+    pub grid_per_m: f64,
 }
 
 impl Locator {
@@ -418,6 +427,7 @@ impl Locator {
                 structure: None,
             },
             levels: Mutex::new(BTreeMap::new()),
+            regions: RegionIndexes::new(cfg.map_cache_mb * REGION_CACHE_SHARE),
             grid: MapGridInfo {
                 origin_east_m: t.origin_east,
                 origin_north_m: t.origin_north,
@@ -462,6 +472,7 @@ impl Locator {
                 blocks: Arc::new(LevelBlocks::new(cfg.map_cache_mb * BLOCK_CACHE_SHARE)),
             },
             levels: Mutex::new(BTreeMap::new()),
+            regions: RegionIndexes::new(cfg.map_cache_mb * REGION_CACHE_SHARE),
             grid: MapGridInfo {
                 origin_east_m: t.origin_east,
                 origin_north_m: t.origin_north,
@@ -632,13 +643,14 @@ impl Locator {
             .chain(levels.values())
             .map(|i| i.derived_bytes() + i.gray.len() * 4)
             .sum();
-        // A map read by window shares the budget with its cache of decoded chunks.
+        // A map read by window shares the budget with its cache of decoded chunks; either
+        // with the cache of search regions.
         let chunks = match &self.pixels {
             MapPixels::Windowed { map, blocks, .. } => {
                 (map.budget_bytes() + blocks.budget_bytes()) as f64
             }
             MapPixels::Whole { .. } => 0.0,
-        };
+        } + self.regions.budget_bytes() as f64;
         let want = (lv.width * lv.height) as f64 * INDEX_BYTES_PER_PX;
         let whole = WindowRect {
             x0: 0,
@@ -660,13 +672,43 @@ impl Locator {
             return Ok((index, p.window));
         }
         drop(levels);
-        let (index, window) = window_index(&self.pixels, lv, p.window, &self.cfg.features)?;
-        Ok((Arc::new(index), window))
+        // The window's region, widened to the level blocks' grid, shared by the frames
+        // near it.
+        let region = window_region(lv, p.window);
+        let index = self.regions.get_or_build(lv.factor, region, || {
+            rect_index(&self.pixels, lv, region, &self.cfg.features)
+        })?;
+        Ok((index, inner_window(region, p.window)))
     }
 
-    /// Map pixel size, metres.
+    /// Search regions whose rasters were built so far on levels too large to index whole
+    /// (the misses of the region cache; for benchmarks).
+    pub fn regions_built(&self) -> u64 {
+        self.regions.built()
+    }
+
+    /// Map pixel size, grid units.
     pub fn pixel_m(&self) -> f64 {
         self.grid.pixel_m
+    }
+
+    /// Grid units per ground metre at a grid point ([`Crs::grid_scale`]): how the ground-metre
+    /// settings ([`LocateConfig::exclusion_m`], `sigma_floor_m`, `min_search_m`) become grid
+    /// units there (1/cos φ for Web Mercator, 3.28 × k for a grid in US feet, 0.9996 on a UTM
+    /// central meridian). `BadGeometry` where the projection gives none (outside its domain).
+    pub fn grid_units_per_m(&self, east: f64, north: f64) -> Result<f64, Refusal> {
+        let s = self.grid_of_map.crs.grid_scale(east, north);
+        if s.is_finite() && s > 0.0 {
+            Ok(s)
+        } else {
+            Err(Refusal::BadGeometry)
+        }
+    }
+
+    /// [`LocateConfig::exclusion_m`] in the level pixels of a prepared template, at its
+    /// search centre.
+    pub fn exclusion_px(&self, p: &Prepared) -> f64 {
+        self.cfg.exclusion_m * p.grid_per_m / p.level.pixel_m
     }
 
     /// Name of the matcher in use.
@@ -819,9 +861,13 @@ impl Locator {
         level: Level,
     ) -> Result<Prepared, Refusal> {
         let res = level.pixel_m;
-        let Some(bands_n) = views.first().map(|(d, _)| d.bands.len()) else {
+        let (Some(bands_n), Some((_, centre))) =
+            (views.first().map(|(d, _)| d.bands.len()), views.last())
+        else {
             return Err(Refusal::BadGeometry);
         };
+        // The search is centred on the newest view, whose told position the fix refers to.
+        let grid_per_m = self.grid_units_per_m(centre.east_m, centre.north_m)?;
         // Per view: camera position in level pixels, rotation, height and footprint box.
         struct View {
             cxm: f64,
@@ -920,11 +966,13 @@ impl Locator {
                 on_map_fraction: on_map,
             });
         }
-        // Window: k·σ clamped, per axis, in whole pixels.
+        // Window: k·σ clamped, per axis, in whole pixels (the window is in grid units already,
+        // the smallest half-width in ground metres).
+        let min_search = self.cfg.min_search_m * grid_per_m;
         let half = |s: f64| -> isize {
             let m = (self.cfg.k_sigma * s)
                 .min(window.radius_m)
-                .max(self.cfg.min_search_m.min(window.radius_m));
+                .max(min_search.min(window.radius_m));
             if m.is_finite() {
                 (m / res).ceil().max(1.0) as isize
             } else {
@@ -1015,6 +1063,7 @@ impl Locator {
             texture,
             scale,
             level,
+            grid_per_m,
         })
     }
 
@@ -1044,7 +1093,7 @@ impl Locator {
     ) -> Result<(Fix, Option<RejectReason>), Refusal> {
         let (scale, level) = (p.scale, p.level);
         let res = level.pixel_m;
-        let Some(pk) = trust::analyse(surface, self.cfg.exclusion_m / res) else {
+        let Some(pk) = trust::analyse(surface, self.exclusion_px(p)) else {
             return Err(Refusal::TooFlat {
                 texture: p.texture,
                 min: self.cfg.min_texture,
@@ -1052,8 +1101,10 @@ impl Locator {
         };
         let dx = p.window.x0 as f64 + pk.x_sub - p.tx0 as f64;
         let dy = p.window.y0 as f64 + pk.y_sub - p.ty0 as f64;
-        let tilt_m = prior.height_agl_m * scale * self.cfg.tilt_sigma_rad;
-        let floor = (self.cfg.sigma_floor_m.powi(2) + tilt_m * tilt_m) / (res * res);
+        // Grid units: the told height is, the floor is turned from ground metres.
+        let tilt = prior.height_agl_m * scale * self.cfg.tilt_sigma_rad;
+        let sigma_floor = self.cfg.sigma_floor_m * p.grid_per_m;
+        let floor = (sigma_floor.powi(2) + tilt * tilt) / (res * res);
         let c = pk.cov_px2;
         let r2 = res * res;
         // Image rows grow southwards: north = −y, so the east/north cross term flips sign.
