@@ -135,8 +135,8 @@ fn exclusion_and_floor_are_ground_metres_in_web_mercator_and_in_us_feet() {
             base.peak_ratio,
             base.peak_z
         );
-        for i in 0..2 {
-            let (a, b) = (got.cov_ground_m2[i][i], base.cov_ground_m2[i][i]);
+        let (g, b) = (got.cov_ground_m2, base.cov_ground_m2);
+        for (a, b) in [(g[0][0], b[0][0]), (g[1][1], b[1][1])] {
             assert!(
                 a >= floor && (a / b - 1.0).abs() < 1e-2,
                 "EPSG:{code}: σ² {a:.3} m² on the ground against {b:.3} m² on UTM (floor {floor} m²)"
