@@ -3,9 +3,13 @@
 //! a valid CRC in pymavlink, its fields are the ones the autopilot reads, the positions after the
 //! denial are within the bound, and the recording replays to the same `/nav/state` digest; both
 //! sides' TIMESYNC exchanges agree with the stream's clock. A second run does the same through
-//! every fault the test autopilot can inject, and a GPS jump that resets the estimate twice. A
-//! third plays the real ArduPilot log 171, imported, with ArduPilot's messages, and compares its
-//! figures with `orthonav drift`'s.
+//! every fault the test autopilot can inject, and a GPS jump that resets the estimate twice. The
+//! first run's frames carry only their image number and appear 60 ms after their exposure, which
+//! comes from ArduPilot's `CAMERA_FEEDBACK` (UNIX time, mapped through `SYSTEM_TIME`): they are
+//! fused at their exposures through the reorder window. The second run's frames carry nothing and
+//! take PX4's `CAMERA_TRIGGER` times in order of arrival, through lost triggers and a stalled
+//! camera. A third plays the real ArduPilot log 171, imported, with ArduPilot's messages, and
+//! compares its figures with `orthonav drift`'s.
 
 use serde_json::Value;
 use std::net::UdpSocket;
@@ -18,6 +22,9 @@ const DENY_AT: &str = "20";
 /// Horizontal RMS bound after the denial (m): the 3 m. Measured: 1.06 m (ArduPilot run),
 /// see docs/results/live.md.
 const RMS_BOUND_M: f64 = 3.0;
+/// How long after its exposure the test autopilot writes a frame in the first run (s): later
+/// than the next IMU sample, within orthonav's default reorder window (0.2 s).
+const FRAME_DELAY_S: &str = "0.06";
 /// How far the TIMESYNC offsets may be from the stream's (ms): a clock answered unmapped would be
 /// the seconds between the two programs' starts off.
 const TIMESYNC_AGREE_MS: f64 = 5.0;
@@ -66,6 +73,40 @@ fn origin_arg() -> String {
     panic!("the default log has no origin")
 }
 
+/// The exposures of the frames in a log (µs, as the test autopilot stamps them), to `until_s`.
+fn frame_exposures_us(path: &Path, until_s: f64) -> Vec<i64> {
+    let reader = orthonav_replay::LogReader::open(path).expect("a log");
+    reader
+        .messages()
+        .filter_map(|m| match m {
+            Ok(orthonav_replay::LogMessage::CameraImage(f)) if f.t.as_secs_f64() <= until_s => {
+                Some((f.t.0 as f64 / 1000.0).round() as i64)
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// Every frame of the recording is at the exposure of one of the log's frames (none shifted onto
+/// another's trigger), in order; returns how many it holds.
+fn frames_at_log_exposures(recording: &Path) -> usize {
+    let log: std::collections::BTreeSet<i64> = frame_exposures_us(&root().join(LOG), 1e9)
+        .into_iter()
+        .collect();
+    let rec = frame_exposures_us(recording, 1e9);
+    for t in &rec {
+        assert!(
+            log.contains(t),
+            "a recorded frame at {t} µs is at no exposure of the log"
+        );
+    }
+    assert!(
+        rec.windows(2).all(|w| w[0] < w[1]),
+        "frames in exposure order"
+    );
+    rec.len()
+}
+
 fn json(path: &Path) -> Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
@@ -75,6 +116,7 @@ struct Run {
     summary: Value,
     report: Value,
     replay: Value,
+    recording: PathBuf,
 }
 
 fn run_live(dir: &Path, autopilot: &str, live_args: &[&str], peer_args: &[&str]) -> Run {
@@ -143,6 +185,7 @@ fn run_live(dir: &Path, autopilot: &str, live_args: &[&str], peer_args: &[&str])
         summary: json(&summary_path),
         report: json(&out.join("report.json")),
         replay: serde_json::from_slice(&replay.stdout).unwrap(),
+        recording: out.join("inputs.mcap"),
     }
 }
 
@@ -215,12 +258,48 @@ fn ardupilot_loopback_decodes_tracks_and_replays() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let r = run_live(dir.path(), "ardupilot", &[], &[]);
+    let r = run_live(
+        dir.path(),
+        "ardupilot",
+        &["--frame-times", "trigger-seq"],
+        &[
+            "--camera-trigger",
+            "--frame-names",
+            "seq",
+            "--frame-delay",
+            FRAME_DELAY_S,
+        ],
+    );
     check_common(&r, "GPS_INPUT");
     let link = &r.report["link"];
     assert_eq!(link["sequence_gaps"], 0, "{link}");
     assert_eq!(link["out_of_order"], 0);
-    assert_eq!(r.report["camera"]["late"], 0, "{}", r.report["camera"]);
+    // Every frame written was matched to its CAMERA_FEEDBACK by number, appeared after later IMU
+    // samples, and was taken within the reorder window (a 2 % allowance for a stalled machine).
+    let cam = &r.report["camera"];
+    let n = |v: &Value| v.as_u64().unwrap_or_else(|| panic!("{cam}"));
+    let written = n(&r.summary["sent"]["frames"]);
+    assert!(written >= 140, "{written} frames written");
+    assert_eq!(cam["triggers"]["message"], "CAMERA_FEEDBACK", "{cam}");
+    assert_eq!(n(&cam["triggers"]["unmapped"]), 0, "{cam}");
+    let matched = n(&cam["triggers"]["matched_by_seq"]);
+    assert!(
+        matched * 50 >= written * 49,
+        "{matched} of {written} matched: {cam}"
+    );
+    assert!(n(&cam["late"]) * 50 <= written, "{cam}");
+    assert!(n(&cam["reordered"]) * 50 >= n(&cam["frames"]) * 49, "{cam}");
+    // The recording holds them at their exposures, and replays to the run's digest (checked in
+    // check_common): the fixes were fused at the trigger times.
+    assert_eq!(
+        frames_at_log_exposures(&r.recording) as u64,
+        n(&cam["frames"])
+    );
+    let fused = n(&r.report["service"]["counters"]["fixes_accepted"]);
+    assert!(
+        fused * 10 >= n(&cam["frames"]) * 7,
+        "{fused} fixes fused: {cam}"
+    );
     println!("summary {}", r.summary);
     println!("latency/clock {} {}", r.report["output"], r.report["clock"]);
 }
@@ -234,8 +313,11 @@ fn px4_loopback_survives_every_fault() {
     let r = run_live(
         dir.path(),
         "px4",
-        &[],
+        &["--frame-times", "trigger-order"],
         &[
+            "--camera-trigger",
+            "--frame-names",
+            "plain",
             "--corrupt-every",
             "97",
             "--unknown-every",
@@ -284,6 +366,16 @@ fn px4_loopback_survives_every_fault() {
     assert!(link["imu_rate_changes"].as_u64().unwrap() >= 1, "{link}");
     assert_eq!(link["imu_message"], "RAW_IMU");
     assert!(r.report["camera"]["stalls"].as_u64().unwrap() >= 1);
+    // Frames named without a time, matched to CAMERA_TRIGGER in order of arrival: the 15
+    // triggers of the stalled camera (8 to 11 s) found no frame, the frames written while the
+    // link was down (24 to 26 s) no trigger, and no frame took another's time.
+    let trig = &r.report["camera"]["triggers"];
+    assert_eq!(trig["message"], "CAMERA_TRIGGER", "{trig}");
+    assert!(trig["unmatched_triggers"].as_u64().unwrap() >= 10, "{trig}");
+    assert!(trig["unmatched_frames"].as_u64().unwrap() >= 5, "{trig}");
+    assert!(trig["matched_in_order"].as_u64().unwrap() >= 100, "{trig}");
+    let recorded = frames_at_log_exposures(&r.recording) as u64;
+    assert_eq!(recorded, r.report["camera"]["frames"].as_u64().unwrap());
     println!("summary {}", r.summary);
     println!("link {link}");
 }
@@ -369,13 +461,17 @@ mod shared;
 /// Playback speed of log 171 (its autopilot stamps, not the wall clock, time the filter: the
 /// figures do not depend on it).
 const LOG171_SPEED: &str = "8";
-/// How far the live run's GPS-aided RMS may be from `orthonav drift`'s on the import (m): the
-/// live stream carries ArduPilot's RAW_IMU quanta (1 mG, 1 mrad/s) and GPS_RAW_INT's (1e-7°, 1 mm,
-/// 1 cm/s, 0.01° of course). Measured 0.684 against 0.620 m (docs/results/live.md); the bound was
-/// set after that measurement.
-const LOG171_AIDED_WITHIN_M: f64 = 0.1;
-/// How far the drift medians may be apart, relative (measured: 0.3 % at 10 s, 1.1 % at 30 s).
-const LOG171_DRIFT_WITHIN: f64 = 0.05;
+/// How far the live run's GPS-aided RMS may be from `orthonav drift`'s on the import quantised as
+/// the stream quantises it (`scripts/quantise_like_mavlink.py`: RAW_IMU's 1 mG and 1 mrad/s as
+/// ArduPilot truncates them, GPS_RAW_INT's 1e-7° and cm/s, SCALED_PRESSURE's float32, whole-µs and
+/// ms stamps) (m). What remains between the two is the origin (the first fix against the log's)
+/// and aiding taken at the IMU's stamp when its ms stamp trails it: a tenth of the 57 mm the
+/// RAW_IMU quanta cost against the import itself (docs/results/live.md), so the test fails if
+/// the quanta are not the whole explanation.
+const LOG171_AIDED_WITHIN_M: f64 = 0.005;
+/// How far the drift medians may be apart, relative: the same tenth of what the quanta move them
+/// (1.9 % at 10 s, 5.4 % at 30 s against the import).
+const LOG171_DRIFT_WITHIN: f64 = 0.002;
 
 fn orthonav_json(args: &[&std::ffi::OsStr]) -> Value {
     let out = Command::new(env!("CARGO_BIN_EXE_orthonav"))
@@ -390,7 +486,8 @@ fn orthonav_json(args: &[&std::ffi::OsStr]) -> Value {
 
 /// ArduPilot log 171, imported and played live with ArduPilot's messages (RAW_IMU, GPS_RAW_INT,
 /// SCALED_PRESSURE): the live run's GPS-aided error is `orthonav drift`'s on its recording exactly,
-/// and `orthonav drift`'s on the import within the MAVLink quanta.
+/// and `orthonav drift`'s on the import quantised as those messages quantise it, within what the
+/// quanta do not cover.
 #[test]
 fn log171_played_live_gives_the_drift_figures() {
     if !python_ready() {
@@ -408,6 +505,17 @@ fn log171_played_live_gives_the_drift_figures() {
         imported.as_os_str(),
         "--json".as_ref(),
     ]);
+    // The import quantised as the stream quantises it, beside the live run.
+    let quantised = dir.path().join("log171-quantised.mcap");
+    let quantise = Command::new("python3")
+        .current_dir(root())
+        .arg("scripts/quantise_like_mavlink.py")
+        .arg(&imported)
+        .arg(&quantised)
+        .args(["--imu", "raw", "--stamps", "--baro", "--gps"])
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("the quantiser");
     let port = free_udp_port();
     let out = dir.path().join("out");
     let mems = root().join("data/mems_autopilot.toml");
@@ -466,10 +574,12 @@ fn log171_played_live_gives_the_drift_figures() {
     };
     // The recording carries no import provenance: the MEMS profile is given, as to the live run.
     let of_recording = drift(&out.join("inputs.mcap"), Some(&mems));
-    let of_import = drift(&imported, None);
+    let quantise = quantise.wait_with_output().expect("the quantiser ends");
+    assert!(quantise.status.success(), "the quantiser failed");
+    let of_import = drift(&quantised, None);
     let aided = |v: &Value| v["aided_horizontal_error_m"]["rms"].as_f64().unwrap();
     println!(
-        "log171 live: aided {live_aided:.4} m; drift of the recording {} ; of the import {}",
+        "log171 live: aided {live_aided:.4} m; drift of the recording {} ; of the quantised import {}",
         of_recording, of_import
     );
     assert!(
@@ -479,7 +589,7 @@ fn log171_played_live_gives_the_drift_figures() {
     );
     assert!(
         (aided(&of_import) - live_aided).abs() <= LOG171_AIDED_WITHIN_M,
-        "drift of the import {} m, live {live_aided} m",
+        "drift of the quantised import {} m, live {live_aided} m",
         aided(&of_import)
     );
     assert_eq!(of_recording["windows"], of_import["windows"]);

@@ -3,6 +3,7 @@
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
 use crate::interrupt::stop_flag;
+use crate::live::camera::FrameTimes;
 use crate::live::outputs::Autopilot;
 use crate::live::{self, LiveOptions};
 use clap::Args;
@@ -17,12 +18,23 @@ const CALIBRATION_WAIT_S: f64 = 30.0;
 pub struct LiveArgs {
     /// The MAVLink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcpout:HOST:PORT,
     /// serial:PORT:BAUD or /dev/PORT:BAUD.
-    #[arg(long, default_value = "udpin:0.0.0.0:14550")]
+    #[arg(long, visible_alias = "mavlink", default_value = "udpin:0.0.0.0:14550")]
     pub connect: String,
     /// Directory the camera application writes frames into (PNG/JPEG, renamed into place; the
-    /// exposure in autopilot boot µs as the last digits of the name or in NAME.json).
-    #[arg(long)]
+    /// exposure in autopilot boot µs in NAME.json, else read from the name by --frame-times).
+    #[arg(long, visible_alias = "frames")]
     pub camera_dir: Option<PathBuf>,
+    /// What a frame's file name gives: name = its last digits are the exposure (autopilot boot
+    /// µs); trigger-seq = they are the image's sequence number, the exposure taken from the
+    /// CAMERA_TRIGGER (seq) or CAMERA_FEEDBACK (img_idx) with that number; trigger-order = the
+    /// name says nothing, frames take the trigger messages' times in order of arrival.
+    #[arg(long, value_enum, default_value = "name")]
+    pub frame_times: FrameTimes,
+    /// A frame that appears up to S seconds after IMU samples past its exposure is still fused
+    /// at its exposure (through the filter's delayed fusion); older, it is dropped and counted.
+    /// Also how long a frame waits for its trigger message. Must be below filter.delay_horizon_s.
+    #[arg(long, value_name = "S", default_value_t = 0.2)]
+    pub frame_reorder_window: f64,
     /// The camera's calibration (JSON: width, height, fx, fy, cx, cy, distortion,
     /// mount_body_from_camera, vignetting, gamma); default: calibration.json in the camera dir,
     /// waited for up to 30 s.
@@ -108,6 +120,17 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if a.duration.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
         return Err(ServiceError::Usage("--duration must be > 0 s".into()));
     }
+    let horizon = config.filter.delay_horizon_s;
+    if !(a.frame_reorder_window.is_finite()
+        && a.frame_reorder_window >= 0.0
+        && a.frame_reorder_window < horizon)
+    {
+        return Err(ServiceError::Usage(format!(
+            "--frame-reorder-window must be ≥ 0 s and below filter.delay_horizon_s ({horizon} s, \
+             the history the delayed fusion keeps), got {}",
+            a.frame_reorder_window
+        )));
+    }
     if !(a.idle_exit.is_finite() && a.idle_exit > 0.0) {
         return Err(ServiceError::Usage("--idle-exit must be > 0 s".into()));
     }
@@ -150,6 +173,8 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     let opts = LiveOptions {
         connect: a.connect.clone(),
         camera_dir: a.camera_dir.clone(),
+        frame_times: a.frame_times,
+        frame_reorder_window_s: a.frame_reorder_window,
         calibration,
         origin,
         config,
@@ -188,8 +213,10 @@ pub fn run(a: &LiveArgs) -> Result<()> {
                 .map_or("-".into(), |j| format!("{j:.3}")),
         );
         println!(
-            "camera: {} frames, {} late; positions sent {}; IMU→position latency p99 {} ms",
+            "camera: {} frames ({} within the reorder window), {} late; positions sent {}; \
+             IMU→position latency p99 {} ms",
             report.camera.frames,
+            report.camera.reordered,
             report.camera.late,
             report.output.positions_sent,
             report

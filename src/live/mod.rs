@@ -20,5 +20,6 @@ pub mod outputs;
 pub mod record;
 pub mod run;
 pub mod timesync;
+pub mod trigger;
 
 pub use run::{LiveOptions, LiveReport, run};

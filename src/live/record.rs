@@ -1,7 +1,9 @@
 //! The recording of a live run: every input the INS thread consumed, in the order and with the
 //! stamps it consumed them, in the project's MCAP schema, so that `orthonav replay` of it
-//! publishes the same `/nav/state` (its stamps never go back, so the reader's log-time order is
-//! the consumption order; ties keep their file order).
+//! publishes the same `/nav/state`: the reader's log-time order is the consumption order (ties
+//! keep their file order), since the stamps handed on never go back, except a frame taken within
+//! the reorder window, which is written at the stamp it was consumed after, its exposure kept in
+//! its body ([`LogWriter::write_at`]).
 
 use crate::service::Input;
 use crossbeam_channel::Receiver;
@@ -62,11 +64,21 @@ pub fn recorder(
     if let Err(e) = meta.and_then(|_| writer.write_metadata(LIVE_METADATA, about)) {
         report.error = Some(e.to_string());
     }
+    let mut consumed_at = TimeNs(0);
     for input in inputs {
         if report.error.is_some() {
             continue;
         }
-        match writer.write(&to_message(input)) {
+        let t = input.stamp();
+        let late = t.is_some_and(|t| t < consumed_at);
+        consumed_at = consumed_at.max(t.unwrap_or(TimeNs(0)));
+        let m = to_message(input);
+        let written = if late {
+            writer.write_at(&m, consumed_at)
+        } else {
+            writer.write(&m)
+        };
+        match written {
             Ok(()) => report.messages += 1,
             Err(e) => {
                 tracing::error!("recording: {e}; nothing more is recorded");

@@ -1,7 +1,7 @@
 //! A live run: the link, the camera directory, the merge into one input stream, the service's
 //! threads, the recording and the report.
 
-use super::camera::{DirectorySource, FrameSource};
+use super::camera::{DirectorySource, FrameSource, FrameTime, FrameTimes, SourceFrame};
 use super::convert::{BaroMessage, Converted, Converter, ImuMessage};
 use super::link::{self, Headers, Link, Received, sequence_gap};
 use super::outputs::{
@@ -9,6 +9,7 @@ use super::outputs::{
 };
 use super::record::{RecordReport, recorder};
 use super::timesync::{ClockReport, ClockSync, EPOCH_THRESHOLD_US, Timesync, log_time};
+use super::trigger::{TriggerMatcher, TriggerMessage, TriggerReport};
 use crate::bench::realtime;
 use crate::config::ServiceConfig;
 use crate::error::{Result, ServiceError};
@@ -88,6 +89,11 @@ pub struct LiveOptions {
     pub connect: String,
     /// The camera directory (`None`: no frames, INS + baro (+ GPS) only).
     pub camera_dir: Option<PathBuf>,
+    /// How the directory's file names give the exposure.
+    pub frame_times: FrameTimes,
+    /// A frame that appears after IMU samples past its exposure is still fused at its exposure
+    /// if it is at most this far behind (s); older, it is dropped and counted.
+    pub frame_reorder_window_s: f64,
     /// The camera's calibration.
     pub calibration: Option<CameraCalibration>,
     /// The local frame's origin (`None`: the first GPS fix, with `[vision] ground_alt_m`).
@@ -154,8 +160,17 @@ pub struct LinkReport {
 pub struct CameraReport {
     /// Frames handed on.
     pub frames: u64,
-    /// Frames that appeared after a later IMU sample had been handed on, dropped.
+    /// Frames that appeared after IMU samples past their exposure, within the reorder window:
+    /// handed on late, fused at their exposure through the filter's delayed fusion.
+    pub reordered: u64,
+    /// Frames that appeared more than the reorder window behind the IMU samples handed on, dropped.
     pub late: u64,
+    /// Frames exposed at or before a frame already handed on, dropped.
+    pub out_of_order: u64,
+    /// Frames stamped on the companion's clock before its offset from the autopilot's was known.
+    pub unmapped: u64,
+    /// The matching of frames without a time to `CAMERA_TRIGGER` / `CAMERA_FEEDBACK`.
+    pub triggers: TriggerReport,
     /// Files that could not be read.
     pub errors: u64,
     /// Times no new frame came for `camera_stall_s`.
@@ -241,6 +256,10 @@ struct Merge {
     last_dt: Option<TimeNs>,
     pending: BTreeMap<(TimeNs, u64), Input>,
     n: u64,
+    /// The reorder window for frames.
+    window: TimeNs,
+    /// The exposure of the last frame handed on.
+    last_frame: Option<TimeNs>,
     link: LinkReport,
     camera: CameraReport,
     arrivals: Arc<Arrivals>,
@@ -263,8 +282,9 @@ impl Merge {
         if let Some(t) = input.stamp() {
             self.last_t = Some(self.last_t.map_or(t, |l| l.max(t)));
         }
-        if matches!(input, Input::Frame(_)) {
+        if let Input::Frame(f) = &input {
             self.camera.frames += 1;
+            self.last_frame = Some(f.t);
         }
         if self.closed {
             return;
@@ -281,14 +301,26 @@ impl Merge {
         let Some(t) = input.stamp() else {
             return self.forward(input);
         };
+        let frame = matches!(input, Input::Frame(_));
+        if frame && self.last_frame.is_some_and(|l| t <= l) {
+            self.camera.out_of_order += 1;
+            return;
+        }
         if let Some(last) = self.last_t
             && t < last
         {
-            if matches!(input, Input::Frame(_)) {
+            if frame {
+                // Behind the stream but within the window: handed on now, exposure kept; the INS
+                // takes the estimate at the exposure from its history and fuses the fix there.
+                if last - t <= self.window {
+                    self.camera.reordered += 1;
+                    return self.forward(input);
+                }
                 self.camera.late += 1;
                 if self.camera.late <= 5 {
                     tracing::warn!(
-                        "frame exposed at {t} appeared after {last} was handed on: dropped"
+                        "frame exposed at {t} appeared after {last} was handed on, beyond the \
+                         reorder window: dropped"
                     );
                 }
                 return;
@@ -337,6 +369,48 @@ impl Merge {
     }
 }
 
+/// Companion clock minus autopilot clock (µs): from TIMESYNC when it answered, else the stream's.
+fn companion_offset_us(timesync: &Timesync, clock: &ClockSync) -> Option<i64> {
+    timesync
+        .offset_ns()
+        .map(|o| o.div_euclid(1000))
+        .or(clock.offset_us())
+}
+
+/// Frames given their exposure by a trigger, to the merge.
+fn offer_matched(merge: &mut Merge, matched: Vec<(u64, SourceFrame)>) {
+    for (t, f) in matched {
+        merge.offer(Input::Frame(Stamped::new(log_time(t), f.frame)));
+    }
+}
+
+/// A frame from the source, to the merge: at its exposure on the autopilot's clock, now or once
+/// its trigger comes. A companion-clock stamp is mapped with the offset estimated for the IMU's
+/// stream (`offset_us`: companion minus autopilot, µs).
+fn place_frame(
+    f: SourceFrame,
+    now: Instant,
+    wall0: Instant,
+    offset_us: Option<i64>,
+    matcher: &mut TriggerMatcher,
+    merge: &mut Merge,
+) {
+    match f.time {
+        FrameTime::AutopilotUs(t) => merge.offer(Input::Frame(Stamped::new(log_time(t), f.frame))),
+        FrameTime::Companion(at) => {
+            let us = offset_us.map(|o| nanos_since(wall0, at) / 1000 - o);
+            match us.and_then(|u| u64::try_from(u).ok()) {
+                Some(t) => merge.offer(Input::Frame(Stamped::new(log_time(t), f.frame))),
+                None => merge.camera.unmapped += 1,
+            }
+        }
+        FrameTime::Sequence(_) | FrameTime::Unknown => {
+            let matched = matcher.frame(f, now);
+            offer_matched(merge, matched);
+        }
+    }
+}
+
 /// Nanoseconds of the companion's monotonic clock from `start` to `at`.
 fn nanos_since(start: Instant, at: Instant) -> i64 {
     i64::try_from(at.saturating_duration_since(start).as_nanos()).unwrap_or(i64::MAX)
@@ -371,10 +445,14 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
     std::fs::create_dir_all(&opts.out).map_err(|e| ServiceError::output(&opts.out, e))?;
     let mut camera: Option<Box<dyn FrameSource>> = match &opts.camera_dir {
         Some(d) => Some(Box::new(
-            DirectorySource::new(d).map_err(|e| ServiceError::input(d, e))?,
+            DirectorySource::with_times(d, opts.frame_times)
+                .map_err(|e| ServiceError::input(d, e))?,
         )),
         None => None,
     };
+    let mut matcher = TriggerMatcher::new(Duration::from_secs_f64(
+        opts.frame_reorder_window_s.max(0.0),
+    ));
     let vision_on = cfg.vision.enabled && camera.is_some();
     let (nav_map, locator) = if vision_on {
         let path = nav_map_path(cfg.vision.map.as_deref(), None);
@@ -444,6 +522,8 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
         last_dt: None,
         pending: BTreeMap::new(),
         n: 0,
+        window: TimeNs::from_secs_f64(opts.frame_reorder_window_s),
+        last_frame: None,
         link: LinkReport::default(),
         camera: CameraReport::default(),
         arrivals: arrivals.clone(),
@@ -596,6 +676,25 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
                             if let Ok(mut g) = gps_clock.lock() {
                                 *g = GpsClock::from_system_time(t.time_unix_usec, t.time_boot_ms);
                             }
+                            matcher.system_time(t.time_unix_usec, t.time_boot_ms);
+                        }
+                        MavMessage::CAMERA_TRIGGER(c) => {
+                            let matched = matcher.trigger(
+                                TriggerMessage::CameraTrigger,
+                                c.time_usec,
+                                u64::from(c.seq),
+                                at,
+                            );
+                            offer_matched(&mut merge, matched);
+                        }
+                        MavMessage::CAMERA_FEEDBACK(c) => {
+                            let matched = matcher.trigger(
+                                TriggerMessage::CameraFeedback,
+                                c.time_usec,
+                                u64::from(c.img_idx),
+                                at,
+                            );
+                            offer_matched(&mut merge, matched);
                         }
                         _ => {}
                     }
@@ -612,6 +711,9 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
                     let t = log_time(stamp_us);
                     match c {
                         Converted::Imu(_, sample) => {
+                            let offset_us = companion_offset_us(&timesync, &clock);
+                            let matched = matcher.pair(now);
+                            offer_matched(&mut merge, matched);
                             if let Some(cam) = camera.as_mut() {
                                 for f in cam.poll() {
                                     last_frame = Some(now);
@@ -624,10 +726,7 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
                                             "orthonav: camera frames again",
                                         );
                                     }
-                                    merge.offer(Input::Frame(Stamped::new(
-                                        log_time(f.exposure_us),
-                                        f.frame,
-                                    )));
+                                    place_frame(f, now, wall0, offset_us, &mut matcher, &mut merge);
                                 }
                             }
                             let f0 = *first_imu.get_or_insert(t);
@@ -673,13 +772,13 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
                         merge.link.link_drops += 1;
                         tracing::warn!("link silent for {quiet:.1} s");
                     }
+                    let offset_us = companion_offset_us(&timesync, &clock);
+                    let matched = matcher.pair(now);
+                    offer_matched(&mut merge, matched);
                     if let Some(cam) = camera.as_mut() {
                         for f in cam.poll() {
                             last_frame = Some(now);
-                            merge.offer(Input::Frame(Stamped::new(
-                                log_time(f.exposure_us),
-                                f.frame,
-                            )));
+                            place_frame(f, now, wall0, offset_us, &mut matcher, &mut merge);
                         }
                     }
                 }
@@ -709,6 +808,8 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
         rx_stop.store(true, Ordering::Relaxed);
         merge.release_until(TimeNs(i64::MAX));
         merge.camera.errors = camera.as_ref().map_or(0, |c| c.errors());
+        matcher.finish();
+        merge.camera.triggers = matcher.report.clone();
         let Merge {
             in_tx,
             rec_tx,
@@ -820,6 +921,8 @@ mod tests {
             last_dt: None,
             pending: BTreeMap::new(),
             n: 0,
+            window: ms(50),
+            last_frame: None,
             link: LinkReport::default(),
             camera: CameraReport::default(),
             arrivals: Arc::new(Arrivals::default()),
@@ -857,6 +960,8 @@ mod tests {
     #[test]
     fn the_stream_handed_on_never_goes_back() {
         let (mut m, rx) = merge();
+        // No reorder window: a frame behind the stream is late.
+        m.window = TimeNs(0);
         let now = Instant::now();
         m.imu(imu(5), now, now);
         // A baro sample ahead of the IMU waits for the IMU sample that reaches it.
@@ -906,5 +1011,25 @@ mod tests {
         assert_eq!(m.camera.late, 1);
         assert_eq!(m.link.aiding_restamped, 1);
         assert_eq!(m.link.out_of_order, 1);
+    }
+
+    #[test]
+    fn a_late_frame_within_the_window_is_handed_on_at_its_exposure() {
+        let (mut m, rx) = merge();
+        let now = Instant::now();
+        m.imu(imu(100), now, now);
+        // 40 ms behind, within the 50 ms window: handed on now, its exposure kept.
+        m.offer(frame(60));
+        // Exposed before the last frame handed on: out of order.
+        m.offer(frame(40));
+        // 80 ms behind: beyond the window, dropped.
+        m.imu(imu(200), now, now);
+        m.offer(frame(120));
+        let got: Vec<Option<TimeNs>> = rx.try_iter().map(|i| i.stamp()).collect();
+        assert_eq!(got, vec![Some(ms(100)), Some(ms(60)), Some(ms(200))]);
+        assert_eq!(
+            (m.camera.reordered, m.camera.late, m.camera.out_of_order),
+            (1, 1, 1)
+        );
     }
 }

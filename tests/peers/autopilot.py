@@ -16,6 +16,14 @@ fails), --unknown-every N (a frame of a message id no dialect knows), --swap-eve
 consecutive IMU messages in reverse order), --drop-link START,LEN (send nothing for LEN s),
 --imu-rate-change-at S (IMU at half rate from S), --camera-stall START,LEN (no frames then),
 --gps-jump START,LEN,M (GPS positions M metres north for LEN s). Times are from the log's start.
+
+Camera: --camera-trigger sends, at each frame's exposure, what the autopilot sends when it triggers
+the camera: ArduPilot's CAMERA_FEEDBACK (img_idx from 1, time_usec in UNIX time from its GPS clock,
+as AP_Camera does without a feedback pin), PX4's CAMERA_TRIGGER (seq from 0, boot time).
+--frame-names says how the frames are named: time (the exposure in boot µs, the default), seq (the
+trigger's number, IMG_0001.png), plain (nothing in the name: letters only). --frame-delay S writes
+each frame S seconds of log time after its exposure, as a camera application does after readout
+and encoding.
 """
 
 import argparse
@@ -175,6 +183,11 @@ def main():
     p.add_argument("--imu-rate-change-at", type=float)
     p.add_argument("--camera-stall")
     p.add_argument("--gps-jump")
+    p.add_argument("--camera-trigger", action="store_true",
+                   help="send CAMERA_FEEDBACK (ardupilot) or CAMERA_TRIGGER (px4) at each exposure")
+    p.add_argument("--frame-names", choices=["time", "seq", "plain"], default="time")
+    p.add_argument("--frame-delay", type=float, default=0.0,
+                   help="write each frame this long (s of log time) after its exposure")
     a = p.parse_args()
 
     msgs, truth, calib, origin, t_first = load(a.log, a.duration, a.camera_dir)
@@ -200,7 +213,7 @@ def main():
     drop = tuple(float(x) for x in a.drop_link.split(",")) if a.drop_link else None
     stall = tuple(float(x) for x in a.camera_stall.split(",")) if a.camera_stall else None
     jump = tuple(float(x) for x in a.gps_jump.split(",")) if a.gps_jump else None
-    sent = {"frames": 0, "corrupted": 0, "unknown": 0, "swapped": 0, "dropped": 0}
+    sent = {"frames": 0, "corrupted": 0, "unknown": 0, "swapped": 0, "dropped": 0, "triggers": 0}
     frames_sent = [0]
 
     def send(msg, t):
@@ -227,11 +240,33 @@ def main():
             mav.seq = (mav.seq + 1) % 256
             sent["unknown"] += 1
 
+    def frame_name(n, t_us, ext):
+        if a.frame_names == "time":
+            return f"frame_{t_us:012d}.{ext}"
+        if a.frame_names == "seq":
+            return f"IMG_{n:04d}.{ext}"
+        letters = ""
+        while True:
+            n, r = divmod(n, 26)
+            letters = chr(ord("a") + r) + letters
+            if n == 0:
+                break
+        return f"img_{letters}.{ext}"
+
+    def write_frame(name, data):
+        path = os.path.join(a.camera_dir, name)
+        with open(path + ".tmp", "wb") as f:
+            f.write(data)
+        os.rename(path + ".tmp", path)
+        sent["frames"] += 1
+
     start = time.monotonic()
     rx.start()
     next_heartbeat = 0.0
     held = None
     imu_n = 0
+    frame_n = 0
+    delayed = []  # (log time to write at, name, bytes)
     for log_ns, topic, d in msgs:
         t = log_ns * 1e-9
         rel = t - t_first
@@ -239,10 +274,15 @@ def main():
         now = time.monotonic()
         if due > now:
             time.sleep(due - now)
+        while delayed and delayed[0][0] <= t:
+            _, name, data = delayed.pop(0)
+            write_frame(name, data)
         if t >= next_heartbeat:
             next_heartbeat = t + 1.0
             send(mav.heartbeat_encode(mavutil.mavlink.MAV_TYPE_FIXED_WING, ap, 0, 0, mavutil.mavlink.MAV_STATE_ACTIVE), t)
-            send(mav.system_time_encode((UNIX_AT_BOOT_S + int(t)) * 1_000_000 + int(round((t % 1) * 1e6)), int(t * 1000)), t)
+            # One instant in both clocks: boot ms and the UNIX µs of that same ms.
+            boot_ms = int(round(t * 1000))
+            send(mav.system_time_encode(UNIX_AT_BOOT_S * 1_000_000 + boot_ms * 1000, boot_ms), t)
             ts1 = clock_ns()
             rx.timesync_pending.add(ts1)
             send(mav.timesync_encode(0, ts1), t)
@@ -255,10 +295,11 @@ def main():
             if a.imu == "highres":
                 msg = mav.highres_imu_encode(t_us, f[0], f[1], f[2], g[0], g[1], g[2], 0, 0, 0, 0, 0, 0, 20.0, 0x3F)
             else:
-                # ArduPilot's scalings (GCS_MAVLINK::send_raw_imu / send_scaled_imu): mG, mrad/s.
-                # int16 fields: a sample beyond them (a real log's spike) saturates.
-                mg = [max(-32768, min(32767, int(round(x / 9.80665 * 1000)))) for x in f]
-                mr = [max(-32768, min(32767, int(round(x * 1000)))) for x in g]
+                # ArduPilot's scalings (GCS_MAVLINK::send_raw_imu / send_scaled_imu): mG, mrad/s,
+                # the float passed to an int16_t parameter, so truncated towards zero; a sample
+                # beyond the field (a real log's spike) saturates, as ARM's conversion does.
+                mg = [max(-32768, min(32767, int(x / 9.80665 * 1000))) for x in f]
+                mr = [max(-32768, min(32767, int(x * 1000))) for x in g]
                 if a.imu == "raw":
                     msg = mav.raw_imu_encode(t_us, mg[0], mg[1], mg[2], mr[0], mr[1], mr[2], 0, 0, 0)
                 else:
@@ -296,14 +337,26 @@ def main():
                                         alt_mm, int(sh * 100), int(sv * 100), int(round(speed * 100)), cog, 12,
                                         alt_mm, int(sh * 1000), int(sv * 1000), 100, 0, 0), t)
         elif topic == "/camera/image":
+            # The autopilot triggers the camera; its image number (ArduPilot's from 1, PX4's from 0).
+            n = frame_n + 1 if a.autopilot == "ardupilot" else frame_n
+            frame_n += 1
+            if a.camera_trigger:
+                if a.autopilot == "ardupilot":
+                    send(mav.camera_feedback_encode(UNIX_AT_BOOT_S * 1_000_000 + t_us, 0, 0, n & 0xFFFF,
+                                                    0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0), t)
+                else:
+                    send(mav.camera_trigger_encode(t_us, n), t)
+                sent["triggers"] += 1
             if not a.camera_dir or (stall and stall[0] <= rel < stall[0] + stall[1]):
                 continue
             ext = "png" if d.get("format") == "png" else "jpg"
-            name = os.path.join(a.camera_dir, f"frame_{t_us:012d}.{ext}")
-            with open(name + ".tmp", "wb") as f:
-                f.write(base64.b64decode(d["data"]))
-            os.rename(name + ".tmp", name)
-            sent["frames"] += 1
+            name, data = frame_name(n, t_us, ext), base64.b64decode(d["data"])
+            if a.frame_delay > 0:
+                delayed.append((t + a.frame_delay, name, data))
+            else:
+                write_frame(name, data)
+    for _, name, data in delayed:
+        write_frame(name, data)
     time.sleep(a.drain)
     rx.stop = True
     rx.join(1.0)

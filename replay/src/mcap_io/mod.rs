@@ -2,7 +2,10 @@
 //!
 //! Every message's MCAP `log_time` and `publish_time` are its [`crate::Stamped::t`] (integer ns on the
 //! log clock); the JSON body also carries it as a Foxglove `timestamp` `{sec, nsec}` so that
-//! Foxglove's panels plot it. Well-known payloads use Foxglove's schemas (`foxglove.LocationFix`,
+//! Foxglove's panels plot it. One exception: a camera frame a live run consumed after later inputs
+//! is written at the log time it was consumed ([`LogWriter::write_at`]), its `timestamp` keeping
+//! the exposure, and read back stamped at that exposure (an image's `timestamp` is its stamp when
+//! earlier than its log time). Well-known payloads use Foxglove's schemas (`foxglove.LocationFix`,
 //! `foxglove.CompressedImage` / `foxglove.RawImage`, `foxglove.CameraCalibration`), our extra fields
 //! riding along as additional properties (the Foxglove schemas allow them); our own payloads use
 //! the `orthonav.*` schemas in `replay/schemas/`.

@@ -245,6 +245,43 @@ fn messages_written_out_of_order_come_back_in_log_time_order_with_stable_ties() 
 }
 
 #[test]
+fn a_frame_written_where_it_was_consumed_reads_back_there_stamped_at_its_exposure() {
+    let path = tmp("late_frame.mcap");
+    let mut w = LogWriter::create(&path).unwrap();
+    let imu = |ms: i64| {
+        LogMessage::Imu(Stamped::new(
+            TimeNs(ms * 1_000_000),
+            ImuSample {
+                gyro_rad_s: [0.0; 3],
+                accel_m_s2: [0.0, 0.0, -9.8],
+            },
+        ))
+    };
+    let frame = |ms: i64| {
+        LogMessage::CameraImage(Stamped::new(
+            TimeNs(ms * 1_000_000),
+            CameraFrame {
+                format: ImageFormat::Png,
+                width: 2,
+                height: 1,
+                data: vec![1, 2, 3],
+            },
+        ))
+    };
+    // Exposed at 3 ms, consumed after the IMU sample at 10 ms: written at 10 ms.
+    w.write(&imu(5)).unwrap();
+    w.write(&imu(10)).unwrap();
+    w.write_at(&frame(3), TimeNs(10_000_000)).unwrap();
+    w.write(&imu(15)).unwrap();
+    // A log time before the stamp is not allowed to move a message earlier.
+    w.write_at(&frame(20), TimeNs(0)).unwrap();
+    w.finish().unwrap();
+    let (back, stop) = read_all(&path).unwrap();
+    assert_eq!(stop, None);
+    assert_eq!(back, vec![imu(5), imu(10), frame(3), imu(15), frame(20)]);
+}
+
+#[test]
 fn a_log_cut_inside_a_chunk_yields_every_complete_message_before_the_cut() {
     let path = tmp("cut.mcap");
     // Default 1 MiB chunks: several zstd blocks (128 KiB) per chunk, so a cut chunk has a

@@ -29,6 +29,17 @@ impl FoxTime {
             nsec: (ns % 1_000_000_000) as u32,
         })
     }
+
+    fn to_t(self) -> TimeNs {
+        TimeNs(i64::from(self.sec) * 1_000_000_000 + i64::from(self.nsec))
+    }
+}
+
+/// A frame's exposure: its own `timestamp` when that is earlier than its log time (a frame that
+/// reached a live run after later IMU samples is recorded where it was consumed), else the log
+/// time (in every log orthonav writes otherwise the two are equal).
+fn exposure(timestamp: FoxTime, log_time: TimeNs) -> TimeNs {
+    timestamp.to_t().min(log_time)
 }
 
 /// Frame ids written into Foxglove messages.
@@ -353,7 +364,7 @@ pub(crate) fn decode(
                 rows.extend_from_slice(r.get(..wd).unwrap_or(r));
             }
             LogMessage::CameraImage(Stamped::new(
-                t,
+                exposure(w.timestamp, t),
                 CameraFrame {
                     format: ImageFormat::Mono8,
                     width: w.width,
@@ -370,7 +381,7 @@ pub(crate) fn decode(
                 other => return Err(format!("image format {other:?} (expected jpeg or png)")),
             };
             LogMessage::CameraImage(Stamped::new(
-                t,
+                exposure(w.timestamp, t),
                 CameraFrame {
                     format,
                     width: w.width,

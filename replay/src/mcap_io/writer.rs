@@ -95,6 +95,22 @@ impl LogWriter {
         self.write_raw(m.topic(), &schema_name, schema_body, m.t(), &data)
     }
 
+    /// Append a message at a log time later than its stamp: a camera frame that a live run
+    /// consumed after later inputs, so that the file's log-time order is the consumption order
+    /// (its body keeps the exposure, which the reader gives back as the frame's stamp).
+    pub fn write_at(&mut self, m: &LogMessage, log_time: TimeNs) -> Result<(), LogError> {
+        let data = m.to_json().map_err(|reason| self.encode_err(m, reason))?;
+        let schema_name = m.schema_name().to_string();
+        let schema_body = schema_text(&schema_name).unwrap_or("").as_bytes();
+        self.write_raw(
+            m.topic(),
+            &schema_name,
+            schema_body,
+            log_time.max(m.t()),
+            &data,
+        )
+    }
+
     /// Append a message whose JSON body is already encoded, on any topic and schema
     /// (`schema_json`: the JSON Schema text; empty for a schemaless JSON channel).
     pub fn write_raw(
