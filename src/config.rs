@@ -154,6 +154,13 @@ pub struct VisionConfig {
     /// Fraction of a sequence's span added to `fix_error_correlation_s` for its fix: consecutive
     /// sequence fixes share frames as well as ground (0: as single frames).
     pub sequence_span_correlation: f64,
+    /// The measurement model of a sequence fix. `true`: its content is the mean of its frames'
+    /// positions, each carried back from the newest exposure by the error dynamics (so the fix
+    /// observes the velocity error over the span), and the kept frames take each fused fix's
+    /// correction carried back to their exposures. `false`: the fix is the newest frame's
+    /// position, the frames' relative motion an independent noise (the first model, kept to
+    /// compare with).
+    pub sequence_carry_back: bool,
 }
 
 impl Default for VisionConfig {
@@ -179,6 +186,7 @@ impl Default for VisionConfig {
             sequence_max_span_s: 5.0,
             sequence_mode: orthonav_vision::sequence::SequenceMode::Composite,
             sequence_span_correlation: 0.5,
+            sequence_carry_back: true,
         }
     }
 }

@@ -181,8 +181,9 @@ enum Fix {
     Horizontal {
         ne_m: Vector2<f64>,
         cov_m2: Matrix2<f64>,
-        /// ∂z/∂δθ: how an attitude error moves the fix (zero for a pure position fix).
-        att_m_per_rad: SMatrix<f64, 2, 3>,
+        /// `∂z/∂δx`: identity on the horizontal position, and how the other errors (attitude;
+        /// for a sequence fix also velocity and bias) move the fix.
+        h: SMatrix<f64, 2, N_STATES>,
         /// Fixes sharing this one's error (≥ 1; see [`eskf::gated_update`]).
         r_inflation: f64,
     },
@@ -442,12 +443,11 @@ impl Navigator {
             Fix::Horizontal {
                 ne_m,
                 cov_m2,
-                att_m_per_rad,
+                h,
                 r_inflation,
             } => {
-                let h = horizontal_fix_jacobian(att_m_per_rad);
                 let nu = ne_m - x.pos_ned_m.xy();
-                run(gate, x, p, &h, &nu, cov_m2, *r_inflation)
+                run(gate, x, p, h, &nu, cov_m2, *r_inflation)
             }
             Fix::Position { ned_m, cov_m2 } => {
                 let mut h = SMatrix::<f64, 3, N_STATES>::zeros();
@@ -565,8 +565,32 @@ impl Navigator {
         att_m_per_rad: SMatrix<f64, 2, 3>,
         r_inflation: f64,
     ) -> Result<UpdateReport, FuseError> {
+        if !finite(att_m_per_rad.iter()) {
+            return Err(FuseError::InvalidMeasurement);
+        }
+        self.fuse_horizontal_position_jacobian(
+            t_meas,
+            north_east_m,
+            cov_m2,
+            horizontal_fix_jacobian(&att_m_per_rad),
+            r_inflation,
+        )
+    }
+
+    /// Fuse a horizontal position fix with the whole Jacobian `H = ∂z/∂δx` (2 × 12) given: a
+    /// sequence fix, whose content is the mean of its frames' positions, each carried back from
+    /// this exposure by the error dynamics (`aiding::sequence_fix_jacobian`). `r_inflation` as
+    /// in [`Navigator::fuse_horizontal_position_coupled`].
+    pub fn fuse_horizontal_position_jacobian(
+        &mut self,
+        t_meas: TimeNs,
+        north_east_m: Vector2<f64>,
+        cov_m2: Matrix2<f64>,
+        h: SMatrix<f64, 2, N_STATES>,
+        r_inflation: f64,
+    ) -> Result<UpdateReport, FuseError> {
         if !(finite(north_east_m.iter())
-            && finite(att_m_per_rad.iter())
+            && finite(h.iter())
             && spd(&cov_m2)
             && r_inflation.is_finite()
             && r_inflation >= 1.0)
@@ -578,7 +602,7 @@ impl Navigator {
             Fix::Horizontal {
                 ne_m: north_east_m,
                 cov_m2,
-                att_m_per_rad,
+                h,
                 r_inflation,
             },
         )

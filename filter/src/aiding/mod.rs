@@ -6,4 +6,6 @@ pub mod baro_datum;
 pub mod camera_fix;
 
 pub use baro_datum::BaroDatum;
-pub use camera_fix::{camera_fix_attitude_jacobian, shared_error_count};
+pub use camera_fix::{
+    SequenceSpan, camera_fix_attitude_jacobian, sequence_fix_jacobian, shared_error_count,
+};

@@ -1,6 +1,7 @@
 //! Camera fixes: frames are sent to the matcher with the estimate at their exposure, and their
 //! fixes fused at the exposure once their fusion time has come.
 
+use super::fix_trace::{self, Exposure, FixRecord};
 use super::nav_loop::{
     Aligned, CameraMount, KeptFrame, MapGeometry, NavLoop, PendingFix, SequenceModel, WaitingFrame,
 };
@@ -11,8 +12,12 @@ use crate::service::vision::{
 use crate::service::{Output, Pacing};
 use nalgebra::{Matrix2, Rotation3, UnitQuaternion, Vector2, Vector3};
 use orthonav_filter::TimeNs;
-use orthonav_filter::aiding::{camera_fix_attitude_jacobian, shared_error_count};
+use orthonav_filter::aiding::{
+    SequenceSpan, camera_fix_attitude_jacobian, sequence_fix_jacobian, shared_error_count,
+};
 use orthonav_filter::earth::Geodetic;
+use orthonav_filter::earth::normal_gravity_m_s2;
+use orthonav_filter::eskf::horizontal_fix_jacobian;
 use orthonav_filter::state::{NominalState, POS, VEL};
 use orthonav_replay::{CameraCalibration, CameraFrame, FixEvent, Stamped};
 use orthonav_vision::camera::CameraPose;
@@ -120,6 +125,8 @@ impl NavLoop {
             // first, within the span; each with the (corrected) estimate at its exposure.
             let mut sequence = SequenceMembers::none(v.sequence_mode);
             let mut model = None;
+            let mut exposures = [Exposure::default(); MAX_SEQUENCE_FRAMES];
+            let mut n_exposures = 0usize;
             if v.sequence_frames > 1 {
                 let stride = v.sequence_stride as usize;
                 let max_span = TimeNs::from_secs_f64(v.sequence_max_span_s);
@@ -135,27 +142,49 @@ impl NavLoop {
                     n += 1;
                 }
                 if n > 0 {
-                    let (mut att_sum, mut dt_sum, mut span_s) = (att_m_per_rad, 0.0, 0.0f64);
+                    let (mut att_sum, mut dt_sum, mut dt2_sum) = (att_m_per_rad, 0.0, 0.0);
+                    let mut span_s = 0.0f64;
                     for &i in back[..n].iter().rev() {
                         let k = &self.kept_frames[i];
                         let (prior, gk, _) = camera_pose(st, geom, ground, mount, &k.nominal);
                         sequence.push(SequenceMember { id: k.id, prior });
+                        exposures[n_exposures] = Exposure {
+                            t: k.exposure,
+                            told_pos_ned_m: k.nominal.pos_ned_m,
+                        };
+                        n_exposures += 1;
                         let axis_k = k.nominal.q_ned_body * (mount * Vector3::z());
                         att_sum += camera_fix_attitude_jacobian(&axis_k, gk.height_m - ground);
                         let dt = (frame.t - k.exposure).as_secs_f64();
                         dt_sum += dt;
+                        dt2_sum += dt * dt;
                         span_s = span_s.max(dt);
                     }
                     let frames = (n + 1) as f64;
-                    let pv = cov.fixed_view::<2, 2>(VEL.start, VEL.start).into_owned();
-                    let mean_dt = dt_sum / frames;
+                    // The mean acceleration over the span, from the velocities at its ends.
+                    let oldest = &self.kept_frames[back[n - 1]].nominal;
+                    let accel = (nominal.vel_ned_m_s - oldest.vel_ned_m_s) / span_s.max(1e-3);
+                    let gravity =
+                        Vector3::new(0.0, 0.0, normal_gravity_m_s2(g.lat_rad, g.height_m));
                     model = Some(SequenceModel {
                         att_m_per_rad: att_sum / frames,
-                        relative_cov_m2: pv * (mean_dt * mean_dt),
+                        span: SequenceSpan {
+                            mean_dt_s: dt_sum / frames,
+                            mean_dt2_s2: dt2_sum / frames,
+                            specific_force_ned_m_s2: accel - gravity,
+                            r_ned_body: nominal.q_ned_body.to_rotation_matrix().into_inner(),
+                        },
+                        relative_cov_m2: cov.fixed_view::<2, 2>(VEL.start, VEL.start)
+                            * (dt_sum / frames).powi(2),
                         span_s,
                     });
                 }
             }
+            exposures[n_exposures] = Exposure {
+                t: frame.t,
+                told_pos_ned_m: nominal.pos_ned_m,
+            };
+            n_exposures += 1;
             let request = VisionRequest {
                 id,
                 exposure: frame.t,
@@ -173,6 +202,8 @@ impl NavLoop {
                     height_m: g.height_m,
                     att_m_per_rad,
                     sequence: model,
+                    exposures,
+                    n_exposures,
                 });
                 if self.cfg.vision.sequence_frames > 1 {
                     let keep = ((self.cfg.vision.sequence_frames - 1)
@@ -273,33 +304,48 @@ impl NavLoop {
         let mut cov = j * cov_en * j.transpose() + Matrix2::identity() * floor;
         // A sequence fix: the frames' relative motion is uncertain, each frame couples its own
         // attitude, and consecutive fixes share frames over their span as well as the ground.
-        let mut att_m_per_rad = p.att_m_per_rad;
+        let mut h = horizontal_fix_jacobian(&p.att_m_per_rad);
         let mut correlation_s = self.cfg.vision.fix_error_correlation_s;
         if let (Some(m), true) = (p.sequence, frames > 1) {
-            cov += m.relative_cov_m2;
-            att_m_per_rad = m.att_m_per_rad;
+            h = if self.cfg.vision.sequence_carry_back {
+                sequence_fix_jacobian(&m.att_m_per_rad, &m.span)
+            } else {
+                cov += m.relative_cov_m2;
+                horizontal_fix_jacobian(&m.att_m_per_rad)
+            };
             correlation_s += self.cfg.vision.sequence_span_correlation * m.span_s;
         }
         event.north_east_m = Some([z.x, z.y]);
         event.sigma_north_east_m = Some([cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt()]);
         let r_inflation = shared_error_count(self.last_fused_fix, p.exposure, correlation_s);
-        let before = st.nav.state_at(p.exposure).map(|(n, _)| n.pos_ned_m);
-        match st.nav.fuse_horizontal_position_coupled(
-            p.exposure,
-            z,
-            cov,
-            att_m_per_rad,
-            r_inflation,
-        ) {
+        let before = st.nav.state_at(p.exposure).map(|(n, _)| n);
+        let traced = fix_trace::enabled()
+            .then(|| st.nav.state_at(p.exposure))
+            .flatten();
+        match st
+            .nav
+            .fuse_horizontal_position_jacobian(p.exposure, z, cov, h, r_inflation)
+        {
             Ok(r) => {
                 event.innovation_m = Some([r.innovation[0], r.innovation[1]]);
                 event.test_ratio = Some(r.test_ratio);
                 event.fused = r.accepted;
                 if r.accepted {
                     // The kept frames' estimates take the correction: those exposed since the
-                    // fix as the filter now has them, the older ones shifted by its jump.
-                    let after = st.nav.state_at(p.exposure).map(|(n, _)| n.pos_ned_m);
-                    let jump = before.zip(after).map(|(b, a)| a - b);
+                    // fix as the filter now has them; the older ones with the correction carried
+                    // back to their exposure (position jump less the velocity jump times the
+                    // time back, the attitude turned alike), as a smoother would over seconds
+                    // in which the IMU's noise adds little.
+                    let after = st.nav.state_at(p.exposure).map(|(n, _)| n);
+                    let carry_back = self.cfg.vision.sequence_carry_back;
+                    let jump = before.zip(after).map(|(b, a)| {
+                        let turn = a.q_ned_body * b.q_ned_body.inverse();
+                        (
+                            a.pos_ned_m - b.pos_ned_m,
+                            a.vel_ned_m_s - b.vel_ned_m_s,
+                            turn,
+                        )
+                    });
                     for k in self.kept_frames.iter_mut() {
                         match (k.exposure >= p.exposure)
                             .then(|| st.nav.state_at(k.exposure))
@@ -307,8 +353,16 @@ impl NavLoop {
                         {
                             Some((n, _)) => k.nominal = n,
                             None => {
-                                if let Some(d) = jump {
-                                    k.nominal.pos_ned_m += d;
+                                if let Some((dp, mut dv, turn)) = jump {
+                                    if !carry_back {
+                                        dv = Vector3::zeros();
+                                    }
+                                    let back_s = (p.exposure - k.exposure).as_secs_f64();
+                                    k.nominal.pos_ned_m += dp - dv * back_s;
+                                    k.nominal.vel_ned_m_s += dv;
+                                    if carry_back {
+                                        k.nominal.q_ned_body = turn * k.nominal.q_ned_body;
+                                    }
                                 }
                             }
                         }
@@ -326,6 +380,24 @@ impl NavLoop {
                 tracing::debug!("fix at {} {e}", p.exposure);
                 event.reason = Some(Cow::Borrowed(e.summary()));
             }
+        }
+        if let Some((est, pc)) = traced {
+            let n = if frames > 1 { p.n_exposures } else { 1 };
+            let record = FixRecord {
+                exposures: &p.exposures[p.n_exposures - n..p.n_exposures],
+                z_ne_m: z,
+                sigma_ne_m: [cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt()],
+                est_pos_ned_m: est.pos_ned_m,
+                est_vel_ned_m_s: est.vel_ned_m_s,
+                est_q_ned_body: est.q_ned_body,
+                sigma_vel_ne_m_s: [
+                    pc[(VEL.start, VEL.start)].max(0.0).sqrt(),
+                    pc[(VEL.start + 1, VEL.start + 1)].max(0.0).sqrt(),
+                ],
+                fused: event.fused,
+                test_ratio: event.test_ratio.unwrap_or(f64::NAN),
+            };
+            fix_trace::trace(&self.truth_trail, &record);
         }
         event
     }

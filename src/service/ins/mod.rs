@@ -5,11 +5,13 @@
 //! - [`startup`]: levelling, initialisation from GPS, in-flight alignment and denial.
 //! - [`gps`], [`baro`]: the aiding sources before and after denial.
 //! - [`camera`]: frames sent to the matcher, their fixes fused.
+//! - [`fix_trace`]: each fix against the simulated truth, when its tracing target is enabled.
 //! - [`reference`](mod@reference): errors and NEES against the reference.
 //! - [`summary`]: what the thread hands back.
 
 pub mod baro;
 pub mod camera;
+pub mod fix_trace;
 pub mod gps;
 pub mod nav_loop;
 pub mod reference;

@@ -1,13 +1,14 @@
 //! The loop itself: message dispatch, the fixed-rate IMU step and publishing.
 
+use super::fix_trace::{Exposure, TruthTrail};
 use super::summary::{ImuSpan, InsSummary, TrackPoint};
 use crate::config::ServiceConfig;
 use crate::report::metrics::NeesAccumulator;
-use crate::service::vision::VisionLink;
+use crate::service::vision::{MAX_SEQUENCE_FRAMES, VisionLink};
 use crate::service::{Input, NavEvent, Output, Pacing};
 use crossbeam_channel::Sender;
 use nalgebra::{Rotation3, SMatrix, Vector3};
-use orthonav_filter::aiding::BaroDatum;
+use orthonav_filter::aiding::{BaroDatum, SequenceSpan};
 use orthonav_filter::earth::{Geodetic, LocalFrame};
 use orthonav_filter::state::{NominalState, POS, VEL};
 use orthonav_filter::{Navigator, TimeNs};
@@ -34,6 +35,10 @@ pub(super) struct PendingFix {
     pub(super) att_m_per_rad: SMatrix<f64, 2, 3>,
     /// The measurement model of a sequence fix, when earlier frames were sent with this one.
     pub(super) sequence: Option<SequenceModel>,
+    /// The exposures matched and their told positions, oldest first (for [`super::fix_trace`]).
+    pub(super) exposures: [Exposure; MAX_SEQUENCE_FRAMES],
+    /// How many of `exposures` are set.
+    pub(super) n_exposures: usize,
 }
 
 /// What a sequence fix adds to the model of a single frame's.
@@ -41,8 +46,13 @@ pub(super) struct PendingFix {
 pub(super) struct SequenceModel {
     /// How an attitude error moves the fix: the mean of the frames' own couplings (m/rad).
     pub(super) att_m_per_rad: SMatrix<f64, 2, 3>,
-    /// Covariance of the relative motion between the frames and this exposure (local north,
-    /// east; m²): the velocity's horizontal covariance times the mean time back squared.
+    /// When the frames were exposed before this one and the motion over their span: how the
+    /// fix depends on the filter's velocity, attitude and bias errors here
+    /// (`orthonav_filter::aiding::sequence_fix_jacobian`).
+    pub(super) span: SequenceSpan,
+    /// The relative motion's covariance, for the model without carrying back
+    /// (`vision.sequence_carry_back = false`): the horizontal velocity covariance times the
+    /// mean time back squared (m²).
     pub(super) relative_cov_m2: nalgebra::Matrix2<f64>,
     /// From the oldest frame's exposure to this one's (s).
     pub(super) span_s: f64,
@@ -125,6 +135,8 @@ pub struct NavLoop {
     /// Whether [`NavEvent::GpsDenied`] went out.
     pub(super) denial_published: bool,
     pub(super) reference: VecDeque<Stamped<Geodetic>>,
+    /// The last seconds of truth, kept only while [`super::fix_trace`] is enabled.
+    pub(super) truth_trail: TruthTrail,
     pub(super) summary: InsSummary,
 }
 
@@ -176,6 +188,7 @@ impl NavLoop {
             publish_period: period,
             denial_published: false,
             reference: VecDeque::new(),
+            truth_trail: TruthTrail::default(),
             summary: InsSummary {
                 nees: NeesAccumulator::new(3),
                 nees_horizontal: NeesAccumulator::new(2),

@@ -1,7 +1,9 @@
 //! The comparison with the reference (simulated truth, else GPS): errors, 3σ bounds and NEES.
 
+use super::fix_trace::{self, TruthSample};
 use super::nav_loop::NavLoop;
 use super::summary::ErrorSample;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use orthonav_filter::earth::Geodetic;
 use orthonav_filter::state::POS;
 use orthonav_replay::{Stamped, TruthPose};
@@ -11,6 +13,21 @@ impl NavLoop {
         let t = m.msg;
         if !(t.lat_deg.is_finite() && t.lon_deg.is_finite() && t.alt_m.is_finite()) {
             return;
+        }
+        if let Some(st) = self.state.as_ref().filter(|_| fix_trace::enabled()) {
+            let [w, x, y, z] = t.q_ned_body;
+            let keep_s = self.cfg.vision.sequence_max_span_s + 2.0;
+            self.truth_trail.push(
+                TruthSample {
+                    t: m.t,
+                    pos_ned_m: st
+                        .frame
+                        .to_ned(&Geodetic::from_degrees(t.lat_deg, t.lon_deg, t.alt_m)),
+                    vel_ned_m_s: Vector3::from(t.vel_ned_m_s),
+                    q_ned_body: UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+                },
+                keep_s,
+            );
         }
         if !self.summary.reference_is_truth {
             self.summary.reference_is_truth = true;
