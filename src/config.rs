@@ -152,7 +152,8 @@ pub struct VisionConfig {
     /// or `"surface-sum"` (each frame matched, the score surfaces averaged).
     pub sequence_mode: orthonav_vision::sequence::SequenceMode,
     /// Fraction of a sequence's span added to `fix_error_correlation_s` for its fix: consecutive
-    /// sequence fixes share frames as well as ground (0: as single frames).
+    /// sequence fixes share frames as well as ground (0, the default: as single frames; the
+    /// relative motion they share is in the state when `sequence_carry_back`).
     pub sequence_span_correlation: f64,
     /// The measurement model of a sequence fix. `true`: its content is the mean of its frames'
     /// positions, each carried back from the newest exposure by the error dynamics (so the fix
@@ -185,7 +186,7 @@ impl Default for VisionConfig {
             sequence_stride: 1,
             sequence_max_span_s: 5.0,
             sequence_mode: orthonav_vision::sequence::SequenceMode::Composite,
-            sequence_span_correlation: 0.5,
+            sequence_span_correlation: 0.0,
             sequence_carry_back: true,
         }
     }
