@@ -456,6 +456,10 @@ fn drain(bytes: Vec<u8>) {
         let mut it = r.messages();
         let mut last = None;
         for m in it.by_ref().flatten() {
+            // An image's stamp is its exposure, which may precede its log time (a late frame).
+            if matches!(m, LogMessage::CameraImage(_)) {
+                continue;
+            }
             assert!(last.is_none_or(|t| t <= m.t()), "out of log-time order");
             last = Some(m.t());
         }
