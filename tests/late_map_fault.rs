@@ -82,9 +82,10 @@ fn a_tile_found_corrupt_mid_run_exits_2_naming_it_and_keeps_the_outputs_so_far()
     let west = tiles.join("a_west.tif");
     let strips = write_tile(&west, &rgb, w, h, (0, SPLIT_COL), geo);
     write_tile(&tiles.join("b_east.tif"), &rgb, w, h, (SPLIT_COL, w), geo);
-    // The west tile's image data overwritten, its header (written after the data) intact.
+    // The west tile's image data overwritten but for its first strip, which opening the mosaic
+    // decodes to check the tile; its header (written after the data) intact.
     let mut bytes = std::fs::read(&west).unwrap();
-    for (o, c) in strips {
+    for (o, c) in strips.into_iter().skip(1) {
         bytes[o as usize..(o + c) as usize].fill(0xA5);
     }
     std::fs::write(&west, &bytes).unwrap();
