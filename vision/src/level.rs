@@ -7,10 +7,10 @@
 //! the whole factor that keeps its footprint at or above [`crate::locate::LocateConfig::match_area_px`]
 //! pixels: the size the trust thresholds were set for (`docs/decisions/2026-12-19-map-levels.md`).
 
-use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use crate::camera::Intrinsics;
+use crate::lru::ByteLru;
 use crate::map::{GeoMap, GrayConversion, MapError, PixelRect, WindowedMap};
 use crate::matcher::{FeatureConfig, MapIndex, MatchError, WindowRect};
 
@@ -110,18 +110,13 @@ pub struct LevelBlocks {
     inner: Mutex<BlockCache>,
 }
 
-#[derive(Default)]
-struct BlockCache {
-    blocks: HashMap<(usize, usize, usize), Block>,
-    bytes: usize,
-    tick: u64,
-}
+/// Blocks by (level factor, block column, block row).
+type BlockCache = ByteLru<(usize, usize, usize), Block>;
 
 struct Block {
     rect: WindowRect,
     bands: Vec<Vec<f32>>,
     valid: Vec<bool>,
-    last_use: u64,
 }
 
 impl Block {
@@ -154,7 +149,7 @@ impl LevelBlocks {
 
     /// Bytes held now.
     pub fn cached_bytes(&self) -> usize {
-        self.inner.lock().map_or(0, |c| c.bytes)
+        self.inner.lock().map_or(0, |c| c.bytes())
     }
 }
 
@@ -174,18 +169,9 @@ pub struct RegionIndexes {
 
 #[derive(Default)]
 struct RegionCache {
-    entries: Vec<RegionEntry>,
-    bytes: usize,
-    tick: u64,
+    /// Rasters by (level factor, region).
+    entries: ByteLru<(usize, WindowRect), Arc<MapIndex>>,
     built: u64,
-}
-
-struct RegionEntry {
-    factor: usize,
-    rect: WindowRect,
-    index: Arc<MapIndex>,
-    bytes: usize,
-    last_use: u64,
 }
 
 impl std::fmt::Debug for RegionIndexes {
@@ -212,7 +198,7 @@ impl RegionIndexes {
 
     /// Bytes held now.
     pub fn cached_bytes(&self) -> usize {
-        self.inner.lock().map_or(0, |c| c.bytes)
+        self.inner.lock().map_or(0, |c| c.entries.bytes())
     }
 
     /// Regions built so far (misses).
@@ -228,43 +214,23 @@ impl RegionIndexes {
         rect: WindowRect,
         build: impl FnOnce() -> Result<MapIndex, WindowError>,
     ) -> Result<Arc<MapIndex>, WindowError> {
+        let key = (factor, rect);
+        if let Some(index) = self
+            .inner
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .entries
+            .get(&key)
         {
-            let mut c = self.inner.lock().unwrap_or_else(|e| e.into_inner());
-            c.tick += 1;
-            let tick = c.tick;
-            if let Some(e) = c
-                .entries
-                .iter_mut()
-                .find(|e| e.factor == factor && e.rect == rect)
-            {
-                e.last_use = tick;
-                return Ok(e.index.clone());
-            }
+            return Ok(index.clone());
         }
         let index = Arc::new(build()?);
         let bytes = index.derived_bytes() + index.gray.len() * 4;
         let mut c = self.inner.lock().unwrap_or_else(|e| e.into_inner());
         c.built += 1;
         if bytes <= self.budget_bytes {
-            while c.bytes + bytes > self.budget_bytes && !c.entries.is_empty() {
-                let k = c
-                    .entries
-                    .iter()
-                    .enumerate()
-                    .min_by_key(|(_, e)| e.last_use)
-                    .map_or(0, |(k, _)| k);
-                let old = c.entries.swap_remove(k);
-                c.bytes -= old.bytes;
-            }
-            let last_use = c.tick;
-            c.bytes += bytes;
-            c.entries.push(RegionEntry {
-                factor,
-                rect,
-                index: index.clone(),
-                bytes,
-                last_use,
-            });
+            c.entries
+                .insert(key, index.clone(), bytes, self.budget_bytes);
         }
         Ok(index)
     }
@@ -358,10 +324,8 @@ fn level_window_read(
         let mut cache = blocks.inner.lock().unwrap_or_else(|e| e.into_inner());
         for by in rect.y0 / BLOCK_PX..=(rect.y0 + rect.height - 1) / BLOCK_PX {
             for bx in rect.x0 / BLOCK_PX..=(rect.x0 + rect.width - 1) / BLOCK_PX {
-                cache.tick += 1;
-                let tick = cache.tick;
                 let key = (f, bx, by);
-                if !cache.blocks.contains_key(&key) {
+                if cache.get(&key).is_none() {
                     let br = WindowRect {
                         x0: bx * BLOCK_PX,
                         y0: by * BLOCK_PX,
@@ -373,26 +337,13 @@ fn level_window_read(
                         rect: br,
                         bands: b,
                         valid: v,
-                        last_use: tick,
                     };
                     let bytes = block.bytes();
-                    while cache.bytes + bytes > blocks.budget_bytes && !cache.blocks.is_empty() {
-                        let old = cache
-                            .blocks
-                            .iter()
-                            .min_by_key(|(_, b)| b.last_use)
-                            .map(|(k, _)| *k);
-                        if let Some(b) = old.and_then(|k| cache.blocks.remove(&k)) {
-                            cache.bytes -= b.bytes();
-                        }
-                    }
-                    cache.bytes += bytes;
-                    cache.blocks.insert(key, block);
+                    cache.insert(key, block, bytes, blocks.budget_bytes);
                 }
-                let Some(block) = cache.blocks.get_mut(&key) else {
+                let Some(block) = cache.get(&key) else {
                     continue;
                 };
-                block.last_use = tick;
                 let br = block.rect;
                 let x0 = rect.x0.max(br.x0);
                 let x1 = (rect.x0 + rect.width).min(br.x0 + br.width);

@@ -9,6 +9,7 @@ pub mod camera;
 pub mod crs;
 pub mod level;
 pub mod locate;
+mod lru;
 pub mod map;
 pub mod matcher;
 pub mod nav_map;

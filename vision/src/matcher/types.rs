@@ -61,7 +61,7 @@ impl Default for FeatureConfig {
 
 /// Rectangle of map pixels searched: the template's top-left corner ranges over
 /// `x0..=x0+width-tw`, `y0..=y0+height-th`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct WindowRect {
     /// Left column (map pixels).
     pub x0: usize,
