@@ -259,11 +259,15 @@ fn check_cut(full: &ImportedLog, bytes: &[u8], cut: usize, ulog: bool, max_rec: 
         import_dataflash(&bytes[..cut])
     };
     let Ok(t) = r else {
-        // Only a cut inside the header may refuse.
-        assert!(
-            cut < if ulog { 16 } else { 2 } || !ulog && cut < 89,
-            "cut {cut}: {r:?}"
-        );
+        // Only a cut that leaves no complete record may refuse: inside the ULog header and its
+        // first message (16 header bytes, then a 3-byte message header and its payload), or inside
+        // DataFlash's first FMT record (89 bytes).
+        let first_record_end = if ulog {
+            16 + 3 + u16::from_le_bytes([bytes[16], bytes[17]]) as usize
+        } else {
+            89
+        };
+        assert!(cut < first_record_end, "cut {cut}: {r:?}");
         return;
     };
     assert!(t.imu.len() <= full.imu.len());
@@ -306,6 +310,10 @@ fn truncated_logs_keep_every_complete_record() {
             import_dataflash(&b)
         }
         .unwrap();
+        // Every cut through the header and the first records.
+        for cut in 0..400 {
+            check_cut(&full, &b, cut.min(b.len()), ulog, max_rec);
+        }
         // Fixed cuts across the file, including mid-record ones (odd offsets).
         for k in 1..40 {
             let cut = b.len() * k / 40 + k;
