@@ -294,7 +294,7 @@ struct LocateOverlay {
     min_score: Option<f64>,
     min_texture: Option<f64>,
     min_on_map: Option<f64>,
-    sigma_floor_m: Option<f64>,
+    sigma_floor_px: Option<f64>,
     match_area_px: Option<f64>,
     map_cache_mb: Option<f64>,
 }
@@ -353,7 +353,7 @@ impl LocateOverlay {
             mut min_score,
             mut min_texture,
             mut min_on_map,
-            mut sigma_floor_m,
+            mut sigma_floor_px,
             mut match_area_px,
             mut map_cache_mb,
         } = base;
@@ -383,7 +383,7 @@ impl LocateOverlay {
         set(&mut min_score, self.min_score);
         set(&mut min_texture, self.min_texture);
         set(&mut min_on_map, self.min_on_map);
-        set(&mut sigma_floor_m, self.sigma_floor_m);
+        set(&mut sigma_floor_px, self.sigma_floor_px);
         set(&mut match_area_px, self.match_area_px);
         set(&mut map_cache_mb, self.map_cache_mb);
         LocateConfig {
@@ -400,7 +400,7 @@ impl LocateOverlay {
             min_score,
             min_texture,
             min_on_map,
-            sigma_floor_m,
+            sigma_floor_px,
             match_area_px,
             map_cache_mb,
         }

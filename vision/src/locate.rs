@@ -78,8 +78,10 @@ pub struct LocateConfig {
     pub min_texture: f64,
     /// Smallest fraction of the footprint that must lie on the map.
     pub min_on_map: f64,
-    /// Floor of the fix standard deviation per axis, ground metres.
-    pub sigma_floor_m: f64,
+    /// Floor of the fix standard deviation per axis, in pixels of the level the frame is
+    /// matched on ([`crate::level`]): a sub-pixel peak is no surer than its pixel allows, and
+    /// the pixel is what a finer map or a lower flight makes smaller.
+    pub sigma_floor_px: f64,
     /// A frame is matched on the map box-averaged by the largest whole factor that leaves its
     /// nadir footprint at least this many (coarser) pixels ([`crate::level`]): a finer map then
     /// costs about what a coarse one does. 0: always at the map's own pixel. The default is
@@ -118,7 +120,7 @@ impl Default for LocateConfig {
             min_score: 0.0,
             min_texture: 0.5,
             min_on_map: 0.9,
-            sigma_floor_m: 2.5,
+            sigma_floor_px: 0.5,
             match_area_px: 6100.0,
             map_cache_mb: DEFAULT_MAP_CACHE_MB,
         }
@@ -693,7 +695,7 @@ impl Locator {
     }
 
     /// Grid units per ground metre at a grid point ([`Crs::grid_scale`]): how the ground-metre
-    /// settings ([`LocateConfig::exclusion_m`], `sigma_floor_m`, `min_search_m`) become grid
+    /// settings ([`LocateConfig::exclusion_m`], `min_search_m`) become grid
     /// units there (1/cos φ for Web Mercator, 3.28 × k for a grid in US feet, 0.9996 on a UTM
     /// central meridian). `BadGeometry` where the projection gives none (outside its domain).
     pub fn grid_units_per_m(&self, east: f64, north: f64) -> Result<f64, Refusal> {
@@ -1101,10 +1103,9 @@ impl Locator {
         };
         let dx = p.window.x0 as f64 + pk.x_sub - p.tx0 as f64;
         let dy = p.window.y0 as f64 + pk.y_sub - p.ty0 as f64;
-        // Grid units: the told height is, the floor is turned from ground metres.
+        // Level pixels² (the told height is in grid units).
         let tilt = prior.height_agl_m * scale * self.cfg.tilt_sigma_rad;
-        let sigma_floor = self.cfg.sigma_floor_m * p.grid_per_m;
-        let floor = (sigma_floor.powi(2) + tilt * tilt) / (res * res);
+        let floor = self.cfg.sigma_floor_px.powi(2) + (tilt * tilt) / (res * res);
         let c = pk.cov_px2;
         let r2 = res * res;
         // Image rows grow southwards: north = −y, so the east/north cross term flips sign.

@@ -3,7 +3,7 @@
 //! (3.28), with the frame, height and window scaled by the grid's point scale as the service
 //! scales them, give the UTM tile's fix pixel for pixel, the same trust figures (the runner-up
 //! is sought outside the same ground radius) and the same covariance once taken back to ground
-//! metres (the floor is `sigma_floor_m` on the ground, not in grid units).
+//! metres (the floor is `sigma_floor_px` of the level, whose pixel is the same ground in both).
 
 mod common;
 
@@ -110,7 +110,8 @@ fn exclusion_and_floor_are_ground_metres_in_web_mercator_and_in_us_feet() {
         "the UTM tile's fix is off: {:?} px",
         base.offset_px
     );
-    let floor = LocateConfig::default().sigma_floor_m.powi(2);
+    // The floor: half a level pixel, here the tile's own 5 m pixel on the ground.
+    let floor = (LocateConfig::default().sigma_floor_px * px_u / s_u).powi(2) * (1.0 - 1e-9);
     for (code, at, want_scale) in [
         (3857u16, (70.0, 25.0), 2.92),
         (2264u16, (35.5, -79.5), 3.2808),
