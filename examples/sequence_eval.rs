@@ -100,6 +100,10 @@ struct Args {
     /// Bands the camera records.
     #[arg(long, default_value = "luma")]
     bands: BandSet,
+    /// Also evaluates each length > 1 as the service's `vision.sequence_when_refused` uses it:
+    /// the last frame alone first, the sequence only when that is refused (mode `<mode>+single`).
+    #[arg(long)]
+    single_first: bool,
     /// Writes one JSON row per length and mode.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -275,12 +279,20 @@ fn main() -> Result<(), String> {
     lengths.sort_unstable();
     lengths.dedup();
     for &len in &lengths {
-        let run_modes: Vec<Option<SequenceMode>> = if len == 1 {
-            vec![None]
+        let run_modes: Vec<(Option<SequenceMode>, bool)> = if len == 1 {
+            vec![(None, false)]
         } else {
-            modes.iter().copied().map(Some).collect()
+            let firsts: &[bool] = if args.single_first {
+                &[false, true]
+            } else {
+                &[false]
+            };
+            modes
+                .iter()
+                .flat_map(|&m| firsts.iter().map(move |&f| (Some(m), f)))
+                .collect()
         };
-        for mode in run_modes {
+        for (mode, single_first) in run_modes {
             let (mut ok, mut acc, mut acc_ok, mut gross, mut in3, mut before) =
                 (0usize, 0usize, 0usize, 0usize, 0usize, 0usize);
             let (mut times, mut errs_ok) = (Vec::new(), Vec::new());
@@ -293,12 +305,18 @@ fn main() -> Result<(), String> {
                     })
                     .collect();
                 let t0 = Instant::now();
-                let res = loc.locate_sequence(
-                    &views,
-                    &cam,
-                    window,
-                    mode.unwrap_or(SequenceMode::Composite),
-                );
+                let alone = single_first.then(|| {
+                    loc.locate_sequence(&views[len - 1..], &cam, window, SequenceMode::Composite)
+                });
+                let res = match alone {
+                    Some(Ok(f)) => Ok(f),
+                    _ => loc.locate_sequence(
+                        &views,
+                        &cam,
+                        window,
+                        mode.unwrap_or(SequenceMode::Composite),
+                    ),
+                };
                 times.push(t0.elapsed().as_secs_f64() * 1e3);
                 let (fix, accepted): (Fix, bool) = match res {
                     Ok(f) => (f, true),
@@ -333,7 +351,11 @@ fn main() -> Result<(), String> {
             rows.push(Row {
                 agl_m: agl,
                 sequence: len,
-                mode: mode.map_or("single", |m| m.name()).to_string(),
+                mode: match (mode, single_first) {
+                    (None, _) => "single".to_string(),
+                    (Some(m), false) => m.name().to_string(),
+                    (Some(m), true) => format!("{}+single", m.name()),
+                },
                 stride: args.stride,
                 span_s: dt_s * (len - 1) as f64,
                 sequences: seqs.len(),

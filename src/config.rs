@@ -129,7 +129,8 @@ pub struct VisionConfig {
     pub fusion_delay_s: f64,
     /// Use every n-th camera frame (1: all).
     pub frame_decimation: u32,
-    /// Floor on the fix 1σ used in the filter (m).
+    /// Floor on the fix 1σ used in the filter, ground metres: the map's own horizontal
+    /// accuracy, which no match can beat (a property of the map, not of the matcher).
     pub min_sigma_m: f64,
     /// Divide the vignetting the camera calibration states out of every frame before matching
     /// (false: match the frames as recorded).
@@ -162,6 +163,11 @@ pub struct VisionConfig {
     /// position, the frames' relative motion an independent noise (the first model, kept to
     /// compare with).
     pub sequence_carry_back: bool,
+    /// Match each frame alone first, and its sequence only when the frame alone is refused:
+    /// a frame that holds structure enough for the trust test is fixed by itself, and only the
+    /// frames that do not gain the earlier ones (`false`: every frame with earlier ones kept is
+    /// matched as a sequence, the first design).
+    pub sequence_when_refused: bool,
 }
 
 impl Default for VisionConfig {
@@ -188,6 +194,7 @@ impl Default for VisionConfig {
             sequence_mode: orthonav_vision::sequence::SequenceMode::Composite,
             sequence_span_correlation: 0.0,
             sequence_carry_back: true,
+            sequence_when_refused: true,
         }
     }
 }

@@ -108,21 +108,28 @@ fn thread_timing_does_not_change_the_output() {
 
 /// Sequence fixes (five frames, each matched with the four before it) are a pure function of
 /// the log too: the vision thread's timing changes nothing, and they change the output (the
-/// sequences were matched, not fallen back to single frames).
+/// sequences were matched, not fallen back to single frames). So are those matched only when
+/// the frame alone is refused (`vision.sequence_when_refused`), which differ from both.
 #[test]
 fn sequence_fixes_do_not_depend_on_thread_timing() {
     let _turn = serial();
-    let run = |frames: u32, jitter_ms: u64| {
+    let run = |frames: u32, when_refused: bool, jitter_ms: u64| {
         let mut config = default_config();
         config.vision.sequence_frames = frames;
         config.vision.sequence_stride = 2;
+        config.vision.sequence_when_refused = when_refused;
         config.faults.vision_jitter_max_ms = jitter_ms;
         replay_default(config, None, Pacing::Replay, 1.0, Some(40.0))
     };
-    let (a, b, single) = (run(5, 0), run(5, 5), run(1, 0));
+    let single = run(1, false, 0);
+    let (a, b) = (run(5, false, 0), run(5, false, 5));
     assert_eq!(a.output_digest, b.output_digest);
     assert_ne!(a.output_digest, single.output_digest);
     assert!(a.fixes.accepted > 0, "no sequence fix fused: {:?}", a.fixes);
+    let (c, d) = (run(5, true, 0), run(5, true, 5));
+    assert_eq!(c.output_digest, d.output_digest);
+    assert_ne!(c.output_digest, single.output_digest);
+    assert_ne!(c.output_digest, a.output_digest);
 }
 
 #[test]

@@ -54,6 +54,9 @@ pub struct SequenceMembers {
     len: usize,
     /// How the frames are combined.
     pub mode: SequenceMode,
+    /// Match the frame alone first, and the sequence only if it is refused
+    /// (`vision.sequence_when_refused`).
+    pub when_refused: bool,
 }
 
 impl SequenceMembers {
@@ -63,6 +66,7 @@ impl SequenceMembers {
             members: [None; MAX_SEQUENCE_FRAMES - 1],
             len: 0,
             mode,
+            when_refused: false,
         }
     }
 
@@ -237,7 +241,8 @@ impl DecodedFrames {
 /// As [`process`], keeping the decoded frame in `kept` for later sequences and combining the
 /// request's earlier frames found there with it. A sequence that cannot be formed or warped
 /// (a frame off the map, a view missing the ground) falls back to the frame alone; one refused
-/// after matching is refused.
+/// after matching is refused. With `when_refused`, the frame is matched alone first and the
+/// sequence only if that is refused.
 pub fn process_kept(
     locator: &Locator,
     req: &VisionRequest,
@@ -247,8 +252,22 @@ pub fn process_kept(
         Ok(b) => b,
         Err(e) => return Ok(Err(e)),
     };
+    let frame: Vec<&image::GrayImage> = bands.iter().collect();
+    let single = |locator: &Locator| {
+        locator
+            .locate_bands(&frame, &req.intrinsics, &req.prior, req.window)
+            .map(|f| (f, 1))
+    };
     let mut result = None;
-    {
+    if req.sequence.when_refused && !req.sequence.is_empty() {
+        match single(locator) {
+            Err(Refusal::MapUnreadable(why)) => return Err(MapFault(why)),
+            Ok(fix) => result = Some(Ok(fix)),
+            // Refused alone: the sequence below, or this refusal if none can be formed.
+            Err(refusal) => result = Some(Err(refusal)),
+        }
+    }
+    if !matches!(result, Some(Ok(_))) {
         let mut views: Vec<SequenceView> = req
             .sequence
             .iter()
@@ -275,12 +294,7 @@ pub fn process_kept(
     }
     let result = match result {
         Some(r) => r,
-        None => {
-            let frame: Vec<&image::GrayImage> = bands.iter().collect();
-            locator
-                .locate_bands(&frame, &req.intrinsics, &req.prior, req.window)
-                .map(|f| (f, 1))
-        }
+        None => single(locator),
     };
     kept.keep(req.id, bands);
     Ok(Ok(match result {

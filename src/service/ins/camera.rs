@@ -124,6 +124,7 @@ impl NavLoop {
             // The earlier frames of the sequence: every `stride`-th kept frame back, newest
             // first, within the span; each with the (corrected) estimate at its exposure.
             let mut sequence = SequenceMembers::none(v.sequence_mode);
+            sequence.when_refused = v.sequence_when_refused;
             let mut model = None;
             let mut exposures = [Exposure::default(); MAX_SEQUENCE_FRAMES];
             let mut n_exposures = 0usize;
