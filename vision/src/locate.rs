@@ -82,6 +82,8 @@ pub struct LocateConfig {
     /// matched on ([`crate::level`]): a sub-pixel peak is no surer than its pixel allows, and
     /// the pixel is what a finer map or a lower flight makes smaller.
     pub sigma_floor_px: f64,
+    /// How a fix's covariance comes from its score surface, before the floor.
+    pub fix_covariance: FixCovariance,
     /// A frame is matched on the map box-averaged by the largest whole factor that leaves its
     /// nadir footprint at least this many (coarser) pixels ([`crate::level`]): a finer map then
     /// costs about what a coarse one does. 0: always at the map's own pixel. The default is
@@ -90,6 +92,29 @@ pub struct LocateConfig {
     /// Memory for the map's derived rasters, MB: a map whose rasters fit is indexed whole when
     /// the locator is built; a larger one window by window, as frames ask for them.
     pub map_cache_mb: f64,
+}
+
+/// How a fix's covariance comes from its score surface ([`trust::PeakAnalysis`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FixCovariance {
+    /// The second moment of the score mass above the runner-up around the peak: how wide the
+    /// peak is.
+    #[default]
+    PeakSpread,
+    /// That spread divided by the peak's z-score squared: a peak of width `w` standing `z`
+    /// standard deviations of the surface's noise above it is placed to about `w / z`.
+    PeakSpreadOverZ,
+}
+
+impl FixCovariance {
+    /// The name in configurations and on command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            FixCovariance::PeakSpread => "peak-spread",
+            FixCovariance::PeakSpreadOverZ => "peak-spread-over-z",
+        }
+    }
 }
 
 /// Default of [`LocateConfig::map_cache_mb`]: the whole-map rasters of a 5 m tile of a few
@@ -121,6 +146,7 @@ impl Default for LocateConfig {
             min_texture: 0.5,
             min_on_map: 0.9,
             sigma_floor_px: 0.5,
+            fix_covariance: FixCovariance::PeakSpread,
             match_area_px: 6100.0,
             map_cache_mb: DEFAULT_MAP_CACHE_MB,
         }
@@ -1106,7 +1132,14 @@ impl Locator {
         // Level pixels² (the told height is in grid units).
         let tilt = prior.height_agl_m * scale * self.cfg.tilt_sigma_rad;
         let floor = self.cfg.sigma_floor_px.powi(2) + (tilt * tilt) / (res * res);
-        let c = pk.cov_px2;
+        let c = match self.cfg.fix_covariance {
+            FixCovariance::PeakSpread => pk.cov_px2,
+            // No z below 1 (and none from too few samples) narrows the spread.
+            FixCovariance::PeakSpreadOverZ => {
+                let k = 1.0 / pk.z_score.max(1.0).powi(2);
+                pk.cov_px2.map(|row| row.map(|v| v * k))
+            }
+        };
         let r2 = res * res;
         // Image rows grow southwards: north = −y, so the east/north cross term flips sign.
         let cov = [
