@@ -26,6 +26,8 @@ pub struct ServiceConfig {
     pub output: OutputConfig,
     /// Test and evaluation hooks; all off by default.
     pub faults: FaultConfig,
+    /// `orthonav live` only: how the live stream is merged.
+    pub live: LiveConfig,
 }
 
 /// GPS and baro aiding, and how the filter is started.
@@ -211,6 +213,25 @@ impl Default for OutputConfig {
     }
 }
 
+/// `orthonav live`: what only a live stream needs (a replay reads none of it).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LiveConfig {
+    /// A frame that appears up to this long after IMU samples past its exposure is still fused
+    /// at its exposure, through the delayed fusion (s); older, it is dropped and counted. Also
+    /// how long a frame waits for its trigger message. Below `filter.delay_horizon_s`, the
+    /// history the delayed fusion keeps. `--frame-reorder-window` overrides it.
+    pub frame_reorder_window_s: f64,
+}
+
+impl Default for LiveConfig {
+    fn default() -> Self {
+        LiveConfig {
+            frame_reorder_window_s: 0.2,
+        }
+    }
+}
+
 /// Fault injection for tests and robustness evaluation.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -283,7 +304,8 @@ impl ServiceConfig {
     pub fn validate(&self) -> std::result::Result<(), String> {
         let a = &self.aiding;
         let v = &self.vision;
-        let checks: [(bool, &str); 16] = [
+        let window_s = self.live.frame_reorder_window_s;
+        let checks: [(bool, &str); 17] = [
             (
                 v.map_pixel_m.is_none_or(|m| m > 0.0 && m.is_finite()),
                 "vision.map_pixel_m must be > 0",
@@ -346,6 +368,11 @@ impl ServiceConfig {
                 self.output.state_rate_hz > 0.0 && self.output.state_rate_hz.is_finite(),
                 "output.state_rate_hz must be > 0",
             ),
+            (
+                window_s.is_finite() && window_s >= 0.0 && window_s < self.filter.delay_horizon_s,
+                "live.frame_reorder_window_s must be ≥ 0 and shorter than filter.delay_horizon_s \
+                 (the history the delayed fusion keeps)",
+            ),
         ];
         for (ok, what) in checks {
             if !ok {
@@ -370,4 +397,38 @@ fn log_imu_class(log: &Path) -> Result<Option<ImuClass>> {
         return Ok(None);
     };
     orthonav_replay::imu_class(&reader).map_err(|e| ServiceError::input(log, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<ServiceConfig> {
+        ServiceConfig::from_toml_str(text, Path::new("cfg.toml"))
+    }
+
+    #[test]
+    fn the_reorder_window_is_read_and_bounded_by_the_delay_horizon() {
+        assert_eq!(parse("").unwrap().live.frame_reorder_window_s, 0.2);
+        let cfg = parse("[live]\nframe_reorder_window_s = 0.0").unwrap();
+        assert_eq!(cfg.live.frame_reorder_window_s, 0.0);
+        let cfg = parse("[filter]\ndelay_horizon_s = 2.0\n[live]\nframe_reorder_window_s = 1.5");
+        assert_eq!(cfg.unwrap().live.frame_reorder_window_s, 1.5);
+        // The default horizon is 0.5 s: the window must stay below it.
+        for bad in ["-0.1", "0.5", "0.7", "nan", "inf", "-inf"] {
+            let err = parse(&format!("[live]\nframe_reorder_window_s = {bad}")).unwrap_err();
+            assert_eq!(err.exit_code(), 2, "{bad}");
+            let text = err.to_string();
+            assert!(
+                text.contains("cfg.toml") && text.contains("live.frame_reorder_window_s"),
+                "{bad}: {text}"
+            );
+        }
+        // A horizon lowered below the default window refuses it, naming the window.
+        let err = parse("[filter]\ndelay_horizon_s = 0.2\n[vision]\nfusion_delay_s = 0.1")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("live.frame_reorder_window_s"), "{err}");
+        assert!(parse("[live]\nreorder_window_s = 0.1").is_err());
+    }
 }

@@ -187,6 +187,46 @@ fn config_that_is_not_toml_is_refused() {
 }
 
 #[test]
+fn a_live_reorder_window_beyond_the_delay_horizon_is_refused_naming_the_key() {
+    // Refused before the link is opened: the port is never bound.
+    let d = scratch("live_window");
+    let c = write(&d, "cfg.toml", b"[live]\nframe_reorder_window_s = 0.6\n");
+    let out = d.join("out").display().to_string();
+    let live = |extra: &[&str]| {
+        let mut args = vec!["live", "--connect", "udpin:127.0.0.1:9", "--out", &out];
+        args.extend_from_slice(extra);
+        orthonav(&args)
+    };
+    assert_refused(
+        &live(&["--config", &c]),
+        &[
+            "cfg.toml",
+            "live.frame_reorder_window_s",
+            "filter.delay_horizon_s",
+        ],
+    );
+    // The flag overrides the key, and is checked as the key is.
+    assert_refused(
+        &live(&["--frame-reorder-window=-0.1"]),
+        &["--frame-reorder-window -0.1", "live.frame_reorder_window_s"],
+    );
+    assert_refused(
+        &live(&["--frame-reorder-window", "NaN"]),
+        &["--frame-reorder-window NaN", "live.frame_reorder_window_s"],
+    );
+    // Against the configuration's own horizon, not the default one.
+    let short = write(
+        &d,
+        "short.toml",
+        b"[filter]\ndelay_horizon_s = 0.3\n[vision]\nfusion_delay_s = 0.1\n",
+    );
+    assert_refused(
+        &live(&["--config", &short, "--frame-reorder-window", "0.3"]),
+        &["--frame-reorder-window 0.3", "live.frame_reorder_window_s"],
+    );
+}
+
+#[test]
 fn bad_arguments_are_usage_errors() {
     assert_refused(
         &orthonav(&[

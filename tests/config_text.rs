@@ -165,3 +165,27 @@ fn the_sequence_keys_are_read_or_refused() {
         assert!(e.contains("sequence"), "{bad}: {e}");
     }
 }
+
+#[test]
+fn the_live_section_is_read_or_refused() {
+    let cfg = |text: &str| ServiceConfig::from_toml_str(text, Path::new("x.toml"));
+    assert_eq!(cfg("").unwrap().live.frame_reorder_window_s, 0.2);
+    let full = cfg(SEEDS[2]).unwrap();
+    assert_eq!(full.live.frame_reorder_window_s, 0.2);
+    assert_eq!(
+        cfg("[live]\nframe_reorder_window_s = 0.35")
+            .unwrap()
+            .live
+            .frame_reorder_window_s,
+        0.35
+    );
+    for bad in ["-1.0", "nan", "0.5", "\"0.1\""] {
+        let e = cfg(&format!("[live]\nframe_reorder_window_s = {bad}"))
+            .expect_err(bad)
+            .to_string();
+        assert!(
+            e.contains("x.toml") && e.contains("frame_reorder_window_s"),
+            "{bad}: {e}"
+        );
+    }
+}

@@ -33,8 +33,9 @@ pub struct LiveArgs {
     /// A frame that appears up to S seconds after IMU samples past its exposure is still fused
     /// at its exposure (through the filter's delayed fusion); older, it is dropped and counted.
     /// Also how long a frame waits for its trigger message. Must be below filter.delay_horizon_s.
-    #[arg(long, value_name = "S", default_value_t = 0.2)]
-    pub frame_reorder_window: f64,
+    /// Overrides the configuration's live.frame_reorder_window_s (default 0.2).
+    #[arg(long, value_name = "S")]
+    pub frame_reorder_window: Option<f64>,
     /// The camera's calibration (JSON: width, height, fx, fy, cx, cy, distortion,
     /// mount_body_from_camera, vignetting, gamma); default: calibration.json in the camera dir,
     /// waited for up to 30 s.
@@ -120,16 +121,11 @@ pub fn run(a: &LiveArgs) -> Result<()> {
     if a.duration.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
         return Err(ServiceError::Usage("--duration must be > 0 s".into()));
     }
-    let horizon = config.filter.delay_horizon_s;
-    if !(a.frame_reorder_window.is_finite()
-        && a.frame_reorder_window >= 0.0
-        && a.frame_reorder_window < horizon)
-    {
-        return Err(ServiceError::Usage(format!(
-            "--frame-reorder-window must be ≥ 0 s and below filter.delay_horizon_s ({horizon} s, \
-             the history the delayed fusion keeps), got {}",
-            a.frame_reorder_window
-        )));
+    if let Some(s) = a.frame_reorder_window {
+        config.live.frame_reorder_window_s = s;
+        config
+            .validate()
+            .map_err(|what| ServiceError::Usage(format!("--frame-reorder-window {s}: {what}")))?;
     }
     if !(a.idle_exit.is_finite() && a.idle_exit > 0.0) {
         return Err(ServiceError::Usage("--idle-exit must be > 0 s".into()));
@@ -174,7 +170,6 @@ pub fn run(a: &LiveArgs) -> Result<()> {
         connect: a.connect.clone(),
         camera_dir: a.camera_dir.clone(),
         frame_times: a.frame_times,
-        frame_reorder_window_s: a.frame_reorder_window,
         calibration,
         origin,
         config,

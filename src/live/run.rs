@@ -91,14 +91,11 @@ pub struct LiveOptions {
     pub camera_dir: Option<PathBuf>,
     /// How the directory's file names give the exposure.
     pub frame_times: FrameTimes,
-    /// A frame that appears after IMU samples past its exposure is still fused at its exposure
-    /// if it is at most this far behind (s); older, it is dropped and counted.
-    pub frame_reorder_window_s: f64,
     /// The camera's calibration.
     pub calibration: Option<CameraCalibration>,
     /// The local frame's origin (`None`: the first GPS fix, with `[vision] ground_alt_m`).
     pub origin: Option<LogOrigin>,
-    /// The service configuration.
+    /// The service configuration (its `live` section: the frames' reorder window).
     pub config: ServiceConfig,
     /// Output folder: `inputs.mcap` (the recording), `report.json`, `trajectory.csv`.
     pub out: PathBuf,
@@ -451,7 +448,7 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
         None => None,
     };
     let mut matcher = TriggerMatcher::new(Duration::from_secs_f64(
-        opts.frame_reorder_window_s.max(0.0),
+        cfg.live.frame_reorder_window_s.max(0.0),
     ));
     let vision_on = cfg.vision.enabled && camera.is_some();
     let (nav_map, locator) = if vision_on {
@@ -522,7 +519,7 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
         last_dt: None,
         pending: BTreeMap::new(),
         n: 0,
-        window: TimeNs::from_secs_f64(opts.frame_reorder_window_s),
+        window: TimeNs::from_secs_f64(cfg.live.frame_reorder_window_s),
         last_frame: None,
         link: LinkReport::default(),
         camera: CameraReport::default(),
