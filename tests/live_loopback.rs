@@ -4,11 +4,12 @@
 //! denial are within the bound, and the recording replays to the same `/nav/state` digest; both
 //! sides' TIMESYNC exchanges agree with the stream's clock. A second run does the same through
 //! every fault the test autopilot can inject, and a GPS jump that resets the estimate twice. The
-//! first run's frames carry only their image number and appear 60 ms after their exposure, which
+//! first run's frames carry only their image number and appear 150 ms after their exposure, which
 //! comes from ArduPilot's `CAMERA_FEEDBACK` (UNIX time, mapped through `SYSTEM_TIME`): they are
-//! fused at their exposures through the reorder window. The second run's frames carry nothing and
-//! take PX4's `CAMERA_TRIGGER` times in order of arrival, through lost triggers and a stalled
-//! camera. A third plays the real ArduPilot log 171, imported, with ArduPilot's messages, and
+//! fused at their exposures through the reorder window; beside it, the same clip's first 15 s with
+//! the frames named by their exposure give the same estimates, byte for byte. The second run's
+//! frames carry nothing and take PX4's `CAMERA_TRIGGER` times in order of arrival, through lost
+//! triggers and a stalled camera. A third plays the real ArduPilot log 171, imported, with ArduPilot's messages, and
 //! compares its figures with `orthonav drift`'s.
 
 use serde_json::Value;
@@ -22,9 +23,14 @@ const DENY_AT: &str = "20";
 /// Horizontal RMS bound after the denial (m): the issue's 3 m. Measured: 1.06 m (ArduPilot run),
 /// see docs/results/live.md.
 const RMS_BOUND_M: f64 = 3.0;
-/// How long after its exposure the test autopilot writes a frame in the first run (s): later
-/// than the next IMU sample, within orthonav's default reorder window (0.2 s).
-const FRAME_DELAY_S: &str = "0.06";
+/// How long after its exposure the test autopilot writes a frame in the first run (s): after the
+/// previous frame's fix is fused (frames 0.2 s apart, fused 0.25 s after their exposure: 50 ms
+/// after the next one's), so the frame is taken with the filter's estimate after that fusion
+/// whatever the scheduling, and within orthonav's default reorder window (0.2 s).
+const FRAME_DELAY_S: &str = "0.15";
+/// The flight of the run whose frames are named by their exposure, compared with the first 15 s
+/// of the run whose frames are matched to their triggers (s).
+const NAMED_SECONDS: &str = "15";
 /// How far the TIMESYNC offsets may be from the stream's (ms): a clock answered unmapped would be
 /// the seconds between the two programs' starts off.
 const TIMESYNC_AGREE_MS: f64 = 5.0;
@@ -117,9 +123,17 @@ struct Run {
     report: Value,
     replay: Value,
     recording: PathBuf,
+    /// The replay's `nav.mcap`: the recording's `/nav/state` and `/nav/fix`.
+    replayed: PathBuf,
 }
 
-fn run_live(dir: &Path, autopilot: &str, live_args: &[&str], peer_args: &[&str]) -> Run {
+fn run_live(
+    dir: &Path,
+    autopilot: &str,
+    seconds: &str,
+    live_args: &[&str],
+    peer_args: &[&str],
+) -> Run {
     let port = free_udp_port();
     let cam = dir.join("cam");
     std::fs::create_dir_all(&cam).unwrap();
@@ -149,7 +163,7 @@ fn run_live(dir: &Path, autopilot: &str, live_args: &[&str], peer_args: &[&str])
         ])
         .arg("--camera-dir")
         .arg(&cam)
-        .args(["--duration", SECONDS, "--deny-at", DENY_AT])
+        .args(["--duration", seconds, "--deny-at", DENY_AT])
         .args([
             "--autopilot",
             if autopilot == "ardupilot" {
@@ -186,6 +200,7 @@ fn run_live(dir: &Path, autopilot: &str, live_args: &[&str], peer_args: &[&str])
         report: json(&out.join("report.json")),
         replay: serde_json::from_slice(&replay.stdout).unwrap(),
         recording: out.join("inputs.mcap"),
+        replayed: replay_out.join("nav.mcap"),
     }
 }
 
@@ -252,24 +267,68 @@ fn check_common(r: &Run, position_msg: &str) {
     );
 }
 
+/// The nav outputs (`/nav/state`, `/nav/fix`) in order: stamp, whether a state, its JSON.
+fn nav_outputs(nav: &Path) -> Vec<(i64, bool, String)> {
+    let reader = orthonav_replay::LogReader::open(nav).expect("a nav.mcap");
+    reader
+        .messages()
+        .filter_map(|m| match m.expect("a nav message") {
+            orthonav_replay::LogMessage::NavState(s) => {
+                Some((s.t.0, true, serde_json::to_string(&s.msg).unwrap()))
+            }
+            orthonav_replay::LogMessage::NavFix(f) => {
+                Some((f.t.0, false, serde_json::to_string(&f.msg).unwrap()))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
 #[test]
 fn ardupilot_loopback_decodes_tracks_and_replays() {
     if !python_ready() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let r = run_live(
-        dir.path(),
-        "ardupilot",
-        &["--frame-times", "trigger-seq"],
-        &[
-            "--camera-trigger",
-            "--frame-names",
-            "seq",
-            "--frame-delay",
-            FRAME_DELAY_S,
-        ],
-    );
+    let (by_trigger, by_name) = (dir.path().join("trigger"), dir.path().join("name"));
+    // The same clip twice, side by side, each written 150 ms after its exposure: frames named by
+    // ArduPilot's image number only and timed by CAMERA_FEEDBACK (30 s), and frames named by
+    // their exposure (15 s). Each autopilot waits for orthonav's HEARTBEAT, so each run receives
+    // the whole clip.
+    let (r, named) = std::thread::scope(|s| {
+        let named = s.spawn(|| {
+            run_live(
+                &by_name,
+                "ardupilot",
+                NAMED_SECONDS,
+                &["--frame-times", "name"],
+                &[
+                    "--frame-names",
+                    "time",
+                    "--frame-delay",
+                    FRAME_DELAY_S,
+                    "--wait-link",
+                    "30",
+                ],
+            )
+        });
+        let r = run_live(
+            &by_trigger,
+            "ardupilot",
+            SECONDS,
+            &["--frame-times", "trigger-seq"],
+            &[
+                "--camera-trigger",
+                "--frame-names",
+                "seq",
+                "--frame-delay",
+                FRAME_DELAY_S,
+                "--wait-link",
+                "30",
+            ],
+        );
+        (r, named.join().expect("the run of named frames"))
+    });
     check_common(&r, "GPS_INPUT");
     let link = &r.report["link"];
     assert_eq!(link["sequence_gaps"], 0, "{link}");
@@ -300,8 +359,51 @@ fn ardupilot_loopback_decodes_tracks_and_replays() {
         fused * 10 >= n(&cam["frames"]) * 7,
         "{fused} fixes fused: {cam}"
     );
+    // Trigger-matched or named, the exposures reach the filter alike (the UNIX µs of
+    // CAMERA_FEEDBACK less SYSTEM_TIME's UNIX time at boot are the boot µs the names carry), and
+    // each frame is consumed between the same two fusions: the estimates of the named run are
+    // the first 15 s of the trigger-matched run's, byte for byte. (Frames written at their
+    // exposure instead are taken before the previous frame's fusion: 7 mm apart at most,
+    // docs/results/live.md.)
+    assert_eq!(
+        named.replay["output_digest"].as_str(),
+        named.report["service"]["output_digest"].as_str(),
+        "the named run's recording replays to its digest"
+    );
+    assert_eq!(named.summary["crc_errors"], 0);
+    let named_frames = n(&named.report["camera"]["frames"]);
+    assert!(named_frames >= 70, "{}", named.report["camera"]);
+    assert_eq!(
+        frames_at_log_exposures(&named.recording) as u64,
+        named_frames
+    );
+    let (long, short) = (nav_outputs(&r.replayed), nav_outputs(&named.replayed));
+    // Up to the short run's last state: after it, that run's pending fixes are decided at its end.
+    let end = short.iter().rev().find(|(_, state, _)| *state);
+    let end = end.expect("states in the named run").0;
+    let upto = |v: &[(i64, bool, String)]| -> Vec<(i64, bool, String)> {
+        v.iter().filter(|(t, _, _)| *t <= end).cloned().collect()
+    };
+    let (long, short) = (upto(&long), upto(&short));
+    assert!(
+        short.len() >= 700,
+        "{} outputs in the named run",
+        short.len()
+    );
+    let same = long.iter().zip(&short).take_while(|(a, b)| a == b).count();
+    assert!(
+        same == short.len() && long.len() == short.len(),
+        "the named run's outputs are the trigger-matched run's: {same} of {} equal, the first \
+         differing at {:?} ns",
+        short.len(),
+        short.get(same).map(|x| x.0)
+    );
     println!("summary {}", r.summary);
     println!("latency/clock {} {}", r.report["output"], r.report["clock"]);
+    println!(
+        "named run: {} outputs to {end} ns equal the trigger-matched run's",
+        short.len()
+    );
 }
 
 #[test]
@@ -313,6 +415,7 @@ fn px4_loopback_survives_every_fault() {
     let r = run_live(
         dir.path(),
         "px4",
+        SECONDS,
         &["--frame-times", "trigger-order"],
         &[
             "--camera-trigger",

@@ -23,7 +23,8 @@ as AP_Camera does without a feedback pin), PX4's CAMERA_TRIGGER (seq from 0, boo
 --frame-names says how the frames are named: time (the exposure in boot µs, the default), seq (the
 trigger's number, IMG_0001.png), plain (nothing in the name: letters only). --frame-delay S writes
 each frame S seconds of log time after its exposure, as a camera application does after readout
-and encoding.
+and encoding. --wait-link S plays nothing until orthonav answers a HEARTBEAT, so that two runs of
+one clip receive the same messages.
 """
 
 import argparse
@@ -188,6 +189,9 @@ def main():
     p.add_argument("--frame-names", choices=["time", "seq", "plain"], default="time")
     p.add_argument("--frame-delay", type=float, default=0.0,
                    help="write each frame this long (s of log time) after its exposure")
+    p.add_argument("--wait-link", type=float, metavar="S",
+                   help="before playing, send HEARTBEAT until orthonav answers (at most S s), so "
+                        "that no message of the log is sent before it listens")
     a = p.parse_args()
 
     msgs, truth, calib, origin, t_first = load(a.log, a.duration, a.camera_dir)
@@ -260,6 +264,20 @@ def main():
         os.rename(path + ".tmp", path)
         sent["frames"] += 1
 
+    if a.wait_link:
+        # orthonav on udpin learns where to send from the first datagram; its HEARTBEAT (within a
+        # second) says it listens. Nothing of the log is sent before.
+        waited = time.monotonic()
+        while time.monotonic() - waited < a.wait_link:
+            with send_lock:
+                conn.write(mav.heartbeat_encode(mavutil.mavlink.MAV_TYPE_FIXED_WING, ap, 0, 0,
+                                                mavutil.mavlink.MAV_STATE_STANDBY).pack(mav))
+                mav.seq = (mav.seq + 1) % 256
+            if conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1) is not None:
+                break
+        else:
+            print(f"no answer from orthonav within {a.wait_link} s", file=sys.stderr)
+            return 2
     start = time.monotonic()
     rx.start()
     next_heartbeat = 0.0
