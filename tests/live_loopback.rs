@@ -575,6 +575,12 @@ const LOG171_AIDED_WITHIN_M: f64 = 0.005;
 /// How far the drift medians may be apart, relative: the same tenth of what the quanta move them
 /// (1.9 % at 10 s, 5.4 % at 30 s against the import).
 const LOG171_DRIFT_WITHIN: f64 = 0.002;
+/// How far the GPS-aided RMS of the run over HIGHRES_IMU may be from `orthonav drift`'s on the
+/// import itself (m): its float32 values are the floats ArduPilot logs, so what is left are the
+/// GPS messages' quanta (0.21 mm, docs/results/live.md) and the origin.
+const LOG171_HIGHRES_AIDED_WITHIN_M: f64 = 0.001;
+/// How far that run's drift medians may be from the import's, relative.
+const LOG171_HIGHRES_DRIFT_WITHIN: f64 = 0.0005;
 
 fn orthonav_json(args: &[&std::ffi::OsStr]) -> Value {
     let out = Command::new(env!("CARGO_BIN_EXE_orthonav"))
@@ -587,10 +593,50 @@ fn orthonav_json(args: &[&std::ffi::OsStr]) -> Value {
     serde_json::from_slice(&out.stdout).expect("a JSON report")
 }
 
+/// A live run of `log` (an import) played by the test autopilot with IMU messages `imu`, GPS
+/// aiding throughout (as in `orthonav drift`'s aided run), into `dir`: its report and recording.
+fn play_log171(dir: &Path, log: &Path, imu: &str) -> (Value, PathBuf) {
+    let port = free_udp_port();
+    let out = dir.join("out");
+    let live = Command::new(env!("CARGO_BIN_EXE_orthonav"))
+        .current_dir(root())
+        .args(["live", "--connect", &format!("udpin:127.0.0.1:{port}")])
+        .arg("--config")
+        .arg(root().join("data/mems_autopilot.toml"))
+        .args(["--gps-denied-after", "1000000", "--idle-exit", "3"])
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("orthonav live");
+    let summary_path = dir.join("summary.json");
+    let peer = Command::new("python3")
+        .current_dir(root())
+        .arg("tests/peers/autopilot.py")
+        .arg("--log")
+        .arg(log)
+        .args(["--connect", &format!("udpout:127.0.0.1:{port}")])
+        .args(["--imu", imu, "--autopilot", "ardupilot"])
+        .args(["--speed", LOG171_SPEED, "--wait-link", "30"])
+        .arg("--summary")
+        .arg(&summary_path)
+        .stdout(Stdio::null())
+        .status()
+        .expect("the test autopilot");
+    assert!(peer.success(), "the test autopilot failed ({imu})");
+    let status = live.wait_with_output().expect("orthonav live ends").status;
+    assert!(status.success(), "orthonav live failed ({imu}): {status:?}");
+    let report = json(&out.join("report.json"));
+    assert_eq!(json(&summary_path)["crc_errors"], 0, "{imu}");
+    assert_eq!(report["link"]["out_of_order"], 0, "{}", report["link"]);
+    (report, out.join("inputs.mcap"))
+}
+
 /// ArduPilot log 171, imported and played live with ArduPilot's messages (RAW_IMU, GPS_RAW_INT,
 /// SCALED_PRESSURE): the live run's GPS-aided error is `orthonav drift`'s on its recording exactly,
 /// and `orthonav drift`'s on the import quantised as those messages quantise it, within what the
-/// quanta do not cover.
+/// quanta do not cover. Beside it the same log played with HIGHRES_IMU (float32, as PX4 streams
+/// it and ArduPilot can) gives `orthonav drift`'s figures on the import itself.
 #[test]
 fn log171_played_live_gives_the_drift_figures() {
     if !python_ready() {
@@ -608,7 +654,7 @@ fn log171_played_live_gives_the_drift_figures() {
         imported.as_os_str(),
         "--json".as_ref(),
     ]);
-    // The import quantised as the stream quantises it, beside the live run.
+    // The import quantised as the stream quantises it, beside the live runs.
     let quantised = dir.path().join("log171-quantised.mcap");
     let quantise = Command::new("python3")
         .current_dir(root())
@@ -619,56 +665,22 @@ fn log171_played_live_gives_the_drift_figures() {
         .stdout(Stdio::null())
         .spawn()
         .expect("the quantiser");
-    let port = free_udp_port();
-    let out = dir.path().join("out");
-    let mems = root().join("data/mems_autopilot.toml");
-    let live = Command::new(env!("CARGO_BIN_EXE_orthonav"))
-        .current_dir(root())
-        .args(["live", "--connect", &format!("udpin:127.0.0.1:{port}")])
-        .arg("--config")
-        .arg(&mems)
-        // GPS aids throughout, as in `orthonav drift`'s aided run.
-        .args(["--gps-denied-after", "1000000", "--idle-exit", "3"])
-        .arg("--out")
-        .arg(&out)
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("orthonav live");
-    let summary_path = dir.path().join("summary.json");
-    let peer = Command::new("python3")
-        .current_dir(root())
-        .arg("tests/peers/autopilot.py")
-        .arg("--log")
-        .arg(&imported)
-        .args(["--connect", &format!("udpout:127.0.0.1:{port}")])
-        .args([
-            "--imu",
-            "raw",
-            "--autopilot",
-            "ardupilot",
-            "--speed",
-            LOG171_SPEED,
-        ])
-        .arg("--summary")
-        .arg(&summary_path)
-        .stdout(Stdio::null())
-        .status()
-        .expect("the test autopilot");
-    assert!(peer.success(), "the test autopilot failed");
-    let status = live.wait_with_output().expect("orthonav live ends").status;
-    assert!(status.success(), "orthonav live failed: {status:?}");
-    let report = json(&out.join("report.json"));
-    let summary = json(&summary_path);
-    assert_eq!(summary["crc_errors"], 0);
+    let (raw_dir, highres_dir) = (dir.path().join("raw"), dir.path().join("highres"));
+    let ((report, recording), (highres, highres_recording)) = std::thread::scope(|s| {
+        let highres = s.spawn(|| play_log171(&highres_dir, &imported, "highres"));
+        let raw = play_log171(&raw_dir, &imported, "raw");
+        (raw, highres.join().expect("the HIGHRES_IMU run"))
+    });
     assert_eq!(report["link"]["imu_message"], "RAW_IMU");
-    assert_eq!(report["link"]["out_of_order"], 0, "{}", report["link"]);
+    assert_eq!(highres["link"]["imu_message"], "HIGHRES_IMU");
+    let mems = root().join("data/mems_autopilot.toml");
     let live_aided = report["gps_aided_horizontal_rms_m"]
         .as_f64()
         .expect("GPS aided the live run");
-    let drift = |log: &Path, config: Option<&Path>| {
+    let drift = |log: &Path, config: Option<&Path>, name: &str| {
         let mut args: Vec<&std::ffi::OsStr> = vec!["drift".as_ref(), log.as_os_str()];
         args.extend(["--deny-for", "30", "--every", "20", "--json"].map(std::ffi::OsStr::new));
-        let o = dir.path().join(format!("drift-{}", config.is_some()));
+        let o = dir.path().join(format!("drift-{name}"));
         args.extend(["--out".as_ref(), o.as_os_str()]);
         if let Some(c) = config {
             args.extend(["--config".as_ref(), c.as_os_str()]);
@@ -676,10 +688,10 @@ fn log171_played_live_gives_the_drift_figures() {
         orthonav_json(&args)
     };
     // The recording carries no import provenance: the MEMS profile is given, as to the live run.
-    let of_recording = drift(&out.join("inputs.mcap"), Some(&mems));
+    let of_recording = drift(&recording, Some(&mems), "recording");
     let quantise = quantise.wait_with_output().expect("the quantiser ends");
     assert!(quantise.status.success(), "the quantiser failed");
-    let of_import = drift(&quantised, None);
+    let of_import = drift(&quantised, None, "quantised");
     let aided = |v: &Value| v["aided_horizontal_error_m"]["rms"].as_f64().unwrap();
     println!(
         "log171 live: aided {live_aided:.4} m; drift of the recording {} ; of the quantised import {}",
@@ -704,6 +716,34 @@ fn log171_played_live_gives_the_drift_figures() {
         assert!(
             (a - b).abs() <= LOG171_DRIFT_WITHIN * b,
             "{k}: {a} m live, {b} m import"
+        );
+    }
+
+    // HIGHRES_IMU: against the import as it is.
+    let highres_aided = highres["gps_aided_horizontal_rms_m"]
+        .as_f64()
+        .expect("GPS aided the HIGHRES_IMU run");
+    let of_highres = drift(&highres_recording, Some(&mems), "highres");
+    let of_unquantised = drift(&imported, None, "import");
+    println!(
+        "log171 live over HIGHRES_IMU: aided {highres_aided:.6} m; drift of the recording {} ; of the import {}",
+        of_highres, of_unquantised
+    );
+    assert!((aided(&of_highres) - highres_aided).abs() < 1e-9);
+    assert!(
+        (aided(&of_unquantised) - highres_aided).abs() <= LOG171_HIGHRES_AIDED_WITHIN_M,
+        "HIGHRES_IMU: drift of the import {} m, live {highres_aided} m",
+        aided(&of_unquantised)
+    );
+    assert_eq!(of_highres["windows"], of_unquantised["windows"]);
+    for k in ["horizontal_drift_10s_m", "horizontal_drift_30s_m"] {
+        let (a, b) = (
+            of_highres[k]["median"].as_f64().unwrap(),
+            of_unquantised[k]["median"].as_f64().unwrap(),
+        );
+        assert!(
+            (a - b).abs() <= LOG171_HIGHRES_DRIFT_WITHIN * b,
+            "HIGHRES_IMU {k}: {a} m live, {b} m import"
         );
     }
 }
