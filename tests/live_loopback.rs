@@ -4,11 +4,12 @@
 //! denial are within the bound, and the recording replays to the same `/nav/state` digest; both
 //! sides' TIMESYNC exchanges agree with the stream's clock. A second run does the same through
 //! every fault the test autopilot can inject, and a GPS jump that resets the estimate twice. The
-//! first run's frames carry only their image number and appear 60 ms after their exposure, which
+//! first run's frames carry only their image number and appear 150 ms after their exposure, which
 //! comes from ArduPilot's `CAMERA_FEEDBACK` (UNIX time, mapped through `SYSTEM_TIME`): they are
-//! fused at their exposures through the reorder window. The second run's frames carry nothing and
-//! take PX4's `CAMERA_TRIGGER` times in order of arrival, through lost triggers and a stalled
-//! camera. A third plays the real ArduPilot log 171, imported, with ArduPilot's messages, and
+//! fused at their exposures through the reorder window; beside it, the same clip's first 15 s with
+//! the frames named by their exposure give the same estimates, byte for byte. The second run's
+//! frames carry nothing and take PX4's `CAMERA_TRIGGER` times in order of arrival, through lost
+//! triggers and a stalled camera. A third plays the real ArduPilot log 171, imported, with ArduPilot's messages, and
 //! compares its figures with `orthonav drift`'s.
 
 use serde_json::Value;
@@ -22,9 +23,14 @@ const DENY_AT: &str = "20";
 /// Horizontal RMS bound after the denial (m): the issue's 3 m. Measured: 1.06 m (ArduPilot run),
 /// see docs/results/live.md.
 const RMS_BOUND_M: f64 = 3.0;
-/// How long after its exposure the test autopilot writes a frame in the first run (s): later
-/// than the next IMU sample, within orthonav's default reorder window (0.2 s).
-const FRAME_DELAY_S: &str = "0.06";
+/// How long after its exposure the test autopilot writes a frame in the first run (s): after the
+/// previous frame's fix is fused (frames 0.2 s apart, fused 0.25 s after their exposure: 50 ms
+/// after the next one's), so the frame is taken with the filter's estimate after that fusion
+/// whatever the scheduling, and within orthonav's default reorder window (0.2 s).
+const FRAME_DELAY_S: &str = "0.15";
+/// The flight of the run whose frames are named by their exposure, compared with the first 15 s
+/// of the run whose frames are matched to their triggers (s).
+const NAMED_SECONDS: &str = "15";
 /// How far the TIMESYNC offsets may be from the stream's (ms): a clock answered unmapped would be
 /// the seconds between the two programs' starts off.
 const TIMESYNC_AGREE_MS: f64 = 5.0;
@@ -117,9 +123,17 @@ struct Run {
     report: Value,
     replay: Value,
     recording: PathBuf,
+    /// The replay's `nav.mcap`: the recording's `/nav/state` and `/nav/fix`.
+    replayed: PathBuf,
 }
 
-fn run_live(dir: &Path, autopilot: &str, live_args: &[&str], peer_args: &[&str]) -> Run {
+fn run_live(
+    dir: &Path,
+    autopilot: &str,
+    seconds: &str,
+    live_args: &[&str],
+    peer_args: &[&str],
+) -> Run {
     let port = free_udp_port();
     let cam = dir.join("cam");
     std::fs::create_dir_all(&cam).unwrap();
@@ -149,7 +163,7 @@ fn run_live(dir: &Path, autopilot: &str, live_args: &[&str], peer_args: &[&str])
         ])
         .arg("--camera-dir")
         .arg(&cam)
-        .args(["--duration", SECONDS, "--deny-at", DENY_AT])
+        .args(["--duration", seconds, "--deny-at", DENY_AT])
         .args([
             "--autopilot",
             if autopilot == "ardupilot" {
@@ -186,6 +200,7 @@ fn run_live(dir: &Path, autopilot: &str, live_args: &[&str], peer_args: &[&str])
         report: json(&out.join("report.json")),
         replay: serde_json::from_slice(&replay.stdout).unwrap(),
         recording: out.join("inputs.mcap"),
+        replayed: replay_out.join("nav.mcap"),
     }
 }
 
@@ -252,24 +267,68 @@ fn check_common(r: &Run, position_msg: &str) {
     );
 }
 
+/// The nav outputs (`/nav/state`, `/nav/fix`) in order: stamp, whether a state, its JSON.
+fn nav_outputs(nav: &Path) -> Vec<(i64, bool, String)> {
+    let reader = orthonav_replay::LogReader::open(nav).expect("a nav.mcap");
+    reader
+        .messages()
+        .filter_map(|m| match m.expect("a nav message") {
+            orthonav_replay::LogMessage::NavState(s) => {
+                Some((s.t.0, true, serde_json::to_string(&s.msg).unwrap()))
+            }
+            orthonav_replay::LogMessage::NavFix(f) => {
+                Some((f.t.0, false, serde_json::to_string(&f.msg).unwrap()))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
 #[test]
 fn ardupilot_loopback_decodes_tracks_and_replays() {
     if !python_ready() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let r = run_live(
-        dir.path(),
-        "ardupilot",
-        &["--frame-times", "trigger-seq"],
-        &[
-            "--camera-trigger",
-            "--frame-names",
-            "seq",
-            "--frame-delay",
-            FRAME_DELAY_S,
-        ],
-    );
+    let (by_trigger, by_name) = (dir.path().join("trigger"), dir.path().join("name"));
+    // The same clip twice, side by side, each written 150 ms after its exposure: frames named by
+    // ArduPilot's image number only and timed by CAMERA_FEEDBACK (30 s), and frames named by
+    // their exposure (15 s). Each autopilot waits for orthonav's HEARTBEAT, so each run receives
+    // the whole clip.
+    let (r, named) = std::thread::scope(|s| {
+        let named = s.spawn(|| {
+            run_live(
+                &by_name,
+                "ardupilot",
+                NAMED_SECONDS,
+                &["--frame-times", "name"],
+                &[
+                    "--frame-names",
+                    "time",
+                    "--frame-delay",
+                    FRAME_DELAY_S,
+                    "--wait-link",
+                    "30",
+                ],
+            )
+        });
+        let r = run_live(
+            &by_trigger,
+            "ardupilot",
+            SECONDS,
+            &["--frame-times", "trigger-seq"],
+            &[
+                "--camera-trigger",
+                "--frame-names",
+                "seq",
+                "--frame-delay",
+                FRAME_DELAY_S,
+                "--wait-link",
+                "30",
+            ],
+        );
+        (r, named.join().expect("the run of named frames"))
+    });
     check_common(&r, "GPS_INPUT");
     let link = &r.report["link"];
     assert_eq!(link["sequence_gaps"], 0, "{link}");
@@ -300,8 +359,51 @@ fn ardupilot_loopback_decodes_tracks_and_replays() {
         fused * 10 >= n(&cam["frames"]) * 7,
         "{fused} fixes fused: {cam}"
     );
+    // Trigger-matched or named, the exposures reach the filter alike (the UNIX µs of
+    // CAMERA_FEEDBACK less SYSTEM_TIME's UNIX time at boot are the boot µs the names carry), and
+    // each frame is consumed between the same two fusions: the estimates of the named run are
+    // the first 15 s of the trigger-matched run's, byte for byte. (Frames written at their
+    // exposure instead are taken before the previous frame's fusion: 7 mm apart at most,
+    // docs/results/live.md.)
+    assert_eq!(
+        named.replay["output_digest"].as_str(),
+        named.report["service"]["output_digest"].as_str(),
+        "the named run's recording replays to its digest"
+    );
+    assert_eq!(named.summary["crc_errors"], 0);
+    let named_frames = n(&named.report["camera"]["frames"]);
+    assert!(named_frames >= 70, "{}", named.report["camera"]);
+    assert_eq!(
+        frames_at_log_exposures(&named.recording) as u64,
+        named_frames
+    );
+    let (long, short) = (nav_outputs(&r.replayed), nav_outputs(&named.replayed));
+    // Up to the short run's last state: after it, that run's pending fixes are decided at its end.
+    let end = short.iter().rev().find(|(_, state, _)| *state);
+    let end = end.expect("states in the named run").0;
+    let upto = |v: &[(i64, bool, String)]| -> Vec<(i64, bool, String)> {
+        v.iter().filter(|(t, _, _)| *t <= end).cloned().collect()
+    };
+    let (long, short) = (upto(&long), upto(&short));
+    assert!(
+        short.len() >= 700,
+        "{} outputs in the named run",
+        short.len()
+    );
+    let same = long.iter().zip(&short).take_while(|(a, b)| a == b).count();
+    assert!(
+        same == short.len() && long.len() == short.len(),
+        "the named run's outputs are the trigger-matched run's: {same} of {} equal, the first \
+         differing at {:?} ns",
+        short.len(),
+        short.get(same).map(|x| x.0)
+    );
     println!("summary {}", r.summary);
     println!("latency/clock {} {}", r.report["output"], r.report["clock"]);
+    println!(
+        "named run: {} outputs to {end} ns equal the trigger-matched run's",
+        short.len()
+    );
 }
 
 #[test]
@@ -313,6 +415,7 @@ fn px4_loopback_survives_every_fault() {
     let r = run_live(
         dir.path(),
         "px4",
+        SECONDS,
         &["--frame-times", "trigger-order"],
         &[
             "--camera-trigger",
@@ -472,6 +575,12 @@ const LOG171_AIDED_WITHIN_M: f64 = 0.005;
 /// How far the drift medians may be apart, relative: the same tenth of what the quanta move them
 /// (1.9 % at 10 s, 5.4 % at 30 s against the import).
 const LOG171_DRIFT_WITHIN: f64 = 0.002;
+/// How far the GPS-aided RMS of the run over HIGHRES_IMU may be from `orthonav drift`'s on the
+/// import itself (m): its float32 values are the floats ArduPilot logs, so what is left are the
+/// GPS messages' quanta (0.21 mm, docs/results/live.md) and the origin.
+const LOG171_HIGHRES_AIDED_WITHIN_M: f64 = 0.001;
+/// How far that run's drift medians may be from the import's, relative.
+const LOG171_HIGHRES_DRIFT_WITHIN: f64 = 0.0005;
 
 fn orthonav_json(args: &[&std::ffi::OsStr]) -> Value {
     let out = Command::new(env!("CARGO_BIN_EXE_orthonav"))
@@ -484,10 +593,50 @@ fn orthonav_json(args: &[&std::ffi::OsStr]) -> Value {
     serde_json::from_slice(&out.stdout).expect("a JSON report")
 }
 
+/// A live run of `log` (an import) played by the test autopilot with IMU messages `imu`, GPS
+/// aiding throughout (as in `orthonav drift`'s aided run), into `dir`: its report and recording.
+fn play_log171(dir: &Path, log: &Path, imu: &str) -> (Value, PathBuf) {
+    let port = free_udp_port();
+    let out = dir.join("out");
+    let live = Command::new(env!("CARGO_BIN_EXE_orthonav"))
+        .current_dir(root())
+        .args(["live", "--connect", &format!("udpin:127.0.0.1:{port}")])
+        .arg("--config")
+        .arg(root().join("data/mems_autopilot.toml"))
+        .args(["--gps-denied-after", "1000000", "--idle-exit", "3"])
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("orthonav live");
+    let summary_path = dir.join("summary.json");
+    let peer = Command::new("python3")
+        .current_dir(root())
+        .arg("tests/peers/autopilot.py")
+        .arg("--log")
+        .arg(log)
+        .args(["--connect", &format!("udpout:127.0.0.1:{port}")])
+        .args(["--imu", imu, "--autopilot", "ardupilot"])
+        .args(["--speed", LOG171_SPEED, "--wait-link", "30"])
+        .arg("--summary")
+        .arg(&summary_path)
+        .stdout(Stdio::null())
+        .status()
+        .expect("the test autopilot");
+    assert!(peer.success(), "the test autopilot failed ({imu})");
+    let status = live.wait_with_output().expect("orthonav live ends").status;
+    assert!(status.success(), "orthonav live failed ({imu}): {status:?}");
+    let report = json(&out.join("report.json"));
+    assert_eq!(json(&summary_path)["crc_errors"], 0, "{imu}");
+    assert_eq!(report["link"]["out_of_order"], 0, "{}", report["link"]);
+    (report, out.join("inputs.mcap"))
+}
+
 /// ArduPilot log 171, imported and played live with ArduPilot's messages (RAW_IMU, GPS_RAW_INT,
 /// SCALED_PRESSURE): the live run's GPS-aided error is `orthonav drift`'s on its recording exactly,
 /// and `orthonav drift`'s on the import quantised as those messages quantise it, within what the
-/// quanta do not cover.
+/// quanta do not cover. Beside it the same log played with HIGHRES_IMU (float32, as PX4 streams
+/// it and ArduPilot can) gives `orthonav drift`'s figures on the import itself.
 #[test]
 fn log171_played_live_gives_the_drift_figures() {
     if !python_ready() {
@@ -505,7 +654,7 @@ fn log171_played_live_gives_the_drift_figures() {
         imported.as_os_str(),
         "--json".as_ref(),
     ]);
-    // The import quantised as the stream quantises it, beside the live run.
+    // The import quantised as the stream quantises it, beside the live runs.
     let quantised = dir.path().join("log171-quantised.mcap");
     let quantise = Command::new("python3")
         .current_dir(root())
@@ -516,56 +665,22 @@ fn log171_played_live_gives_the_drift_figures() {
         .stdout(Stdio::null())
         .spawn()
         .expect("the quantiser");
-    let port = free_udp_port();
-    let out = dir.path().join("out");
-    let mems = root().join("data/mems_autopilot.toml");
-    let live = Command::new(env!("CARGO_BIN_EXE_orthonav"))
-        .current_dir(root())
-        .args(["live", "--connect", &format!("udpin:127.0.0.1:{port}")])
-        .arg("--config")
-        .arg(&mems)
-        // GPS aids throughout, as in `orthonav drift`'s aided run.
-        .args(["--gps-denied-after", "1000000", "--idle-exit", "3"])
-        .arg("--out")
-        .arg(&out)
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("orthonav live");
-    let summary_path = dir.path().join("summary.json");
-    let peer = Command::new("python3")
-        .current_dir(root())
-        .arg("tests/peers/autopilot.py")
-        .arg("--log")
-        .arg(&imported)
-        .args(["--connect", &format!("udpout:127.0.0.1:{port}")])
-        .args([
-            "--imu",
-            "raw",
-            "--autopilot",
-            "ardupilot",
-            "--speed",
-            LOG171_SPEED,
-        ])
-        .arg("--summary")
-        .arg(&summary_path)
-        .stdout(Stdio::null())
-        .status()
-        .expect("the test autopilot");
-    assert!(peer.success(), "the test autopilot failed");
-    let status = live.wait_with_output().expect("orthonav live ends").status;
-    assert!(status.success(), "orthonav live failed: {status:?}");
-    let report = json(&out.join("report.json"));
-    let summary = json(&summary_path);
-    assert_eq!(summary["crc_errors"], 0);
+    let (raw_dir, highres_dir) = (dir.path().join("raw"), dir.path().join("highres"));
+    let ((report, recording), (highres, highres_recording)) = std::thread::scope(|s| {
+        let highres = s.spawn(|| play_log171(&highres_dir, &imported, "highres"));
+        let raw = play_log171(&raw_dir, &imported, "raw");
+        (raw, highres.join().expect("the HIGHRES_IMU run"))
+    });
     assert_eq!(report["link"]["imu_message"], "RAW_IMU");
-    assert_eq!(report["link"]["out_of_order"], 0, "{}", report["link"]);
+    assert_eq!(highres["link"]["imu_message"], "HIGHRES_IMU");
+    let mems = root().join("data/mems_autopilot.toml");
     let live_aided = report["gps_aided_horizontal_rms_m"]
         .as_f64()
         .expect("GPS aided the live run");
-    let drift = |log: &Path, config: Option<&Path>| {
+    let drift = |log: &Path, config: Option<&Path>, name: &str| {
         let mut args: Vec<&std::ffi::OsStr> = vec!["drift".as_ref(), log.as_os_str()];
         args.extend(["--deny-for", "30", "--every", "20", "--json"].map(std::ffi::OsStr::new));
-        let o = dir.path().join(format!("drift-{}", config.is_some()));
+        let o = dir.path().join(format!("drift-{name}"));
         args.extend(["--out".as_ref(), o.as_os_str()]);
         if let Some(c) = config {
             args.extend(["--config".as_ref(), c.as_os_str()]);
@@ -573,10 +688,10 @@ fn log171_played_live_gives_the_drift_figures() {
         orthonav_json(&args)
     };
     // The recording carries no import provenance: the MEMS profile is given, as to the live run.
-    let of_recording = drift(&out.join("inputs.mcap"), Some(&mems));
+    let of_recording = drift(&recording, Some(&mems), "recording");
     let quantise = quantise.wait_with_output().expect("the quantiser ends");
     assert!(quantise.status.success(), "the quantiser failed");
-    let of_import = drift(&quantised, None);
+    let of_import = drift(&quantised, None, "quantised");
     let aided = |v: &Value| v["aided_horizontal_error_m"]["rms"].as_f64().unwrap();
     println!(
         "log171 live: aided {live_aided:.4} m; drift of the recording {} ; of the quantised import {}",
@@ -601,6 +716,34 @@ fn log171_played_live_gives_the_drift_figures() {
         assert!(
             (a - b).abs() <= LOG171_DRIFT_WITHIN * b,
             "{k}: {a} m live, {b} m import"
+        );
+    }
+
+    // HIGHRES_IMU: against the import as it is.
+    let highres_aided = highres["gps_aided_horizontal_rms_m"]
+        .as_f64()
+        .expect("GPS aided the HIGHRES_IMU run");
+    let of_highres = drift(&highres_recording, Some(&mems), "highres");
+    let of_unquantised = drift(&imported, None, "import");
+    println!(
+        "log171 live over HIGHRES_IMU: aided {highres_aided:.6} m; drift of the recording {} ; of the import {}",
+        of_highres, of_unquantised
+    );
+    assert!((aided(&of_highres) - highres_aided).abs() < 1e-9);
+    assert!(
+        (aided(&of_unquantised) - highres_aided).abs() <= LOG171_HIGHRES_AIDED_WITHIN_M,
+        "HIGHRES_IMU: drift of the import {} m, live {highres_aided} m",
+        aided(&of_unquantised)
+    );
+    assert_eq!(of_highres["windows"], of_unquantised["windows"]);
+    for k in ["horizontal_drift_10s_m", "horizontal_drift_30s_m"] {
+        let (a, b) = (
+            of_highres[k]["median"].as_f64().unwrap(),
+            of_unquantised[k]["median"].as_f64().unwrap(),
+        );
+        assert!(
+            (a - b).abs() <= LOG171_HIGHRES_DRIFT_WITHIN * b,
+            "HIGHRES_IMU {k}: {a} m live, {b} m import"
         );
     }
 }
