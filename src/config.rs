@@ -131,6 +131,10 @@ pub struct VisionConfig {
     pub fusion_delay_s: f64,
     /// Use every n-th camera frame (1: all).
     pub frame_decimation: u32,
+    /// How a fix's covariance comes from its score surface: `"peak-spread"` (how wide the peak
+    /// is) or `"peak-spread-over-z"` (that width over the peak's z-score: how well its top is
+    /// placed against the surface's noise).
+    pub fix_covariance: orthonav_vision::locate::FixCovariance,
     /// Floor on the fix 1σ used in the filter, ground metres: the map's own horizontal
     /// accuracy, which no match can beat (a property of the map, not of the matcher).
     pub min_sigma_m: f64,
@@ -187,6 +191,7 @@ impl Default for VisionConfig {
             max_radius_m: 400.0,
             fusion_delay_s: 0.25,
             frame_decimation: 1,
+            fix_covariance: orthonav_vision::locate::FixCovariance::PeakSpread,
             min_sigma_m: 1.0,
             flat_field: true,
             fix_error_correlation_s: 0.5,

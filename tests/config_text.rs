@@ -167,6 +167,27 @@ fn the_sequence_keys_are_read_or_refused() {
 }
 
 #[test]
+fn the_fix_covariance_is_read_or_refused() {
+    use orthonav_vision::locate::FixCovariance;
+    let cfg = |text: &str| ServiceConfig::from_toml_str(text, Path::new("x.toml"));
+    assert_eq!(
+        cfg("").unwrap().vision.fix_covariance,
+        FixCovariance::PeakSpread
+    );
+    for c in [FixCovariance::PeakSpread, FixCovariance::PeakSpreadOverZ] {
+        let text = format!("[vision]\nfix_covariance = \"{}\"", c.name());
+        assert_eq!(cfg(&text).unwrap().vision.fix_covariance, c);
+    }
+    let e = cfg("[vision]\nfix_covariance = \"curvature\"")
+        .expect_err("an unknown model")
+        .to_string();
+    assert!(
+        e.contains("fix_covariance") || e.contains("curvature"),
+        "{e}"
+    );
+}
+
+#[test]
 fn the_live_section_is_read_or_refused() {
     let cfg = |text: &str| ServiceConfig::from_toml_str(text, Path::new("x.toml"));
     assert_eq!(cfg("").unwrap().live.frame_reorder_window_s, 0.2);

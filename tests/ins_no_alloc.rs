@@ -167,8 +167,8 @@ fn run_ins(case: Case, count_from_s: f64, skip_s: Option<f64>) -> Run {
         crs: map.crs,
         ground_alt_m: None,
     };
-    let locator = Locator::new(map.clone(), service_locate_config()).expect("a locator");
     let mut cfg = ServiceConfig::load(None).expect("default config");
+    let locator = Locator::new(map.clone(), service_locate_config(&cfg.vision)).expect("a locator");
     if case == Case::WrongFixes {
         cfg.faults.wrong_fix_fraction = 0.3;
     }

@@ -368,7 +368,7 @@ pub fn trial(
     });
     let locator = match map {
         Some((path, m, structure)) => Some(
-            Locator::new(m.clone(), vision::service_locate_config())
+            Locator::new(m.clone(), vision::service_locate_config(&cfg.vision))
                 .and_then(|l| l.with_structure(structure))
                 .map_err(|e| ServiceError::input(path, e))?,
         ),

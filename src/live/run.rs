@@ -458,7 +458,7 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
             &cfg.vision.map_bands,
             cfg.vision.map_structure_bands.as_ref(),
             cfg.vision.map_pixel_m,
-            vision::service_locate_config(),
+            vision::service_locate_config(&cfg.vision),
         )?
         .locator;
         (

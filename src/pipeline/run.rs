@@ -76,10 +76,7 @@ fn open_vision(
         &cfg.vision.map_bands,
         cfg.vision.map_structure_bands.as_ref(),
         cfg.vision.map_pixel_m,
-        orthonav_vision::locate::LocateConfig {
-            map_cache_mb: cfg.vision.map_cache_mb,
-            ..vision::service_locate_config()
-        },
+        vision::service_locate_config(&cfg.vision),
     )?
     .locator;
     let map = locator.map().cloned();

@@ -475,11 +475,16 @@ impl VisionLink for NoVision {
     }
 }
 
-/// The matcher's configuration inside the service: the filter models how an attitude error moves
-/// a fix (`orthonav_filter::aiding::camera_fix_attitude_jacobian`), so the matcher must not add it to the fix covariance too.
-pub fn service_locate_config() -> orthonav_vision::locate::LocateConfig {
+/// The matcher's configuration inside the service, from `[vision]`: the filter models how an
+/// attitude error moves a fix (`orthonav_filter::aiding::camera_fix_attitude_jacobian`), so the
+/// matcher must not add it to the fix covariance too.
+pub fn service_locate_config(
+    v: &crate::config::VisionConfig,
+) -> orthonav_vision::locate::LocateConfig {
     orthonav_vision::locate::LocateConfig {
         tilt_sigma_rad: 0.0,
+        map_cache_mb: v.map_cache_mb,
+        fix_covariance: v.fix_covariance,
         ..orthonav_vision::locate::LocateConfig::default()
     }
 }
