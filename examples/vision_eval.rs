@@ -295,6 +295,7 @@ struct LocateOverlay {
     min_texture: Option<f64>,
     min_on_map: Option<f64>,
     sigma_floor_px: Option<f64>,
+    fix_covariance: Option<orthonav_vision::locate::FixCovariance>,
     match_area_px: Option<f64>,
     map_cache_mb: Option<f64>,
 }
@@ -354,6 +355,7 @@ impl LocateOverlay {
             mut min_texture,
             mut min_on_map,
             mut sigma_floor_px,
+            mut fix_covariance,
             mut match_area_px,
             mut map_cache_mb,
         } = base;
@@ -384,6 +386,7 @@ impl LocateOverlay {
         set(&mut min_texture, self.min_texture);
         set(&mut min_on_map, self.min_on_map);
         set(&mut sigma_floor_px, self.sigma_floor_px);
+        set(&mut fix_covariance, self.fix_covariance);
         set(&mut match_area_px, self.match_area_px);
         set(&mut map_cache_mb, self.map_cache_mb);
         LocateConfig {
@@ -401,6 +404,7 @@ impl LocateOverlay {
             min_texture,
             min_on_map,
             sigma_floor_px,
+            fix_covariance,
             match_area_px,
             map_cache_mb,
         }
