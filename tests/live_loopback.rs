@@ -707,17 +707,7 @@ fn log171_played_live_gives_the_drift_figures() {
         "drift of the quantised import {} m, live {live_aided} m",
         aided(&of_import)
     );
-    assert_eq!(of_recording["windows"], of_import["windows"]);
-    for k in ["horizontal_drift_10s_m", "horizontal_drift_30s_m"] {
-        let (a, b) = (
-            of_recording[k]["median"].as_f64().unwrap(),
-            of_import[k]["median"].as_f64().unwrap(),
-        );
-        assert!(
-            (a - b).abs() <= LOG171_DRIFT_WITHIN * b,
-            "{k}: {a} m live, {b} m import"
-        );
-    }
+    drift_medians_agree(&of_recording, &of_import, LOG171_DRIFT_WITHIN, "");
 
     // HIGHRES_IMU: against the import as it is.
     let highres_aided = highres["gps_aided_horizontal_rms_m"]
@@ -735,15 +725,26 @@ fn log171_played_live_gives_the_drift_figures() {
         "HIGHRES_IMU: drift of the import {} m, live {highres_aided} m",
         aided(&of_unquantised)
     );
-    assert_eq!(of_highres["windows"], of_unquantised["windows"]);
+    drift_medians_agree(
+        &of_highres,
+        &of_unquantised,
+        LOG171_HIGHRES_DRIFT_WITHIN,
+        "HIGHRES_IMU ",
+    );
+}
+
+/// Two `orthonav drift` reports over the same windows give the same drift medians, within a
+/// fraction of the import's.
+fn drift_medians_agree(live: &Value, import: &Value, within: f64, label: &str) {
+    assert_eq!(live["windows"], import["windows"]);
     for k in ["horizontal_drift_10s_m", "horizontal_drift_30s_m"] {
         let (a, b) = (
-            of_highres[k]["median"].as_f64().unwrap(),
-            of_unquantised[k]["median"].as_f64().unwrap(),
+            live[k]["median"].as_f64().unwrap(),
+            import[k]["median"].as_f64().unwrap(),
         );
         assert!(
-            (a - b).abs() <= LOG171_HIGHRES_DRIFT_WITHIN * b,
-            "HIGHRES_IMU {k}: {a} m live, {b} m import"
+            (a - b).abs() <= within * b,
+            "{label}{k}: {a} m live, {b} m import"
         );
     }
 }
