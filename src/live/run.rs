@@ -11,7 +11,7 @@ use super::record::{RecordReport, recorder};
 use super::timesync::{ClockReport, ClockSync, EPOCH_THRESHOLD_US, Timesync, log_time};
 use super::trigger::{TriggerMatcher, TriggerMessage, TriggerReport};
 use crate::bench::realtime;
-use crate::config::ServiceConfig;
+use crate::config::{LiveConfig, ServiceConfig};
 use crate::error::{Result, ServiceError};
 use crate::pipeline::inputs::nav_map_path;
 use crate::pipeline::report::{ReplayReport, build_report};
@@ -275,6 +275,30 @@ fn restamp(input: &mut Input, t: TimeNs) {
 }
 
 impl Merge {
+    /// A merge whose frame reorder window is the configuration's `live.frame_reorder_window_s`.
+    fn new(
+        in_tx: Sender<Input>,
+        rec_tx: Sender<Input>,
+        arrivals: Arc<Arrivals>,
+        live: &LiveConfig,
+    ) -> Self {
+        Merge {
+            in_tx,
+            rec_tx,
+            last_t: None,
+            last_imu: None,
+            last_dt: None,
+            pending: BTreeMap::new(),
+            n: 0,
+            window: TimeNs::from_secs_f64(live.frame_reorder_window_s),
+            last_frame: None,
+            link: LinkReport::default(),
+            camera: CameraReport::default(),
+            arrivals,
+            closed: false,
+        }
+    }
+
     fn forward(&mut self, input: Input) {
         if let Some(t) = input.stamp() {
             self.last_t = Some(self.last_t.map_or(t, |l| l.max(t)));
@@ -511,21 +535,7 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
     }
     let ins_cfg = cfg.clone();
     let jitter = cfg.faults.vision_jitter_max_ms;
-    let mut merge = Merge {
-        in_tx,
-        rec_tx,
-        last_t: None,
-        last_imu: None,
-        last_dt: None,
-        pending: BTreeMap::new(),
-        n: 0,
-        window: TimeNs::from_secs_f64(cfg.live.frame_reorder_window_s),
-        last_frame: None,
-        link: LinkReport::default(),
-        camera: CameraReport::default(),
-        arrivals: arrivals.clone(),
-        closed: false,
-    };
+    let mut merge = Merge::new(in_tx, rec_tx, arrivals.clone(), &cfg.live);
     let mut clock = ClockSync::default();
     let mut timesync = Timesync::default();
     let mut converter = Converter::default();
@@ -906,26 +916,19 @@ pub fn run(opts: &LiveOptions) -> Result<LiveReport> {
 mod tests {
     use super::*;
     use orthonav_replay::{BaroSample, CameraFrame, ImageFormat, ImuSample};
+    use std::path::Path;
 
-    fn merge() -> (Merge, crossbeam_channel::Receiver<Input>) {
+    /// A merge as `run` builds it from the configuration text `toml`.
+    fn merge_of(toml: &str) -> (Merge, crossbeam_channel::Receiver<Input>) {
+        let cfg = ServiceConfig::from_toml_str(toml, Path::new("cfg.toml")).unwrap();
         let (in_tx, in_rx) = bounded(64);
         let (rec_tx, _rec_rx) = bounded(64);
-        let m = Merge {
-            in_tx,
-            rec_tx,
-            last_t: None,
-            last_imu: None,
-            last_dt: None,
-            pending: BTreeMap::new(),
-            n: 0,
-            window: ms(50),
-            last_frame: None,
-            link: LinkReport::default(),
-            camera: CameraReport::default(),
-            arrivals: Arc::new(Arrivals::default()),
-            closed: false,
-        };
+        let m = Merge::new(in_tx, rec_tx, Arc::new(Arrivals::default()), &cfg.live);
         (m, in_rx)
+    }
+
+    fn merge() -> (Merge, crossbeam_channel::Receiver<Input>) {
+        merge_of("[live]\nframe_reorder_window_s = 0.05")
     }
 
     fn ms(t: i64) -> TimeNs {
@@ -1027,6 +1030,27 @@ mod tests {
         assert_eq!(
             (m.camera.reordered, m.camera.late, m.camera.out_of_order),
             (1, 1, 1)
+        );
+    }
+
+    #[test]
+    fn the_configured_reorder_window_decides_which_late_frames_are_fused() {
+        // A frame 80 ms behind the stream: within the default 0.2 s window, beyond 0.05 s.
+        let late_by_80_ms = |toml: &str| {
+            let (mut m, rx) = merge_of(toml);
+            let now = Instant::now();
+            m.imu(imu(200), now, now);
+            m.offer(frame(120));
+            let got: Vec<Option<TimeNs>> = rx.try_iter().map(|i| i.stamp()).collect();
+            (got, m.camera.reordered, m.camera.late)
+        };
+        assert_eq!(
+            late_by_80_ms(""),
+            (vec![Some(ms(200)), Some(ms(120))], 1, 0)
+        );
+        assert_eq!(
+            late_by_80_ms("[live]\nframe_reorder_window_s = 0.05"),
+            (vec![Some(ms(200))], 0, 1)
         );
     }
 }
