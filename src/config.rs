@@ -146,10 +146,6 @@ pub struct VisionConfig {
     /// within `2 ×` this count as one independent fix in the update (not in the gate); 0 treats
     /// every fix as independent.
     pub fix_error_correlation_s: f64,
-    /// Take the correlation time of each fix from its footprint instead, when longer than
-    /// `fix_error_correlation_s`: half the time the camera takes to fly the footprint's size
-    /// (√area / ground speed), the integral time scale of an error shared while frames overlap.
-    pub fix_error_correlation_from_footprint: bool,
     /// Frames one fix is matched on, this one included (1: single frames; at most 16): the
     /// earlier ones warped with the filter's pose at their own exposures into one footprint
     /// (`orthonav_vision::sequence`). The first frames of a flight, and any whose sequence
@@ -199,7 +195,6 @@ impl Default for VisionConfig {
             min_sigma_m: 1.0,
             flat_field: true,
             fix_error_correlation_s: 0.5,
-            fix_error_correlation_from_footprint: false,
             sequence_frames: 1,
             sequence_stride: 1,
             sequence_max_span_s: 5.0,

@@ -282,12 +282,6 @@ impl NavLoop {
             }
         };
         event.matched = true;
-        let footprint_s = self
-            .cfg
-            .vision
-            .fix_error_correlation_from_footprint
-            .then(|| self.footprint_crossing_s(p.exposure))
-            .flatten();
         let (Some(st), Some(geom)) = (self.state.as_mut(), self.geometry.as_ref()) else {
             return event;
         };
@@ -312,11 +306,7 @@ impl NavLoop {
         // A sequence fix: the frames' relative motion is uncertain, each frame couples its own
         // attitude, and consecutive fixes share frames over their span as well as the ground.
         let mut h = horizontal_fix_jacobian(&p.att_m_per_rad);
-        let mut correlation_s = self
-            .cfg
-            .vision
-            .fix_error_correlation_s
-            .max(footprint_s.unwrap_or(0.0));
+        let mut correlation_s = self.cfg.vision.fix_error_correlation_s;
         if let (Some(m), true) = (p.sequence, frames > 1) {
             h = if self.cfg.vision.sequence_carry_back {
                 sequence_fix_jacobian(&m.att_m_per_rad, &m.span)
@@ -416,35 +406,6 @@ impl NavLoop {
 
 /// The camera pose on the map that an estimate gives (grid units: ground metres times the
 /// point scale), its geodetic position and the point scale there.
-/// Slowest ground speed of [`NavLoop::footprint_crossing_s`] (m/s): hovering, frames share
-/// their ground for as long as the vehicle stays, and a metre a second keeps that finite.
-const FOOTPRINT_SPEED_FLOOR_M_S: f64 = 1.0;
-
-impl NavLoop {
-    /// Half the time the camera takes to fly its nadir footprint's size (√area) at the
-    /// estimated ground speed, at an exposure (s): if a fix's error lasts while frames overlap,
-    /// its autocorrelation falls linearly over the crossing time, and this is its integral.
-    fn footprint_crossing_s(&self, exposure: TimeNs) -> Option<f64> {
-        let (st, geom, camera) = (
-            self.state.as_ref()?,
-            self.geometry.as_ref()?,
-            self.camera.as_ref()?,
-        );
-        let (nominal, _) = st.nav.state_at(exposure)?;
-        let ground = geom
-            .ground_alt_m
-            .or(self.origin.and_then(|o| o.ground_alt_m))
-            .unwrap_or(0.0);
-        let height_m = st.frame.to_geodetic(&nominal.pos_ned_m).height_m - ground;
-        let i = &camera.intrinsics;
-        let side_m = (f64::from(i.width) * f64::from(i.height) / (i.fx * i.fy)).sqrt()
-            * height_m.max(0.0);
-        let v = nominal.vel_ned_m_s;
-        let speed = v.x.hypot(v.y).max(FOOTPRINT_SPEED_FLOOR_M_S);
-        Some(0.5 * side_m / speed)
-    }
-}
-
 fn camera_pose(
     st: &Aligned,
     geom: &MapGeometry,
