@@ -104,6 +104,18 @@ struct Args {
     /// the last frame alone first, the sequence only when that is refused (mode `<mode>+single`).
     #[arg(long)]
     single_first: bool,
+    /// Also evaluates each length > 1 grown by the trust test (`Locator::locate_sequence_grown`):
+    /// the newest 1, 2, 4 … frames up to the length, the first accepted kept (mode `<mode>+grow`).
+    #[arg(long)]
+    grow: bool,
+    /// Search half-widths (m), comma separated: each is the window of a prior with σ a third of
+    /// it (60: σ 20 m, the window the trust thresholds were set on).
+    #[arg(long, value_delimiter = ',', default_value = "60")]
+    windows: Vec<f64>,
+    /// `LocateConfig::trust_area_m` values (m), comma separated: the smallest half-width the
+    /// trust test reads (0: the search window alone).
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    trust_areas: Vec<f64>,
     /// Writes one JSON row per length and mode.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -125,6 +137,8 @@ struct Sequence {
 #[derive(serde::Serialize)]
 struct Row {
     agl_m: f64,
+    window_m: f64,
+    trust_area_m: f64,
     sequence: usize,
     mode: String,
     stride: u64,
@@ -138,6 +152,8 @@ struct Row {
     gross_fraction_of_accepted: f64,
     within_3sigma_of_accepted: f64,
     median_fix_ms: f64,
+    /// Frames per accepted fix (the length, but when grown).
+    mean_frames_of_accepted: f64,
     median_error_success_m: f64,
     refused_before_match: usize,
 }
@@ -180,9 +196,9 @@ fn main() -> Result<(), String> {
             .map(Arc::new)
             .collect();
     let others = open(&args.frames)?;
-    let loc = Locator::new_bands(maps.clone(), LocateConfig::default())
-        .and_then(|l| l.with_structure(&structure))
-        .map_err(|e| e.to_string())?;
+    if args.windows.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
+        return Err("--windows: every half-width must be positive".into());
+    }
     let cam = Intrinsics::thesis_360x288();
     let agl = args.agl;
     let dt_s = args.stride as f64 / args.camera_hz;
@@ -269,124 +285,159 @@ fn main() -> Result<(), String> {
             truth_north_m: north,
         });
     }
-    let window = SearchWindow {
-        sigma_east_m: 20.0,
-        sigma_north_m: 20.0,
-        radius_m: 100.0,
-    };
     let mut rows = Vec::new();
     let mut lengths = args.sequence.clone();
     lengths.sort_unstable();
     lengths.dedup();
-    for &len in &lengths {
-        let run_modes: Vec<(Option<SequenceMode>, bool)> = if len == 1 {
-            vec![(None, false)]
-        } else {
-            let firsts: &[bool] = if args.single_first {
-                &[false, true]
-            } else {
-                &[false]
+    for &trust_area_m in &args.trust_areas {
+        let loc = Locator::new_bands(
+            maps.clone(),
+            LocateConfig {
+                trust_area_m,
+                ..LocateConfig::default()
+            },
+        )
+        .and_then(|l| l.with_structure(&structure))
+        .map_err(|e| e.to_string())?;
+        for &window_m in &args.windows {
+            let window = SearchWindow {
+                sigma_east_m: window_m / 3.0,
+                sigma_north_m: window_m / 3.0,
+                radius_m: window_m,
             };
-            modes
-                .iter()
-                .flat_map(|&m| firsts.iter().map(move |&f| (Some(m), f)))
-                .collect()
-        };
-        for (mode, single_first) in run_modes {
-            let (mut ok, mut acc, mut acc_ok, mut gross, mut in3, mut before) =
-                (0usize, 0usize, 0usize, 0usize, 0usize, 0usize);
-            let (mut times, mut errs_ok) = (Vec::new(), Vec::new());
-            for s in &seqs {
-                let views: Vec<SequenceView> = s.frames[n_max - len..]
-                    .iter()
-                    .map(|f| SequenceView {
-                        bands: f.imgs.iter().collect(),
-                        prior: f.told,
-                    })
-                    .collect();
-                let t0 = Instant::now();
-                let alone = single_first.then(|| {
-                    loc.locate_sequence(&views[len - 1..], &cam, window, SequenceMode::Composite)
-                });
-                let res = match alone {
-                    Some(Ok(f)) => Ok(f),
-                    _ => loc.locate_sequence(
-                        &views,
-                        &cam,
-                        window,
-                        mode.unwrap_or(SequenceMode::Composite),
-                    ),
-                };
-                times.push(t0.elapsed().as_secs_f64() * 1e3);
-                let (fix, accepted): (Fix, bool) = match res {
-                    Ok(f) => (f, true),
-                    Err(Refusal::Rejected { fix, .. }) => (*fix, false),
-                    Err(_) => {
-                        before += 1;
-                        continue;
+            for &len in &lengths {
+                // (mode, the frame alone first, grown by the trust test)
+                let run_modes: Vec<(Option<SequenceMode>, bool, bool)> = if len == 1 {
+                    vec![(None, false, false)]
+                } else {
+                    let mut variants = vec![(false, false)];
+                    if args.single_first {
+                        variants.push((true, false));
                     }
+                    if args.grow {
+                        variants.push((false, true));
+                    }
+                    modes
+                        .iter()
+                        .flat_map(|&m| variants.iter().map(move |&(f, g)| (Some(m), f, g)))
+                        .collect()
                 };
-                let (de, dn) = (fix.east_m - s.truth_east_m, fix.north_m - s.truth_north_m);
-                let err = de.hypot(dn);
-                let good = err < 10.0;
-                ok += good as usize;
-                if good {
-                    errs_ok.push(err);
-                }
-                if accepted {
-                    acc += 1;
-                    acc_ok += good as usize;
-                    let c = fix.cov_en_m2;
-                    let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
-                    let m2 = if det > 0.0 {
-                        (c[1][1] * de * de - 2.0 * c[0][1] * de * dn + c[0][0] * dn * dn) / det
-                    } else {
-                        f64::INFINITY
-                    };
-                    in3 += (m2 <= 11.83) as usize;
-                    gross += (!good && m2 > 11.83) as usize;
+                for (mode, single_first, grow) in run_modes {
+                    let mut frames_used = 0usize;
+                    let (mut ok, mut acc, mut acc_ok, mut gross, mut in3, mut before) =
+                        (0usize, 0usize, 0usize, 0usize, 0usize, 0usize);
+                    let (mut times, mut errs_ok) = (Vec::new(), Vec::new());
+                    for s in &seqs {
+                        let views: Vec<SequenceView> = s.frames[n_max - len..]
+                            .iter()
+                            .map(|f| SequenceView {
+                                bands: f.imgs.iter().collect(),
+                                prior: f.told,
+                            })
+                            .collect();
+                        let t0 = Instant::now();
+                        let alone = single_first.then(|| {
+                            loc.locate_sequence(
+                                &views[len - 1..],
+                                &cam,
+                                window,
+                                SequenceMode::Composite,
+                            )
+                        });
+                        let mode = mode.unwrap_or(SequenceMode::Composite);
+                        let res = match alone {
+                            Some(Ok(f)) => Ok(f),
+                            _ if grow => loc.locate_sequence_grown(&views, &cam, window, mode).map(
+                                |(f, k)| {
+                                    frames_used += k;
+                                    f
+                                },
+                            ),
+                            _ => loc.locate_sequence(&views, &cam, window, mode),
+                        };
+                        times.push(t0.elapsed().as_secs_f64() * 1e3);
+                        let (fix, accepted): (Fix, bool) = match res {
+                            Ok(f) => (f, true),
+                            Err(Refusal::Rejected { fix, .. }) => (*fix, false),
+                            Err(_) => {
+                                before += 1;
+                                continue;
+                            }
+                        };
+                        let (de, dn) = (fix.east_m - s.truth_east_m, fix.north_m - s.truth_north_m);
+                        let err = de.hypot(dn);
+                        let good = err < 10.0;
+                        ok += good as usize;
+                        if good {
+                            errs_ok.push(err);
+                        }
+                        if accepted {
+                            acc += 1;
+                            acc_ok += good as usize;
+                            let c = fix.cov_en_m2;
+                            let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+                            let m2 = if det > 0.0 {
+                                (c[1][1] * de * de - 2.0 * c[0][1] * de * dn + c[0][0] * dn * dn)
+                                    / det
+                            } else {
+                                f64::INFINITY
+                            };
+                            in3 += (m2 <= 11.83) as usize;
+                            gross += (!good && m2 > 11.83) as usize;
+                        }
+                    }
+                    let nf = seqs.len() as f64;
+                    rows.push(Row {
+                        agl_m: agl,
+                        window_m,
+                        trust_area_m,
+                        sequence: len,
+                        mode: match (mode, single_first, grow) {
+                            (None, _, _) => "single".to_string(),
+                            (Some(m), _, true) => format!("{}+grow", m.name()),
+                            (Some(m), false, _) => m.name().to_string(),
+                            (Some(m), true, _) => format!("{}+single", m.name()),
+                        },
+                        mean_frames_of_accepted: if grow && acc > 0 {
+                            frames_used as f64 / acc as f64
+                        } else {
+                            len as f64
+                        },
+                        stride: args.stride,
+                        span_s: dt_s * (len - 1) as f64,
+                        sequences: seqs.len(),
+                        success: ok as f64 / nf,
+                        accepted: acc,
+                        precision: if acc > 0 {
+                            acc_ok as f64 / acc as f64
+                        } else {
+                            f64::NAN
+                        },
+                        recall: acc_ok as f64 / nf,
+                        gross,
+                        gross_fraction_of_accepted: if acc > 0 {
+                            gross as f64 / acc as f64
+                        } else {
+                            0.0
+                        },
+                        within_3sigma_of_accepted: if acc > 0 {
+                            in3 as f64 / acc as f64
+                        } else {
+                            f64::NAN
+                        },
+                        median_fix_ms: median(&mut times),
+                        median_error_success_m: median(&mut errs_ok),
+                        refused_before_match: before,
+                    });
                 }
             }
-            let nf = seqs.len() as f64;
-            rows.push(Row {
-                agl_m: agl,
-                sequence: len,
-                mode: match (mode, single_first) {
-                    (None, _) => "single".to_string(),
-                    (Some(m), false) => m.name().to_string(),
-                    (Some(m), true) => format!("{}+single", m.name()),
-                },
-                stride: args.stride,
-                span_s: dt_s * (len - 1) as f64,
-                sequences: seqs.len(),
-                success: ok as f64 / nf,
-                accepted: acc,
-                precision: if acc > 0 {
-                    acc_ok as f64 / acc as f64
-                } else {
-                    f64::NAN
-                },
-                recall: acc_ok as f64 / nf,
-                gross,
-                gross_fraction_of_accepted: if acc > 0 {
-                    gross as f64 / acc as f64
-                } else {
-                    0.0
-                },
-                within_3sigma_of_accepted: if acc > 0 {
-                    in3 as f64 / acc as f64
-                } else {
-                    f64::NAN
-                },
-                median_fix_ms: median(&mut times),
-                median_error_success_m: median(&mut errs_ok),
-                refused_before_match: before,
-            });
         }
     }
     println!(
-        "{:>5} {:>4} {:<12} {:>6} {:>7} {:>5} {:>9} {:>7} {:>5} {:>6} {:>7}",
+        "{:>5} {:>4} {:>5} {:>4} {:<12} {:>6} {:>7} {:>5} {:>9} {:>7} {:>5} {:>6} {:>7}",
         "agl",
+        "win",
+        "trust",
         "N",
         "mode",
         "span_s",
@@ -400,8 +451,10 @@ fn main() -> Result<(), String> {
     );
     for r in &rows {
         println!(
-            "{:>5.0} {:>4} {:<12} {:>6.1} {:>7.3} {:>5} {:>9.3} {:>7.3} {:>5} {:>6.3} {:>7.3}",
+            "{:>5.0} {:>4.0} {:>5.0} {:>4} {:<12} {:>6.1} {:>7.3} {:>5} {:>9.3} {:>7.3} {:>5} {:>6.3} {:>7.3}",
             r.agl_m,
+            r.window_m,
+            r.trust_area_m,
             r.sequence,
             r.mode,
             r.span_s,

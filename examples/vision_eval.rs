@@ -298,6 +298,7 @@ struct LocateOverlay {
     fix_covariance: Option<orthonav_vision::locate::FixCovariance>,
     match_area_px: Option<f64>,
     map_cache_mb: Option<f64>,
+    trust_area_m: Option<f64>,
 }
 
 /// The `[min_peak_z]` table of [`LocateOverlay`]: the thresholds (standard deviations) for a
@@ -358,6 +359,7 @@ impl LocateOverlay {
             mut fix_covariance,
             mut match_area_px,
             mut map_cache_mb,
+            mut trust_area_m,
         } = base;
         fn set<T>(field: &mut T, value: Option<T>) {
             if let Some(v) = value {
@@ -389,6 +391,7 @@ impl LocateOverlay {
         set(&mut fix_covariance, self.fix_covariance);
         set(&mut match_area_px, self.match_area_px);
         set(&mut map_cache_mb, self.map_cache_mb);
+        set(&mut trust_area_m, self.trust_area_m);
         LocateConfig {
             matcher,
             features,
@@ -407,6 +410,7 @@ impl LocateOverlay {
             fix_covariance,
             match_area_px,
             map_cache_mb,
+            trust_area_m,
         }
     }
 }

@@ -2,6 +2,7 @@
 # Sequence fixes on every map/frame pair of the NAIP years in DATA (six pairs), at the heights of
 # AGLS, over several seeds: examples/sequence_eval.rs for each cell, then one markdown table of
 # success, precision, recall and gross errors (accepted, beyond 10 m and 3σ) per pair, height,
+# search window, trust area (sequence_eval's --windows and --trust-areas, as extra args),
 # sequence length and mode, pooled over the seeds, and the median time of one fix.
 #
 #   scripts/sequence_eval.sh [SEEDS] [-- extra sequence_eval args]
@@ -49,11 +50,11 @@ done
 jq -rs '
   def r3: . * 1000 | round / 1000;
   def med: sort | .[(length / 2 | floor)];
-  "| map / frames | AGL | N | mode | span s | sequences | success | precision | recall | gross (of accepted) | fix ms |",
-  "|---|---|---|---|---|---|---|---|---|---|---|",
-  (group_by([.map, .frames, -.agl_m, .sequence, .mode])[] |
+  "| map / frames | AGL | window m | trust area m | N | mode | span s | sequences | success | precision | recall | gross (of accepted) | fix ms |",
+  "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+  (group_by([.map, .frames, -.agl_m, (.window_m // 60), (.trust_area_m // 0), .sequence, .mode])[] |
     (map(.sequences) | add) as $n |
     (map(.accepted) | add) as $acc |
     (map((.precision // 0) * .accepted) | add | round) as $ok |
-    "| \(.[0].map) / \(.[0].frames) | \(.[0].agl_m) m | \(.[0].sequence) | \(.[0].mode) | \(.[0].span_s | r3) | \($n) | \(map(.success * .sequences) | add / $n | r3) | \(if $acc > 0 then ($ok / $acc | r3) else "–" end) | \(map(.recall * .sequences) | add / $n | r3) | \(map(.gross) | add) of \($acc) | \(map(.median_fix_ms) | med * 100 | round / 100) |")
+    "| \(.[0].map) / \(.[0].frames) | \(.[0].agl_m) m | \(.[0].window_m // 60) | \(.[0].trust_area_m // 0) | \(.[0].sequence) | \(.[0].mode) | \(.[0].span_s | r3) | \($n) | \(map(.success * .sequences) | add / $n | r3) | \(if $acc > 0 then ($ok / $acc | r3) else "–" end) | \(map(.recall * .sequences) | add / $n | r3) | \(map(.gross) | add) of \($acc) | \(map(.median_fix_ms) | med * 100 | round / 100) |")
 ' "$OUT/rows.jsonl"

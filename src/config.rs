@@ -174,6 +174,16 @@ pub struct VisionConfig {
     /// frames that do not gain the earlier ones (`false`: every frame with earlier ones kept is
     /// matched as a sequence, the first design).
     pub sequence_when_refused: bool,
+    /// Grow each sequence from the frame alone while the trust test refuses it: the newest 1,
+    /// 2, 4 … frames up to the `sequence_frames` sent, the first length accepted kept; the trust
+    /// test says when the footprint holds structure enough, so the length follows the ground.
+    /// Takes the place of `sequence_when_refused` (`false`: the frame alone, then all).
+    pub sequence_grow: bool,
+    /// Smallest half-width of the score surface the trust test reads (m): a search window
+    /// held at `min_radius_m` is scored over this much, so that the trust figures mean what
+    /// they meant where the thresholds were set; the fix must still lie in the window
+    /// (`LocateConfig::trust_area_m`; 0: the window alone).
+    pub trust_area_m: f64,
 }
 
 impl Default for VisionConfig {
@@ -202,6 +212,8 @@ impl Default for VisionConfig {
             sequence_span_correlation: 0.0,
             sequence_carry_back: true,
             sequence_when_refused: true,
+            sequence_grow: false,
+            trust_area_m: 0.0,
         }
     }
 }
@@ -317,7 +329,7 @@ impl ServiceConfig {
         let a = &self.aiding;
         let v = &self.vision;
         let window_s = self.live.frame_reorder_window_s;
-        let checks: [(bool, &str); 17] = [
+        let checks: [(bool, &str); 18] = [
             (
                 v.map_pixel_m.is_none_or(|m| m > 0.0 && m.is_finite()),
                 "vision.map_pixel_m must be > 0",
@@ -363,6 +375,10 @@ impl ServiceConfig {
             (
                 v.search_k_sigma > 0.0 && v.search_k_sigma.is_finite(),
                 "vision.search_k_sigma must be > 0",
+            ),
+            (
+                v.trust_area_m.is_finite() && (0.0..=10_000.0).contains(&v.trust_area_m),
+                "vision.trust_area_m must be in [0, 10000]",
             ),
             (
                 v.min_radius_m > 0.0 && v.max_radius_m >= v.min_radius_m,

@@ -57,6 +57,9 @@ pub struct SequenceMembers {
     /// Match the frame alone first, and the sequence only if it is refused
     /// (`vision.sequence_when_refused`).
     pub when_refused: bool,
+    /// Grow the sequence from the frame alone while the trust test refuses it: the newest
+    /// 1, 2, 4 … frames, up to all (`vision.sequence_grow`).
+    pub grow: bool,
 }
 
 impl SequenceMembers {
@@ -67,6 +70,7 @@ impl SequenceMembers {
             len: 0,
             mode,
             when_refused: false,
+            grow: false,
         }
     }
 
@@ -259,7 +263,30 @@ pub fn process_kept(
             .map(|f| (f, 1))
     };
     let mut result = None;
-    if req.sequence.when_refused && !req.sequence.is_empty() {
+    if req.sequence.grow && !req.sequence.is_empty() {
+        let mut views: Vec<SequenceView> = req
+            .sequence
+            .iter()
+            .filter_map(|m| {
+                kept.get(m.id).map(|b| SequenceView {
+                    bands: b.iter().collect(),
+                    prior: m.prior,
+                })
+            })
+            .collect();
+        views.push(SequenceView {
+            bands: bands.iter().collect(),
+            prior: req.prior,
+        });
+        let grown = locator
+            .locate_sequence_grown(&views, &req.intrinsics, req.window, req.sequence.mode)
+            .map(|(fix, n)| (fix, n as u32));
+        if let Err(Refusal::MapUnreadable(why)) = grown {
+            return Err(MapFault(why));
+        }
+        result = Some(grown);
+    }
+    if result.is_none() && req.sequence.when_refused && !req.sequence.is_empty() {
         match single(locator) {
             Err(Refusal::MapUnreadable(why)) => return Err(MapFault(why)),
             Ok(fix) => result = Some(Ok(fix)),
@@ -267,7 +294,7 @@ pub fn process_kept(
             Err(refusal) => result = Some(Err(refusal)),
         }
     }
-    if !matches!(result, Some(Ok(_))) {
+    if !req.sequence.grow && !matches!(result, Some(Ok(_))) {
         let mut views: Vec<SequenceView> = req
             .sequence
             .iter()
@@ -485,6 +512,7 @@ pub fn service_locate_config(
         tilt_sigma_rad: 0.0,
         map_cache_mb: v.map_cache_mb,
         fix_covariance: v.fix_covariance,
+        trust_area_m: v.trust_area_m,
         ..orthonav_vision::locate::LocateConfig::default()
     }
 }

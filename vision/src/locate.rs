@@ -92,6 +92,13 @@ pub struct LocateConfig {
     /// Memory for the map's derived rasters, MB: a map whose rasters fit is indexed whole when
     /// the locator is built; a larger one window by window, as frames ask for them.
     pub map_cache_mb: f64,
+    /// Smallest half-width of the score surface the trust test reads, ground metres: a smaller
+    /// search window is scored over this much so that `peak_ratio` and `peak_z` mean what they
+    /// meant where `max_peak_ratio` and `min_peak_z` were set (`vision_eval`'s 3 × 20 m). The
+    /// fix must still lie in the search window; the "no match" level is read over this square
+    /// around the prior; a rival anywhere scored counts ([`trust::analyse_in`]). 0: the search
+    /// window alone, whatever its size.
+    pub trust_area_m: f64,
 }
 
 /// How a fix's covariance comes from its score surface ([`trust::PeakAnalysis`]).
@@ -149,6 +156,7 @@ impl Default for LocateConfig {
             fix_covariance: FixCovariance::PeakSpread,
             match_area_px: 6100.0,
             map_cache_mb: DEFAULT_MAP_CACHE_MB,
+            trust_area_m: 0.0,
         }
     }
 }
@@ -400,6 +408,8 @@ pub struct Prepared {
     /// Grid units per ground metre at the search centre ([`Locator::grid_units_per_m`]): what
     /// turns the configuration's ground metres into the level's pixels.
     pub grid_per_m: f64,
+    /// The parts of the score surface the trust test reads ([`LocateConfig::trust_area_m`]).
+    pub trust: trust::TrustRegions,
 }
 
 impl Locator {
@@ -617,6 +627,11 @@ fn check_config(
         if !(cfg.match_area_px >= 0.0 && cfg.map_cache_mb >= 0.0) {
             return Err(LocatorError::Config(
                 "match_area_px and map_cache_mb must be >= 0",
+            ));
+        }
+        if !(cfg.trust_area_m.is_finite() && (0.0..=10_000.0).contains(&cfg.trust_area_m)) {
+            return Err(LocatorError::Config(
+                "trust_area_m must be finite, in [0, 10000]",
             ));
         }
         Ok(matcher)
@@ -1008,19 +1023,58 @@ impl Locator {
             }
         };
         let (rx, ry) = (half(window.sigma_east_m), half(window.sigma_north_m));
-        let wx0 = (tx0 - rx).max(0);
-        let wy0 = (ty0 - ry).max(0);
-        let wx1 = (tx0 + tw as isize + rx).min(mw);
-        let wy1 = (ty0 + th as isize + ry).min(mh);
-        if wx1 - wx0 < tw as isize || wy1 - wy0 < th as isize {
+        // The search window, where the fix may lie.
+        let fx0 = (tx0 - rx).max(0);
+        let fy0 = (ty0 - ry).max(0);
+        let fx1 = (tx0 + tw as isize + rx).min(mw);
+        let fy1 = (ty0 + th as isize + ry).min(mh);
+        if fx1 - fx0 < tw as isize || fy1 - fy0 < th as isize {
             return Err(Refusal::OffMap {
                 on_map_fraction: on_map,
             });
         }
-        let clipped = wx0 != tx0 - rx
-            || wy0 != ty0 - ry
-            || wx1 != tx0 + tw as isize + rx
-            || wy1 != ty0 + th as isize + ry;
+        let clipped = fx0 != tx0 - rx
+            || fy0 != ty0 - ry
+            || fx1 != tx0 + tw as isize + rx
+            || fy1 != ty0 + th as isize + ry;
+        // The window scored: the search window, widened to the trust test's own area.
+        let trust_px = self.cfg.trust_area_m * grid_per_m / res;
+        let tpx = if trust_px > 0.0 {
+            trust_px.ceil() as isize
+        } else {
+            0
+        };
+        let (sx, sy) = (rx.max(tpx), ry.max(tpx));
+        let wx0 = (tx0 - sx).max(0);
+        let wy0 = (ty0 - sy).max(0);
+        let wx1 = (tx0 + tw as isize + sx).min(mw);
+        let wy1 = (ty0 + th as isize + sy).min(mh);
+        // Surface column x is the offset wx0 + x − tx0.
+        let (sw, sh) = ((wx1 - wx0) as usize + 1 - tw, (wy1 - wy0) as usize + 1 - th);
+        let whole = trust::SurfaceRect::whole(sw, sh);
+        let trust_regions = if tpx == 0 {
+            trust::TrustRegions {
+                peak: whole,
+                stats: whole,
+            }
+        } else {
+            let at = |o: isize| o.max(0) as usize;
+            trust::TrustRegions {
+                peak: trust::SurfaceRect {
+                    x0: at(fx0 - wx0),
+                    y0: at(fy0 - wy0),
+                    x1: at(fx1 - tw as isize - wx0 + 1),
+                    y1: at(fy1 - th as isize - wy0 + 1),
+                },
+                stats: trust::SurfaceRect {
+                    x0: at(tx0 - tpx - wx0),
+                    y0: at(ty0 - tpx - wy0),
+                    x1: at(tx0 + tpx - wx0 + 1),
+                    y1: at(ty0 + tpx - wy0 + 1),
+                }
+                .clipped(sw, sh),
+            }
+        };
         let win = WindowRect {
             x0: wx0 as usize,
             y0: wy0 as usize,
@@ -1092,6 +1146,7 @@ impl Locator {
             scale,
             level,
             grid_per_m,
+            trust: trust_regions,
         })
     }
 
@@ -1121,7 +1176,7 @@ impl Locator {
     ) -> Result<(Fix, Option<RejectReason>), Refusal> {
         let (scale, level) = (p.scale, p.level);
         let res = level.pixel_m;
-        let Some(pk) = trust::analyse(surface, self.exclusion_px(p)) else {
+        let Some(pk) = trust::analyse_in(surface, self.exclusion_px(p), p.trust) else {
             return Err(Refusal::TooFlat {
                 texture: p.texture,
                 min: self.cfg.min_texture,

@@ -103,6 +103,45 @@ impl Locator {
         })
     }
 
+    /// Locates the newest frames of a sequence (oldest first), as many as the structure they
+    /// hold needs: the newest frame alone, then the newest 2, 4, 8 … and finally all of them,
+    /// stopping at the first length the trust test accepts. The trust test is what says a
+    /// footprint holds structure enough (a unique, distinct peak), so the length follows the
+    /// ground, not a setting; doubling keeps the tries to about log₂ N. The fix and the number of
+    /// frames it used; the refusal of the longest try when none is accepted (or the first
+    /// error that is not a refusal after matching, when no try matched).
+    pub fn locate_sequence_grown(
+        &self,
+        views: &[SequenceView<'_>],
+        cam: &Intrinsics,
+        window: SearchWindow,
+        mode: SequenceMode,
+    ) -> Result<(Fix, usize), Refusal> {
+        let n = views.len();
+        if n == 0 {
+            return Err(Refusal::BadGeometry);
+        }
+        let mut last = None;
+        let mut len = 1usize;
+        loop {
+            match self.locate_sequence(&views[n - len..], cam, window, mode) {
+                Ok(fix) => return Ok((fix, len)),
+                Err(Refusal::MapUnreadable(why)) => return Err(Refusal::MapUnreadable(why)),
+                Err(r @ Refusal::Rejected { .. }) => last = Some(r),
+                Err(r) => {
+                    if !matches!(last, Some(Refusal::Rejected { .. })) {
+                        last = Some(r);
+                    }
+                }
+            }
+            if len == n {
+                break;
+            }
+            len = (len * 2).min(n);
+        }
+        Err(last.unwrap_or(Refusal::BadGeometry))
+    }
+
     /// Each view matched on its own; the mean of the standardised surfaces over the offsets
     /// every view has a score at, read on the last view's window. The `peak_z` threshold is
     /// that of the union of the views' footprints.

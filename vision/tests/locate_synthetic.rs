@@ -340,3 +340,94 @@ fn the_calibrated_vignetting_is_divided_out_before_matching() {
     println!("flat-fielded fix {d:.3} m from the clean frame's");
     assert!(d < 0.25, "{d} m from the clean frame's fix");
 }
+
+/// The fix, whether accepted or not, and whether it was accepted.
+fn fix_of(
+    r: Result<orthonav_vision::locate::Fix, Refusal>,
+) -> (orthonav_vision::locate::Fix, bool) {
+    match r {
+        Ok(f) => (f, true),
+        Err(Refusal::Rejected { fix, .. }) => (*fix, false),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+/// The window of a prior whose σ is a third of `half_m`.
+fn window_of(half_m: f64) -> SearchWindow {
+    SearchWindow {
+        sigma_east_m: half_m / 3.0,
+        sigma_north_m: half_m / 3.0,
+        radius_m: half_m,
+    }
+}
+
+#[test]
+fn the_trust_figures_do_not_depend_on_the_window_within_the_trust_area() {
+    let map = synthetic_map();
+    let t = truth();
+    let frame = render(&map, &t);
+    let prior = CameraPose {
+        east_m: t.east_m + 12.0,
+        north_m: t.north_m - 9.0,
+        ..t
+    };
+    let at = |trust_area_m: f64, half_m: f64| {
+        let cfg = LocateConfig {
+            trust_area_m,
+            ..LocateConfig::default()
+        };
+        let loc = Locator::new(map.clone(), cfg).unwrap();
+        fix_of(loc.locate(&frame, &cam(), &prior, window_of(half_m)))
+    };
+    let (a40, ok40) = at(60.0, 40.0);
+    let (a60, ok60) = at(60.0, 60.0);
+    let (a100, ok100) = at(60.0, 100.0);
+    // Within the trust area every figure is the same, bit for bit. A larger window moves the
+    // scores a little (the tile matcher standardises each tile's surface over its window), and
+    // only a rival further out could raise its ratio (none here: the map does not repeat).
+    assert_eq!((a40.east_m, a40.north_m), (a60.east_m, a60.north_m));
+    assert_eq!(
+        (a40.peak_ratio, a40.peak_z, ok40),
+        (a60.peak_ratio, a60.peak_z, ok60)
+    );
+    assert!((a100.east_m - a60.east_m).hypot(a100.north_m - a60.north_m) < 0.05);
+    assert!(
+        (a100.peak_z / a60.peak_z - 1.0).abs() < 0.01,
+        "{} {}",
+        a100.peak_z,
+        a60.peak_z
+    );
+    assert!((a100.peak_ratio - a60.peak_ratio).abs() < 0.01 && ok100 == ok60);
+    // The search window alone: a smaller window reads more of the peak's own shoulder.
+    let (b40, _) = at(0.0, 40.0);
+    let (b60, _) = at(0.0, 60.0);
+    assert_eq!(
+        b60.peak_z, a60.peak_z,
+        "at its own size the trust area changes nothing"
+    );
+    assert!(b40.peak_z < b60.peak_z, "{} vs {}", b40.peak_z, b60.peak_z);
+}
+
+#[test]
+fn a_fix_outside_the_search_window_is_refused_even_when_the_trust_area_holds_it() {
+    let map = synthetic_map();
+    let t = truth();
+    let frame = render(&map, &t);
+    // The truth 50 m off: outside a 40 m window, inside the 60 m trust area.
+    let prior = CameraPose {
+        east_m: t.east_m + 50.0,
+        ..t
+    };
+    let cfg = LocateConfig {
+        trust_area_m: 60.0,
+        ..LocateConfig::default()
+    };
+    let loc = Locator::new(map.clone(), cfg).unwrap();
+    match loc.locate(&frame, &cam(), &prior, window_of(40.0)) {
+        Err(Refusal::Rejected { .. }) => {}
+        other => panic!("accepted a fix the window cannot hold: {other:?}"),
+    }
+    // A 60 m window holds the truth, and finds it.
+    let (f, _) = fix_of(loc.locate(&frame, &cam(), &prior, window_of(60.0)));
+    assert!((f.east_m - t.east_m).hypot(f.north_m - t.north_m) < 3.0);
+}

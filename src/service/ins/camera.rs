@@ -10,7 +10,7 @@ use crate::service::vision::{
     MAX_SEQUENCE_FRAMES, SequenceMember, SequenceMembers, VisionLink, VisionOutcome, VisionRequest,
 };
 use crate::service::{Output, Pacing};
-use nalgebra::{Matrix2, Rotation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix2, Rotation3, SMatrix, UnitQuaternion, Vector2, Vector3};
 use orthonav_filter::TimeNs;
 use orthonav_filter::aiding::{
     SequenceSpan, camera_fix_attitude_jacobian, sequence_fix_jacobian, shared_error_count,
@@ -125,7 +125,11 @@ impl NavLoop {
             // first, within the span; each with the (corrected) estimate at its exposure.
             let mut sequence = SequenceMembers::none(v.sequence_mode);
             sequence.when_refused = v.sequence_when_refused;
-            let mut model = None;
+            sequence.grow = v.sequence_grow;
+            // The model of the fix of the newest k frames, at index k (the vision thread may
+            // use fewer frames than sent: `vision.sequence_grow`).
+            let mut models: [Option<SequenceModel>; MAX_SEQUENCE_FRAMES + 1] =
+                [None; MAX_SEQUENCE_FRAMES + 1];
             let mut exposures = [Exposure::default(); MAX_SEQUENCE_FRAMES];
             let mut n_exposures = 0usize;
             if v.sequence_frames > 1 {
@@ -143,42 +147,55 @@ impl NavLoop {
                     n += 1;
                 }
                 if n > 0 {
-                    let (mut att_sum, mut dt_sum, mut dt2_sum) = (att_m_per_rad, 0.0, 0.0);
-                    let mut span_s = 0.0f64;
                     for &i in back[..n].iter().rev() {
                         let k = &self.kept_frames[i];
-                        let (prior, gk, _) = camera_pose(st, geom, ground, mount, &k.nominal);
+                        let (prior, _, _) = camera_pose(st, geom, ground, mount, &k.nominal);
                         sequence.push(SequenceMember { id: k.id, prior });
                         exposures[n_exposures] = Exposure {
                             t: k.exposure,
                             told_pos_ned_m: k.nominal.pos_ned_m,
                         };
                         n_exposures += 1;
-                        let axis_k = k.nominal.q_ned_body * (mount * Vector3::z());
-                        att_sum += camera_fix_attitude_jacobian(&axis_k, gk.height_m - ground);
-                        let dt = (frame.t - k.exposure).as_secs_f64();
-                        dt_sum += dt;
-                        dt2_sum += dt * dt;
-                        span_s = span_s.max(dt);
                     }
-                    let frames = (n + 1) as f64;
-                    // The mean acceleration over the span, from the velocities at its ends.
-                    let oldest = &self.kept_frames[back[n - 1]].nominal;
-                    let accel = (nominal.vel_ned_m_s - oldest.vel_ned_m_s) / span_s.max(1e-3);
+                    // Each earlier frame's attitude coupling and time back, newest first.
+                    let mut att_k = [SMatrix::<f64, 2, 3>::zeros(); MAX_SEQUENCE_FRAMES - 1];
+                    let mut dt_k = [0.0f64; MAX_SEQUENCE_FRAMES - 1];
+                    for (j, &i) in back[..n].iter().enumerate() {
+                        let k = &self.kept_frames[i];
+                        let (_, gk, _) = camera_pose(st, geom, ground, mount, &k.nominal);
+                        let axis_k = k.nominal.q_ned_body * (mount * Vector3::z());
+                        att_k[j] = camera_fix_attitude_jacobian(&axis_k, gk.height_m - ground);
+                        dt_k[j] = (frame.t - k.exposure).as_secs_f64();
+                    }
                     let gravity =
                         Vector3::new(0.0, 0.0, normal_gravity_m_s2(g.lat_rad, g.height_m));
-                    model = Some(SequenceModel {
-                        att_m_per_rad: att_sum / frames,
-                        span: SequenceSpan {
-                            mean_dt_s: dt_sum / frames,
-                            mean_dt2_s2: dt2_sum / frames,
-                            specific_force_ned_m_s2: accel - gravity,
-                            r_ned_body: nominal.q_ned_body.to_rotation_matrix().into_inner(),
-                        },
-                        relative_cov_m2: cov.fixed_view::<2, 2>(VEL.start, VEL.start)
-                            * (dt_sum / frames).powi(2),
-                        span_s,
-                    });
+                    for m in 1..=n {
+                        // The newest m earlier frames, summed oldest first.
+                        let (mut att_sum, mut dt_sum, mut dt2_sum) = (att_m_per_rad, 0.0, 0.0);
+                        let mut span_s = 0.0f64;
+                        for j in (0..m).rev() {
+                            att_sum += att_k[j];
+                            dt_sum += dt_k[j];
+                            dt2_sum += dt_k[j] * dt_k[j];
+                            span_s = span_s.max(dt_k[j]);
+                        }
+                        let frames = (m + 1) as f64;
+                        // The mean acceleration over the span, from the velocities at its ends.
+                        let oldest = &self.kept_frames[back[m - 1]].nominal;
+                        let accel = (nominal.vel_ned_m_s - oldest.vel_ned_m_s) / span_s.max(1e-3);
+                        models[m + 1] = Some(SequenceModel {
+                            att_m_per_rad: att_sum / frames,
+                            span: SequenceSpan {
+                                mean_dt_s: dt_sum / frames,
+                                mean_dt2_s2: dt2_sum / frames,
+                                specific_force_ned_m_s2: accel - gravity,
+                                r_ned_body: nominal.q_ned_body.to_rotation_matrix().into_inner(),
+                            },
+                            relative_cov_m2: cov.fixed_view::<2, 2>(VEL.start, VEL.start)
+                                * (dt_sum / frames).powi(2),
+                            span_s,
+                        });
+                    }
                 }
             }
             exposures[n_exposures] = Exposure {
@@ -202,7 +219,7 @@ impl NavLoop {
                     due,
                     height_m: g.height_m,
                     att_m_per_rad,
-                    sequence: model,
+                    sequence: models,
                     exposures,
                     n_exposures,
                 });
@@ -307,7 +324,7 @@ impl NavLoop {
         // attitude, and consecutive fixes share frames over their span as well as the ground.
         let mut h = horizontal_fix_jacobian(&p.att_m_per_rad);
         let mut correlation_s = self.cfg.vision.fix_error_correlation_s;
-        if let (Some(m), true) = (p.sequence, frames > 1) {
+        if let Some(m) = p.sequence.get(frames as usize).copied().flatten() {
             h = if self.cfg.vision.sequence_carry_back {
                 sequence_fix_jacobian(&m.att_m_per_rad, &m.span)
             } else {
@@ -383,7 +400,7 @@ impl NavLoop {
             }
         }
         if let Some((est, pc)) = traced {
-            let n = if frames > 1 { p.n_exposures } else { 1 };
+            let n = (frames as usize).clamp(1, p.n_exposures.max(1));
             let record = FixRecord {
                 exposures: &p.exposures[p.n_exposures - n..p.n_exposures],
                 z_ne_m: z,

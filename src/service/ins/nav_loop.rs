@@ -33,8 +33,9 @@ pub(super) struct PendingFix {
     pub(super) height_m: f64,
     /// How an attitude error at the exposure moves the fix (m/rad).
     pub(super) att_m_per_rad: SMatrix<f64, 2, 3>,
-    /// The measurement model of a sequence fix, when earlier frames were sent with this one.
-    pub(super) sequence: Option<SequenceModel>,
+    /// The measurement model of a sequence fix of the newest k frames at index k, when earlier
+    /// frames were sent with this one (`None` at 0 and 1: a single frame's).
+    pub(super) sequence: [Option<SequenceModel>; MAX_SEQUENCE_FRAMES + 1],
     /// The exposures matched and their told positions, oldest first (for [`super::fix_trace`]).
     pub(super) exposures: [Exposure; MAX_SEQUENCE_FRAMES],
     /// How many of `exposures` are set.

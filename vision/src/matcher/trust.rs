@@ -42,34 +42,140 @@ pub struct PeakAnalysis {
 /// computed (a spread from a handful of samples says nothing).
 pub const MIN_Z_SAMPLES: usize = 16;
 
+/// A rectangle of a score surface's offsets, `[x0, x1) × [y0, y1)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SurfaceRect {
+    /// First column.
+    pub x0: usize,
+    /// First row.
+    pub y0: usize,
+    /// One past the last column.
+    pub x1: usize,
+    /// One past the last row.
+    pub y1: usize,
+}
+
+impl SurfaceRect {
+    /// The whole of a `width × height` surface.
+    pub fn whole(width: usize, height: usize) -> Self {
+        Self {
+            x0: 0,
+            y0: 0,
+            x1: width,
+            y1: height,
+        }
+    }
+
+    /// The offset `(x, y)` lies inside.
+    pub fn contains(&self, x: usize, y: usize) -> bool {
+        x >= self.x0 && x < self.x1 && y >= self.y0 && y < self.y1
+    }
+
+    /// `(x, y)` lies on the rectangle's outer ring of offsets.
+    fn on_edge(&self, x: usize, y: usize) -> bool {
+        x == self.x0 || y == self.y0 || x + 1 >= self.x1 || y + 1 >= self.y1
+    }
+
+    /// The part inside a `width × height` surface.
+    pub fn clipped(self, width: usize, height: usize) -> Self {
+        Self {
+            x0: self.x0.min(width),
+            y0: self.y0.min(height),
+            x1: self.x1.min(width),
+            y1: self.y1.min(height),
+        }
+    }
+}
+
+/// Which parts of a surface the trust test reads. The surface may be scored over more than the
+/// window the fix is allowed in, so that its figures do not depend on that window's size
+/// (`docs/decisions/2026-12-25-trust-area.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrustRegions {
+    /// Where the accepted peak may lie (the filter's search window).
+    pub peak: SurfaceRect,
+    /// Where the "no match" level (median, mean, spread) is taken: an area of fixed ground
+    /// size, the one the thresholds were calibrated on.
+    pub stats: SurfaceRect,
+}
+
+impl TrustRegions {
+    /// The whole surface for both: the figures of the window as scored.
+    pub fn whole(s: &ScoreSurface) -> Self {
+        let r = SurfaceRect::whole(s.width, s.height);
+        Self { peak: r, stats: r }
+    }
+}
+
 /// Analyses a surface; `None` when it has no finite score.
 pub fn analyse(s: &ScoreSurface, exclusion_px: f64) -> Option<PeakAnalysis> {
+    analyse_in(s, exclusion_px, TrustRegions::whole(s))
+}
+
+/// Analyses a surface read by [`TrustRegions`]: the peak is the best score inside
+/// `regions.peak`, its runner-up the best score anywhere on the surface outside the exclusion
+/// disc (a rival outside the peak's window still makes it ambiguous), the median, mean and
+/// spread those of `regions.stats`. The peak is on the border when it is on the surface's edge,
+/// or on the edge of `regions.peak` with a higher neighbour outside it (the optimum lies beyond
+/// the window). With both regions the whole surface it is [`analyse`]. `None` when the peak's
+/// region has no finite score.
+pub fn analyse_in(
+    s: &ScoreSurface,
+    exclusion_px: f64,
+    regions: TrustRegions,
+) -> Option<PeakAnalysis> {
     let (w, h) = (s.width, s.height);
+    let peak_r = regions.peak.clipped(w, h);
+    let stats_r = regions.stats.clipped(w, h);
     let mut best_i = None;
     let mut best = f32::NEG_INFINITY;
-    for (i, v) in s.data.iter().enumerate() {
-        if v.is_finite() && *v > best {
-            best = *v;
-            best_i = Some(i);
+    for y in peak_r.y0..peak_r.y1 {
+        for x in peak_r.x0..peak_r.x1 {
+            let v = s.data[y * w + x];
+            if v.is_finite() && v > best {
+                best = v;
+                best_i = Some(y * w + x);
+            }
         }
     }
     let bi = best_i?;
     let (x, y) = (bi % w, bi / w);
-    let mut finite: Vec<f32> = s.data.iter().copied().filter(|v| v.is_finite()).collect();
+    let mut finite: Vec<f32> = (stats_r.y0..stats_r.y1)
+        .flat_map(|yy| {
+            s.data[yy * w + stats_r.x0..yy * w + stats_r.x1]
+                .iter()
+                .copied()
+        })
+        .filter(|v| v.is_finite())
+        .collect();
+    if finite.is_empty() {
+        // No level to read: the peak's own region is the nearest stand-in.
+        finite = (peak_r.y0..peak_r.y1)
+            .flat_map(|yy| {
+                s.data[yy * w + peak_r.x0..yy * w + peak_r.x1]
+                    .iter()
+                    .copied()
+            })
+            .filter(|v| v.is_finite())
+            .collect();
+    }
     let mid = finite.len() / 2;
     let median = stats::kth_smallest(&mut finite, mid)? as f64;
     let ex2 = exclusion_px * exclusion_px;
     let mut second = f64::NEG_INFINITY;
     let (mut n_out, mut s1, mut s2) = (0usize, 0.0f64, 0.0f64);
     for (i, v) in s.data.iter().enumerate() {
-        let (xi, yi) = ((i % w) as f64, (i / w) as f64);
+        let (xu, yu) = (i % w, i / w);
+        let (xi, yi) = (xu as f64, yu as f64);
         let d2 = (xi - x as f64).powi(2) + (yi - y as f64).powi(2);
         if d2 > ex2 && v.is_finite() {
             let v = *v as f64;
             second = second.max(v);
-            n_out += 1;
-            s1 += v;
-            s2 += v * v;
+            if stats_r.contains(xu, yu) {
+                n_out += 1;
+                s1 += v;
+                s2 += v * v;
+            }
         }
     }
     if !second.is_finite() {
@@ -139,7 +245,18 @@ pub fn analyse(s: &ScoreSurface, exclusion_px: f64) -> Option<PeakAnalysis> {
     } else {
         [[0.0, 0.0], [0.0, 0.0]]
     };
-    let on_border = x == 0 || y == 0 || x + 1 >= w || y + 1 >= h;
+    let higher_outside = peak_r.on_edge(x, y)
+        && (-1isize..=1).any(|dy| {
+            (-1isize..=1).any(|dx| {
+                let (xi, yi) = (x as isize + dx, y as isize + dy);
+                xi >= 0
+                    && yi >= 0
+                    && !peak_r.contains(xi as usize, yi as usize)
+                    && s.get(xi as usize, yi as usize)
+                        .is_some_and(|v| f64::from(v) > best)
+            })
+        });
+    let on_border = x == 0 || y == 0 || x + 1 >= w || y + 1 >= h || higher_outside;
     Some(PeakAnalysis {
         x,
         y,
@@ -238,6 +355,70 @@ mod tests {
         let s = gaussian_surface(5, 5, 2.0, 2.0, 1.0);
         let p = analyse(&s, 2.0).unwrap();
         assert_eq!(p.z_score, 0.0);
+    }
+
+    #[test]
+    fn regions_read_the_peak_in_the_window_and_rivals_everywhere() {
+        // Two peaks; the window holds only the lower one.
+        let a = gaussian_surface(41, 21, 10.0, 10.0, 1.0);
+        let b = gaussian_surface(41, 21, 32.0, 10.0, 1.0);
+        let data: Vec<f32> = a
+            .data
+            .iter()
+            .zip(&b.data)
+            .map(|(x, y)| x.max(1.2 * y))
+            .collect();
+        let s = ScoreSurface {
+            width: 41,
+            height: 21,
+            data,
+        };
+        let window = SurfaceRect {
+            x0: 0,
+            y0: 0,
+            x1: 21,
+            y1: 21,
+        };
+        let regions = TrustRegions {
+            peak: window,
+            stats: SurfaceRect::whole(41, 21),
+        };
+        let p = analyse_in(&s, 4.0, regions).unwrap();
+        assert_eq!((p.x, p.y), (10, 10));
+        assert_eq!(
+            p.peak_ratio, 1.0,
+            "the higher rival outside the window counts"
+        );
+        // The whole surface read as one window is `analyse`.
+        assert_eq!(
+            analyse_in(&s, 4.0, TrustRegions::whole(&s)),
+            analyse(&s, 4.0)
+        );
+        // A peak cut by the window's edge, its summit outside: on the border.
+        let c = gaussian_surface(41, 21, 22.0, 10.0, 2.0);
+        let q = analyse_in(
+            &c,
+            4.0,
+            TrustRegions {
+                peak: window,
+                ..regions
+            },
+        )
+        .unwrap();
+        assert_eq!(q.x, 20);
+        assert!(q.on_border);
+        // Its summit on the window's edge, lower beyond it: not (the surface beyond shows it).
+        let d = gaussian_surface(41, 21, 20.0, 10.0, 2.0);
+        let r = analyse_in(
+            &d,
+            4.0,
+            TrustRegions {
+                peak: window,
+                ..regions
+            },
+        )
+        .unwrap();
+        assert!(!r.on_border && r.x == 20);
     }
 
     #[test]
