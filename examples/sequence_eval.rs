@@ -116,6 +116,10 @@ struct Args {
     /// trust test reads (0: the search window alone).
     #[arg(long, value_delimiter = ',', default_value = "0")]
     trust_areas: Vec<f64>,
+    /// Reads the "no match" level of a window larger than the trust area over the whole window
+    /// (`LocateConfig::trust_area_fixed = false`).
+    #[arg(long)]
+    trust_area_floor_only: bool,
     /// Writes one JSON row per length and mode.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -294,6 +298,7 @@ fn main() -> Result<(), String> {
             maps.clone(),
             LocateConfig {
                 trust_area_m,
+                trust_area_fixed: !args.trust_area_floor_only,
                 ..LocateConfig::default()
             },
         )

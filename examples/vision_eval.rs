@@ -299,6 +299,7 @@ struct LocateOverlay {
     match_area_px: Option<f64>,
     map_cache_mb: Option<f64>,
     trust_area_m: Option<f64>,
+    trust_area_fixed: Option<bool>,
 }
 
 /// The `[min_peak_z]` table of [`LocateOverlay`]: the thresholds (standard deviations) for a
@@ -360,6 +361,7 @@ impl LocateOverlay {
             mut match_area_px,
             mut map_cache_mb,
             mut trust_area_m,
+            mut trust_area_fixed,
         } = base;
         fn set<T>(field: &mut T, value: Option<T>) {
             if let Some(v) = value {
@@ -392,6 +394,7 @@ impl LocateOverlay {
         set(&mut match_area_px, self.match_area_px);
         set(&mut map_cache_mb, self.map_cache_mb);
         set(&mut trust_area_m, self.trust_area_m);
+        set(&mut trust_area_fixed, self.trust_area_fixed);
         LocateConfig {
             matcher,
             features,
@@ -411,6 +414,7 @@ impl LocateOverlay {
             match_area_px,
             map_cache_mb,
             trust_area_m,
+            trust_area_fixed,
         }
     }
 }

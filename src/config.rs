@@ -184,6 +184,9 @@ pub struct VisionConfig {
     /// they meant where the thresholds were set; the fix must still lie in the window
     /// (`LocateConfig::trust_area_m`; 0: the window alone).
     pub trust_area_m: f64,
+    /// A window larger than `trust_area_m` reads its "no match" level over the trust area
+    /// alone (`true`) or over the whole window (`false`; `LocateConfig::trust_area_fixed`).
+    pub trust_area_fixed: bool,
 }
 
 impl Default for VisionConfig {
@@ -214,6 +217,7 @@ impl Default for VisionConfig {
             sequence_when_refused: true,
             sequence_grow: false,
             trust_area_m: 0.0,
+            trust_area_fixed: true,
         }
     }
 }

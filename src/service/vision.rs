@@ -513,6 +513,7 @@ pub fn service_locate_config(
         map_cache_mb: v.map_cache_mb,
         fix_covariance: v.fix_covariance,
         trust_area_m: v.trust_area_m,
+        trust_area_fixed: v.trust_area_fixed,
         ..orthonav_vision::locate::LocateConfig::default()
     }
 }

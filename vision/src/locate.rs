@@ -99,6 +99,11 @@ pub struct LocateConfig {
     /// around the prior; a rival anywhere scored counts ([`trust::analyse_in`]). 0: the search
     /// window alone, whatever its size.
     pub trust_area_m: f64,
+    /// Where the "no match" level is read when the search window is larger than
+    /// `trust_area_m`: `true`, over the trust area alone (the figures then do not depend on a
+    /// larger window either); `false`, over the whole window scored (only a smaller window is
+    /// widened).
+    pub trust_area_fixed: bool,
 }
 
 /// How a fix's covariance comes from its score surface ([`trust::PeakAnalysis`]).
@@ -157,6 +162,7 @@ impl Default for LocateConfig {
             match_area_px: 6100.0,
             map_cache_mb: DEFAULT_MAP_CACHE_MB,
             trust_area_m: 0.0,
+            trust_area_fixed: true,
         }
     }
 }
@@ -1066,13 +1072,17 @@ impl Locator {
                     x1: at(fx1 - tw as isize - wx0 + 1),
                     y1: at(fy1 - th as isize - wy0 + 1),
                 },
-                stats: trust::SurfaceRect {
-                    x0: at(tx0 - tpx - wx0),
-                    y0: at(ty0 - tpx - wy0),
-                    x1: at(tx0 + tpx - wx0 + 1),
-                    y1: at(ty0 + tpx - wy0 + 1),
-                }
-                .clipped(sw, sh),
+                stats: if self.cfg.trust_area_fixed {
+                    trust::SurfaceRect {
+                        x0: at(tx0 - tpx - wx0),
+                        y0: at(ty0 - tpx - wy0),
+                        x1: at(tx0 + tpx - wx0 + 1),
+                        y1: at(ty0 + tpx - wy0 + 1),
+                    }
+                    .clipped(sw, sh)
+                } else {
+                    whole
+                },
             }
         };
         let win = WindowRect {
