@@ -210,3 +210,22 @@ fn the_live_section_is_read_or_refused() {
         );
     }
 }
+
+#[test]
+fn the_trust_area_is_read_or_refused_naming_its_key() {
+    let cfg = |text: &str| ServiceConfig::from_toml_str(text, Path::new("x.toml"));
+    let v = cfg("[vision]\ntrust_area_m = 60.0\ntrust_area_fixed = false\nsequence_grow = true")
+        .unwrap()
+        .vision;
+    assert_eq!(
+        (v.trust_area_m, v.trust_area_fixed, v.sequence_grow),
+        (60.0, false, true)
+    );
+    for bad in ["-1.0", "nan", "1e9"] {
+        let why = match cfg(&format!("[vision]\ntrust_area_m = {bad}")) {
+            Err(e) => e.to_string(),
+            Ok(c) => c.validate().expect_err(bad).to_string(),
+        };
+        assert!(why.contains("trust_area_m"), "{bad}: {why}");
+    }
+}

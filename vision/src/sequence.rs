@@ -350,6 +350,58 @@ mod tests {
     }
 
     #[test]
+    fn a_grown_sequence_stops_at_the_first_length_accepted() {
+        let cam = Intrinsics::thesis_360x288();
+        let (imgs, told, _) = track(5, (13.0, -9.0), 0.0);
+        let v = views(&imgs, &told);
+        // Refused alone (Indistinct on this map at 300 m): the first of 2, 4, 5 frames accepted.
+        let loc = Locator::new(map(), LocateConfig::default()).unwrap();
+        let (g, n) = loc
+            .locate_sequence_grown(&v, &cam, window(), SequenceMode::Composite)
+            .unwrap();
+        let tried: Vec<usize> = [1, 2, 4, 5].into_iter().filter(|k| *k < n).collect();
+        assert!(n > 1 && [2, 4, 5].contains(&n), "{n}");
+        for k in tried {
+            let r = loc.locate_sequence(&v[5 - k..], &cam, window(), SequenceMode::Composite);
+            assert!(matches!(r, Err(Refusal::Rejected { .. })), "{k}: {r:?}");
+        }
+        let direct = loc.locate_sequence(&v[5 - n..], &cam, window(), SequenceMode::Composite);
+        assert_eq!(format!("{direct:?}"), format!("{:?}", Ok::<_, Refusal>(g)));
+        // Accepted alone under a lower z threshold: the frame alone, bit for bit.
+        let lenient = Locator::new(
+            map(),
+            LocateConfig {
+                min_peak_z: crate::locate::PeakZRule::constant(4.0),
+                ..LocateConfig::default()
+            },
+        )
+        .unwrap();
+        let single = lenient.locate_bands(&[&imgs[4]], &cam, &told[4], window());
+        let f = single.as_ref().expect("accepted alone under z ≥ 4");
+        let (g, n) = lenient
+            .locate_sequence_grown(&v, &cam, window(), SequenceMode::Composite)
+            .unwrap();
+        assert_eq!((format!("{f:?}"), 1), (format!("{g:?}"), n));
+        // A trust test nothing passes: every length tried, the longest's refusal returned.
+        let strict = Locator::new(
+            map(),
+            LocateConfig {
+                max_peak_ratio: 0.0,
+                ..LocateConfig::default()
+            },
+        )
+        .unwrap();
+        let all = strict.locate_sequence(&v, &cam, window(), SequenceMode::Composite);
+        let grown = strict.locate_sequence_grown(&v, &cam, window(), SequenceMode::Composite);
+        assert!(matches!(all, Err(Refusal::Rejected { .. })), "{all:?}");
+        assert_eq!(format!("{all:?}"), format!("{:?}", grown.map(|(f, _)| f)));
+        assert!(matches!(
+            loc.locate_sequence_grown(&[], &cam, window(), SequenceMode::Composite),
+            Err(Refusal::BadGeometry)
+        ));
+    }
+
+    #[test]
     fn a_sequence_recovers_the_common_offset_of_its_told_poses() {
         let loc = Locator::new(map(), LocateConfig::default()).unwrap();
         let cam = Intrinsics::thesis_360x288();
