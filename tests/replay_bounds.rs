@@ -109,7 +109,8 @@ fn thread_timing_does_not_change_the_output() {
 /// Sequence fixes (five frames, each matched with the four before it) are a pure function of
 /// the log too: the vision thread's timing changes nothing, and they change the output (the
 /// sequences were matched, not fallen back to single frames). So are those matched only when
-/// the frame alone is refused (`vision.sequence_when_refused`), which differ from both.
+/// the frame alone is refused (`vision.sequence_when_refused`), which differ from both, and
+/// those grown by the trust test (`vision.sequence_grow`).
 #[test]
 fn sequence_fixes_do_not_depend_on_thread_timing() {
     let _turn = serial();
@@ -130,6 +131,21 @@ fn sequence_fixes_do_not_depend_on_thread_timing() {
     assert_eq!(c.output_digest, d.output_digest);
     assert_ne!(c.output_digest, single.output_digest);
     assert_ne!(c.output_digest, a.output_digest);
+    // Grown by the trust test over its own area (`sequence_grow`, `trust_area_m`): the length
+    // each fix used travels with it, and the result is as deterministic.
+    let grown = |jitter_ms: u64| {
+        let mut config = default_config();
+        config.vision.sequence_frames = 5;
+        config.vision.sequence_stride = 2;
+        config.vision.sequence_grow = true;
+        config.vision.trust_area_m = 60.0;
+        config.faults.vision_jitter_max_ms = jitter_ms;
+        replay_default(config, None, Pacing::Replay, 1.0, Some(40.0))
+    };
+    let (e, f) = (grown(0), grown(5));
+    assert_eq!(e.output_digest, f.output_digest);
+    assert_ne!(e.output_digest, c.output_digest);
+    assert!(e.fixes.accepted > 0, "no grown fix fused: {:?}", e.fixes);
 }
 
 #[test]
