@@ -103,6 +103,45 @@ impl Locator {
         })
     }
 
+    /// Locates the newest frames of a sequence (oldest first), as many as the structure they
+    /// hold needs: the newest frame alone, then the newest 2, 4, 8 … and finally all of them,
+    /// stopping at the first length the trust test accepts. The trust test is what says a
+    /// footprint holds structure enough (a unique, distinct peak), so the length follows the
+    /// ground, not a setting; doubling keeps the tries to about log₂ N. The fix and the number of
+    /// frames it used; the refusal of the longest try when none is accepted (or the first
+    /// error that is not a refusal after matching, when no try matched).
+    pub fn locate_sequence_grown(
+        &self,
+        views: &[SequenceView<'_>],
+        cam: &Intrinsics,
+        window: SearchWindow,
+        mode: SequenceMode,
+    ) -> Result<(Fix, usize), Refusal> {
+        let n = views.len();
+        if n == 0 {
+            return Err(Refusal::BadGeometry);
+        }
+        let mut last = None;
+        let mut len = 1usize;
+        loop {
+            match self.locate_sequence(&views[n - len..], cam, window, mode) {
+                Ok(fix) => return Ok((fix, len)),
+                Err(Refusal::MapUnreadable(why)) => return Err(Refusal::MapUnreadable(why)),
+                Err(r @ Refusal::Rejected { .. }) => last = Some(r),
+                Err(r) => {
+                    if !matches!(last, Some(Refusal::Rejected { .. })) {
+                        last = Some(r);
+                    }
+                }
+            }
+            if len == n {
+                break;
+            }
+            len = (len * 2).min(n);
+        }
+        Err(last.unwrap_or(Refusal::BadGeometry))
+    }
+
     /// Each view matched on its own; the mean of the standardised surfaces over the offsets
     /// every view has a score at, read on the last view's window. The `peak_z` threshold is
     /// that of the union of the views' footprints.
@@ -308,6 +347,58 @@ mod tests {
             let seq = loc.locate_sequence(&views(&imgs, &told), &cam, window(), mode);
             assert_eq!(format!("{single:?}"), format!("{seq:?}"), "{mode:?}");
         }
+    }
+
+    #[test]
+    fn a_grown_sequence_stops_at_the_first_length_accepted() {
+        let cam = Intrinsics::thesis_360x288();
+        let (imgs, told, _) = track(5, (13.0, -9.0), 0.0);
+        let v = views(&imgs, &told);
+        // Refused alone (Indistinct on this map at 300 m): the first of 2, 4, 5 frames accepted.
+        let loc = Locator::new(map(), LocateConfig::default()).unwrap();
+        let (g, n) = loc
+            .locate_sequence_grown(&v, &cam, window(), SequenceMode::Composite)
+            .unwrap();
+        let tried: Vec<usize> = [1, 2, 4, 5].into_iter().filter(|k| *k < n).collect();
+        assert!(n > 1 && [2, 4, 5].contains(&n), "{n}");
+        for k in tried {
+            let r = loc.locate_sequence(&v[5 - k..], &cam, window(), SequenceMode::Composite);
+            assert!(matches!(r, Err(Refusal::Rejected { .. })), "{k}: {r:?}");
+        }
+        let direct = loc.locate_sequence(&v[5 - n..], &cam, window(), SequenceMode::Composite);
+        assert_eq!(format!("{direct:?}"), format!("{:?}", Ok::<_, Refusal>(g)));
+        // Accepted alone under a lower z threshold: the frame alone, bit for bit.
+        let lenient = Locator::new(
+            map(),
+            LocateConfig {
+                min_peak_z: crate::locate::PeakZRule::constant(4.0),
+                ..LocateConfig::default()
+            },
+        )
+        .unwrap();
+        let single = lenient.locate_bands(&[&imgs[4]], &cam, &told[4], window());
+        let f = single.as_ref().expect("accepted alone under z ≥ 4");
+        let (g, n) = lenient
+            .locate_sequence_grown(&v, &cam, window(), SequenceMode::Composite)
+            .unwrap();
+        assert_eq!((format!("{f:?}"), 1), (format!("{g:?}"), n));
+        // A trust test nothing passes: every length tried, the longest's refusal returned.
+        let strict = Locator::new(
+            map(),
+            LocateConfig {
+                max_peak_ratio: 0.0,
+                ..LocateConfig::default()
+            },
+        )
+        .unwrap();
+        let all = strict.locate_sequence(&v, &cam, window(), SequenceMode::Composite);
+        let grown = strict.locate_sequence_grown(&v, &cam, window(), SequenceMode::Composite);
+        assert!(matches!(all, Err(Refusal::Rejected { .. })), "{all:?}");
+        assert_eq!(format!("{all:?}"), format!("{:?}", grown.map(|(f, _)| f)));
+        assert!(matches!(
+            loc.locate_sequence_grown(&[], &cam, window(), SequenceMode::Composite),
+            Err(Refusal::BadGeometry)
+        ));
     }
 
     #[test]
