@@ -79,8 +79,7 @@ pub struct LocateConfig {
     /// Smallest fraction of the footprint that must lie on the map.
     pub min_on_map: f64,
     /// Standard deviation per axis added to every fix, in pixels of the level the frame is
-    /// matched on ([`crate::level`]): a sub-pixel peak is no surer than its pixel allows (the
-    /// default, [`PIXEL_QUANTISATION_SIGMA_PX`], is that of a place known to its pixel), and
+    /// matched on ([`crate::level`]): a sub-pixel peak is no surer than its pixel allows, and
     /// the pixel is what a finer map or a lower flight makes smaller.
     pub sigma_floor_px: f64,
     /// How a fix's covariance comes from its score surface, before the floor.
@@ -134,9 +133,6 @@ impl FixCovariance {
 /// kilometres (13.5 MB) fit many times over; those of the same tile at 1 m (338 MB) do not.
 pub const DEFAULT_MAP_CACHE_MB: f64 = 256.0;
 
-/// The standard deviation of a place spread evenly over one pixel, 1/√12 px.
-pub const PIXEL_QUANTISATION_SIGMA_PX: f64 = 0.288_675_134_594_812_9;
-
 /// Bytes of the derived rasters and gray of one map pixel ([`MapIndex`]).
 const INDEX_BYTES_PER_PX: f64 = 25.0;
 
@@ -161,7 +157,7 @@ impl Default for LocateConfig {
             min_score: 0.0,
             min_texture: 0.5,
             min_on_map: 0.9,
-            sigma_floor_px: PIXEL_QUANTISATION_SIGMA_PX,
+            sigma_floor_px: 0.5,
             fix_covariance: FixCovariance::PeakSpread,
             match_area_px: 6100.0,
             map_cache_mb: DEFAULT_MAP_CACHE_MB,

@@ -110,7 +110,7 @@ fn exclusion_and_floor_are_ground_metres_in_web_mercator_and_in_us_feet() {
         "the UTM tile's fix is off: {:?} px",
         base.offset_px
     );
-    // The floor: 1/√12 of a level pixel, here the tile's own 5 m pixel on the ground.
+    // The floor: half a level pixel, here the tile's own 5 m pixel on the ground.
     let floor = (LocateConfig::default().sigma_floor_px * px_u / s_u).powi(2) * (1.0 - 1e-9);
     for (code, at, want_scale) in [
         (3857u16, (70.0, 25.0), 2.92),
