@@ -242,6 +242,19 @@ impl DecodedFrames {
     }
 }
 
+/// The views of the request's earlier frames still kept, oldest first.
+fn earlier_views<'a>(req: &'a VisionRequest, kept: &'a DecodedFrames) -> Vec<SequenceView<'a>> {
+    req.sequence
+        .iter()
+        .filter_map(|m| {
+            kept.get(m.id).map(|b| SequenceView {
+                bands: b.iter().collect(),
+                prior: m.prior,
+            })
+        })
+        .collect()
+}
+
 /// As [`process`], keeping the decoded frame in `kept` for later sequences and combining the
 /// request's earlier frames found there with it. A sequence that cannot be formed or warped
 /// (a frame off the map, a view missing the ground) falls back to the frame alone; one refused
@@ -262,22 +275,14 @@ pub fn process_kept(
             .locate_bands(&frame, &req.intrinsics, &req.prior, req.window)
             .map(|f| (f, 1))
     };
+    let this_view = || SequenceView {
+        bands: bands.iter().collect(),
+        prior: req.prior,
+    };
     let mut result = None;
     if req.sequence.grow && !req.sequence.is_empty() {
-        let mut views: Vec<SequenceView> = req
-            .sequence
-            .iter()
-            .filter_map(|m| {
-                kept.get(m.id).map(|b| SequenceView {
-                    bands: b.iter().collect(),
-                    prior: m.prior,
-                })
-            })
-            .collect();
-        views.push(SequenceView {
-            bands: bands.iter().collect(),
-            prior: req.prior,
-        });
+        let mut views = earlier_views(req, kept);
+        views.push(this_view());
         let grown = locator
             .locate_sequence_grown(&views, &req.intrinsics, req.window, req.sequence.mode)
             .map(|(fix, n)| (fix, n as u32));
@@ -295,21 +300,9 @@ pub fn process_kept(
         }
     }
     if !req.sequence.grow && !matches!(result, Some(Ok(_))) {
-        let mut views: Vec<SequenceView> = req
-            .sequence
-            .iter()
-            .filter_map(|m| {
-                kept.get(m.id).map(|b| SequenceView {
-                    bands: b.iter().collect(),
-                    prior: m.prior,
-                })
-            })
-            .collect();
+        let mut views = earlier_views(req, kept);
         if !views.is_empty() {
-            views.push(SequenceView {
-                bands: bands.iter().collect(),
-                prior: req.prior,
-            });
+            views.push(this_view());
             let n = views.len() as u32;
             match locator.locate_sequence(&views, &req.intrinsics, req.window, req.sequence.mode) {
                 Ok(fix) => result = Some(Ok((fix, n))),

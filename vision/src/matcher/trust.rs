@@ -140,24 +140,16 @@ pub fn analyse_in(
     }
     let bi = best_i?;
     let (x, y) = (bi % w, bi / w);
-    let mut finite: Vec<f32> = (stats_r.y0..stats_r.y1)
-        .flat_map(|yy| {
-            s.data[yy * w + stats_r.x0..yy * w + stats_r.x1]
-                .iter()
-                .copied()
-        })
-        .filter(|v| v.is_finite())
-        .collect();
+    let finite_in = |r: SurfaceRect| -> Vec<f32> {
+        (r.y0..r.y1)
+            .flat_map(|yy| s.data[yy * w + r.x0..yy * w + r.x1].iter().copied())
+            .filter(|v| v.is_finite())
+            .collect()
+    };
+    let mut finite = finite_in(stats_r);
     if finite.is_empty() {
         // No level to read: the peak's own region is the nearest stand-in.
-        finite = (peak_r.y0..peak_r.y1)
-            .flat_map(|yy| {
-                s.data[yy * w + peak_r.x0..yy * w + peak_r.x1]
-                    .iter()
-                    .copied()
-            })
-            .filter(|v| v.is_finite())
-            .collect();
+        finite = finite_in(peak_r);
     }
     let mid = finite.len() / 2;
     let median = stats::kth_smallest(&mut finite, mid)? as f64;
