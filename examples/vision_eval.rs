@@ -362,6 +362,7 @@ impl LocateOverlay {
             mut map_cache_mb,
             mut trust_area_m,
             mut trust_area_fixed,
+            prepared_levels,
         } = base;
         fn set<T>(field: &mut T, value: Option<T>) {
             if let Some(v) = value {
@@ -415,6 +416,7 @@ impl LocateOverlay {
             map_cache_mb,
             trust_area_m,
             trust_area_fixed,
+            prepared_levels,
         }
     }
 }

@@ -118,6 +118,10 @@ pub struct VisionConfig {
     /// when it is opened, a larger one window by window as frames ask for them
     /// (`LocateConfig::map_cache_mb`).
     pub map_cache_mb: f64,
+    /// The folder of prepared levels (`orthonav map prepare -o DIR`) of a map read by window.
+    /// Relative paths are relative to the config file. Default: `MAP.levels` beside the map,
+    /// when there is one.
+    pub prepared_levels: Option<PathBuf>,
     /// Ground elevation above the ellipsoid (m), when the log does not carry it.
     pub ground_alt_m: Option<f64>,
     /// Search window half-size as a multiple of the predicted horizontal 1σ.
@@ -198,6 +202,7 @@ impl Default for VisionConfig {
             map_structure_bands: None,
             map_pixel_m: None,
             map_cache_mb: orthonav_vision::locate::DEFAULT_MAP_CACHE_MB,
+            prepared_levels: None,
             ground_alt_m: None,
             search_k_sigma: 4.0,
             min_radius_m: 40.0,
@@ -322,6 +327,12 @@ impl ServiceConfig {
         {
             let base = path.parent().unwrap_or(Path::new("."));
             cfg.vision.map = Some(base.join(map));
+        }
+        if let Some(dir) = &cfg.vision.prepared_levels
+            && dir.is_relative()
+        {
+            let base = path.parent().unwrap_or(Path::new("."));
+            cfg.vision.prepared_levels = Some(base.join(dir));
         }
         cfg.validate()
             .map_err(|what| ServiceError::input(path, what))?;

@@ -9,6 +9,7 @@ pub mod drift;
 pub mod import;
 pub mod info;
 pub mod live;
+pub mod map;
 pub mod r#match;
 pub mod noise;
 pub mod replay;
@@ -60,6 +61,8 @@ pub enum Command {
     /// Run on a companion computer: MAVLink in, position out to the autopilot, every input
     /// recorded for replay.
     Live(live::LiveArgs),
+    /// Maps: prepare the levels a large map is matched at, so frames on new ground read them.
+    Map(map::MapArgs),
 }
 
 /// Runs one subcommand.
@@ -77,5 +80,6 @@ pub fn run(command: Command) -> Result<()> {
         Command::Bench(a) => bench::run(&a),
         Command::Campaign(a) => campaign::run_command(&a),
         Command::Live(a) => live::run(&a),
+        Command::Map(a) => map::run(&a),
     }
 }

@@ -507,6 +507,7 @@ pub fn service_locate_config(
         fix_covariance: v.fix_covariance,
         trust_area_m: v.trust_area_m,
         trust_area_fixed: v.trust_area_fixed,
+        prepared_levels: v.prepared_levels.clone(),
         ..orthonav_vision::locate::LocateConfig::default()
     }
 }

@@ -13,6 +13,7 @@ use crate::camera::Intrinsics;
 use crate::lru::ByteLru;
 use crate::map::{GeoMap, GrayConversion, MapError, PixelRect, WindowedMap};
 use crate::matcher::{FeatureConfig, MapIndex, MatchError, WindowRect};
+use crate::prepared::PreparedLevel;
 
 /// Largest box-average factor of a level.
 pub const MAX_LEVEL_FACTOR: usize = 64;
@@ -99,7 +100,7 @@ pub const CHUNK_CACHE_SHARE: f64 = 0.25;
 pub const BLOCK_CACHE_SHARE: f64 = 0.25;
 
 /// Side of a level block, level pixels.
-const BLOCK_PX: usize = 64;
+pub const BLOCK_PX: usize = 64;
 
 /// Box-averaged level pixels of a windowed map, kept by blocks of 64 × 64 level pixels in a
 /// least-recently-used cache bounded in bytes: consecutive frames overlap, and box-averaging
@@ -108,6 +109,8 @@ const BLOCK_PX: usize = 64;
 pub struct LevelBlocks {
     budget_bytes: usize,
     inner: Mutex<BlockCache>,
+    /// Levels whose blocks are read from a file instead of computed ([`crate::prepared`]).
+    prepared: Vec<PreparedLevel>,
 }
 
 /// Blocks by (level factor, block column, block row).
@@ -129,6 +132,7 @@ impl std::fmt::Debug for LevelBlocks {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("LevelBlocks")
             .field("budget_bytes", &self.budget_bytes)
+            .field("prepared", &self.prepared_factors())
             .finish()
     }
 }
@@ -139,7 +143,23 @@ impl LevelBlocks {
         Self {
             budget_bytes: (budget_mb.max(0.0) * 1024.0 * 1024.0) as usize,
             inner: Mutex::new(BlockCache::default()),
+            prepared: Vec::new(),
         }
+    }
+
+    /// The same cache, reading the blocks of the levels in `levels` from their files.
+    pub fn with_prepared(mut self, levels: Vec<PreparedLevel>) -> Self {
+        self.prepared = levels;
+        self
+    }
+
+    /// The factors of the levels read from prepared files.
+    pub fn prepared_factors(&self) -> Vec<usize> {
+        self.prepared.iter().map(PreparedLevel::factor).collect()
+    }
+
+    fn prepared(&self, factor: usize) -> Option<&PreparedLevel> {
+        self.prepared.iter().find(|p| p.factor() == factor)
     }
 
     /// The budget, bytes.
@@ -250,71 +270,37 @@ pub enum WindowError {
 /// Box-averaged bands of a window and their validity (`None`: all valid).
 type LevelRaster = (Vec<Vec<f32>>, Option<Vec<bool>>);
 
-/// Level rows read from a windowed map at once: bounds the full-resolution samples held while
-/// a large window (or a whole level) is box-averaged.
-const READ_ROWS_LEVEL_PX: usize = 32;
-
 /// The box-averaged samples of `rect` (level pixels) of each band in `convs` of a windowed
-/// map, and the level pixels' validity (every map pixel of the block valid); no fill.
-fn level_read_raw(
+/// map, and the level pixels' validity ([`WindowedMap::box_averaged`]).
+pub(crate) fn level_read_raw(
     map: &WindowedMap,
     convs: &[GrayConversion],
     f: usize,
     rect: WindowRect,
 ) -> Result<(Vec<Vec<f32>>, Vec<bool>), MapError> {
-    let n = rect.width * rect.height;
-    let mut bands = vec![vec![0f32; n]; convs.len()];
-    let mut valid = vec![true; n];
-    let inv = 1.0 / (f * f) as f32;
-    let mut y = 0;
-    while y < rect.height {
-        let rows = READ_ROWS_LEVEL_PX.min(rect.height - y);
-        let read = map.read(
-            PixelRect {
-                x0: rect.x0 * f,
-                y0: (rect.y0 + y) * f,
-                width: rect.width * f,
-                height: rows * f,
-            },
-            convs,
-        )?;
-        let mw = rect.width * f;
-        for (band, src) in bands.iter_mut().zip(&read.bands) {
-            for j in 0..rows {
-                for i in 0..rect.width {
-                    let mut sum = 0f32;
-                    for yy in j * f..(j + 1) * f {
-                        sum += src[yy * mw + i * f..yy * mw + (i + 1) * f]
-                            .iter()
-                            .sum::<f32>();
-                    }
-                    band[(y + j) * rect.width + i] = sum * inv;
-                }
-            }
-        }
-        if let Some(v) = &read.valid {
-            for j in 0..rows {
-                for i in 0..rect.width {
-                    let ok = (j * f..(j + 1) * f)
-                        .all(|yy| v[yy * mw + i * f..yy * mw + (i + 1) * f].iter().all(|b| *b));
-                    valid[(y + j) * rect.width + i] = ok;
-                }
-            }
-        }
-        y += rows;
-    }
-    Ok((bands, valid))
+    map.box_averaged(
+        PixelRect {
+            x0: rect.x0,
+            y0: rect.y0,
+            width: rect.width,
+            height: rect.height,
+        },
+        f,
+        convs,
+    )
 }
 
 /// The box-averaged samples of `rect` (level pixels, inside the level) of each band in
 /// `convs` of a windowed map and their validity, as [`level_window`] makes them of whole bands,
-/// assembled from the level blocks under it (computed when first asked for).
+/// assembled from the level blocks under it (read from a prepared level, else computed, when
+/// first asked for); with `keep` false, blocks not cached are read through and not kept.
 fn level_window_read(
     map: &WindowedMap,
     blocks: &LevelBlocks,
     convs: &[GrayConversion],
     f: usize,
     rect: WindowRect,
+    keep: bool,
 ) -> Result<LevelRaster, MapError> {
     let n = rect.width * rect.height;
     let mut bands = vec![vec![0f32; n]; convs.len()];
@@ -325,24 +311,37 @@ fn level_window_read(
         for by in rect.y0 / BLOCK_PX..=(rect.y0 + rect.height - 1) / BLOCK_PX {
             for bx in rect.x0 / BLOCK_PX..=(rect.x0 + rect.width - 1) / BLOCK_PX {
                 let key = (f, bx, by);
-                if cache.get(&key).is_none() {
-                    let br = WindowRect {
-                        x0: bx * BLOCK_PX,
-                        y0: by * BLOCK_PX,
-                        width: BLOCK_PX.min(lw.saturating_sub(bx * BLOCK_PX)),
-                        height: BLOCK_PX.min(lh.saturating_sub(by * BLOCK_PX)),
-                    };
-                    let (b, v) = level_read_raw(map, convs, f, br)?;
-                    let block = Block {
-                        rect: br,
-                        bands: b,
-                        valid: v,
-                    };
-                    let bytes = block.bytes();
-                    cache.insert(key, block, bytes, blocks.budget_bytes);
-                }
-                let Some(block) = cache.get(&key) else {
-                    continue;
+                let read;
+                let block = match cache.get(&key) {
+                    Some(b) => b,
+                    None => {
+                        let br = WindowRect {
+                            x0: bx * BLOCK_PX,
+                            y0: by * BLOCK_PX,
+                            width: BLOCK_PX.min(lw.saturating_sub(bx * BLOCK_PX)),
+                            height: BLOCK_PX.min(lh.saturating_sub(by * BLOCK_PX)),
+                        };
+                        let (b, v) = match blocks.prepared(f) {
+                            Some(p) => p.read_block(bx, by)?,
+                            None => level_read_raw(map, convs, f, br)?,
+                        };
+                        let block = Block {
+                            rect: br,
+                            bands: b,
+                            valid: v,
+                        };
+                        if keep {
+                            let bytes = block.bytes();
+                            cache.insert(key, block, bytes, blocks.budget_bytes);
+                            match cache.get(&key) {
+                                Some(b) => b,
+                                None => continue,
+                            }
+                        } else {
+                            read = block;
+                            &read
+                        }
+                    }
                 };
                 let br = block.rect;
                 let x0 = rect.x0.max(br.x0);
@@ -369,7 +368,7 @@ fn level_window_read(
 }
 
 /// The camera's bands then the structure's: what a windowed map's level blocks hold.
-fn all_convs(
+pub(crate) fn all_convs(
     bands: &[GrayConversion],
     structure: Option<&[GrayConversion]>,
 ) -> Vec<GrayConversion> {
@@ -421,7 +420,7 @@ pub fn level_valid_count(
                 return Ok(rect.width * rect.height);
             }
             let convs = all_convs(bands, structure.as_deref());
-            let (_, valid) = level_window_read(map, blocks, &convs, f, rect)?;
+            let (_, valid) = level_window_read(map, blocks, &convs, f, rect, true)?;
             Ok(valid.map_or(rect.width * rect.height, |v| {
                 v.iter().filter(|b| **b).count()
             }))
@@ -570,7 +569,10 @@ pub fn rect_index(
         } => {
             // One read for the camera's and the structure's bands.
             let convs = all_convs(bands, structure.as_deref());
-            let (mut all, valid) = if rect.width * rect.height > 4 * BLOCK_PX * BLOCK_PX * 64 {
+            let whole = rect.width * rect.height > 4 * BLOCK_PX * BLOCK_PX * 64;
+            let (mut all, valid) = if whole && blocks.prepared(f).is_some() {
+                level_window_read(map, blocks, &convs, f, rect, false)?
+            } else if whole {
                 // A whole level: read through, not kept by block.
                 let (b, v) = level_read_raw(map, &convs, f, rect)?;
                 let v = Some(v).filter(|v| !v.iter().all(|b| *b));
@@ -580,7 +582,7 @@ pub fn rect_index(
                 }
                 (b, v)
             } else {
-                level_window_read(map, blocks, &convs, f, rect)?
+                level_window_read(map, blocks, &convs, f, rect, true)?
             };
             let sb = structure.as_ref().map(|_| all.split_off(bands.len()));
             (all, sb, valid)

@@ -13,6 +13,7 @@ mod lru;
 pub mod map;
 pub mod matcher;
 pub mod nav_map;
+pub mod prepared;
 pub mod render;
 pub mod sequence;
 mod stats;

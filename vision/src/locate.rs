@@ -28,6 +28,7 @@ use crate::matcher::{
     FeatureConfig, MATCHER_NAMES, MapIndex, MatchError, Matcher, Template, WindowRect,
     matcher_by_name, trust,
 };
+use crate::prepared::PreparedLevel;
 
 /// Where to search: the prior's standard deviations and a hard radius, in the map's grid units
 /// (ground metres times [`Crs::grid_scale`] at the prior, as the pose's height is).
@@ -104,6 +105,9 @@ pub struct LocateConfig {
     /// larger window either); `false`, over the whole window scored (only a smaller window is
     /// widened).
     pub trust_area_fixed: bool,
+    /// The folder of prepared levels of a map read by window ([`crate::prepared`]); `None`:
+    /// the folder `MAP.levels` beside the map, when there is one.
+    pub prepared_levels: Option<std::path::PathBuf>,
 }
 
 /// How a fix's covariance comes from its score surface ([`trust::PeakAnalysis`]).
@@ -163,6 +167,7 @@ impl Default for LocateConfig {
             map_cache_mb: DEFAULT_MAP_CACHE_MB,
             trust_area_m: 0.0,
             trust_area_fixed: true,
+            prepared_levels: None,
         }
     }
 }
@@ -489,11 +494,13 @@ impl Locator {
     /// `structure` bands (`None`: the camera's). No raster is built when it is made: each
     /// level's rasters are built when a frame first asks for it if they fit
     /// [`LocateConfig::map_cache_mb`] (less the chunk cache's share), else those of each
-    /// search window alone.
+    /// search window alone. The level blocks of the levels in `prepared` are read from their
+    /// files ([`crate::prepared`]), the others computed from the map's pixels.
     pub fn new_windowed(
         map: Arc<WindowedMap>,
         bands: Vec<GrayConversion>,
         structure: Option<Vec<GrayConversion>>,
+        prepared: Vec<PreparedLevel>,
         cfg: LocateConfig,
     ) -> Result<Self, LocatorError> {
         if bands.is_empty() || structure.as_ref().is_some_and(|s| s.is_empty()) {
@@ -513,7 +520,9 @@ impl Locator {
                 map,
                 bands,
                 structure,
-                blocks: Arc::new(LevelBlocks::new(cfg.map_cache_mb * BLOCK_CACHE_SHARE)),
+                blocks: Arc::new(
+                    LevelBlocks::new(cfg.map_cache_mb * BLOCK_CACHE_SHARE).with_prepared(prepared),
+                ),
             },
             levels: Mutex::new(BTreeMap::new()),
             regions: RegionIndexes::new(cfg.map_cache_mb * REGION_CACHE_SHARE),

@@ -18,10 +18,11 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::crs::Crs;
-use crate::level::CHUNK_CACHE_SHARE;
+use crate::level::{BLOCK_PX, CHUNK_CACHE_SHARE, MapPixels, all_convs};
 use crate::locate::{LocateConfig, Locator, LocatorError};
 use crate::map::{BandSet, GeoMap, GrayConversion, MapError, PixelRect, WindowedMap};
 use crate::matcher::{MATCHER_NAMES, matcher_by_name};
+use crate::prepared::{PreparedLevel, PreparedSummary, level_file, open_levels, sidecar_dir};
 
 /// Why a navigation map could not be opened, or no locator built on it.
 #[derive(Debug, thiserror::Error)]
@@ -140,7 +141,8 @@ pub fn open_structure_maps(
 /// A locator on the map file at `path`: frames matched in the camera's `bands` against the
 /// structure of the `structure` bands of the map (`None`: every band of the file,
 /// [`Locator::with_structure`]), every band opened as [`open_nav_maps`] opens them. An unknown
-/// matcher in `cfg` is refused before the map is read.
+/// matcher in `cfg` is refused before the map is read. A map read by window reads its level
+/// blocks from prepared levels ([`crate::prepared`]) where there are some.
 pub fn nav_locator(
     path: &Path,
     bands: &BandSet,
@@ -148,13 +150,42 @@ pub fn nav_locator(
     pixel_m: Option<f64>,
     cfg: LocateConfig,
 ) -> Result<NavLocator, NavMapError> {
+    nav_locator_with(path, bands, structure, pixel_m, cfg, true)
+}
+
+/// [`nav_locator`] without prepared levels: the locator the levels are prepared from, whatever
+/// levels are beside the map now.
+pub fn nav_locator_to_prepare(
+    path: &Path,
+    bands: &BandSet,
+    structure: Option<&BandSet>,
+    cfg: LocateConfig,
+) -> Result<NavLocator, NavMapError> {
+    nav_locator_with(path, bands, structure, None, cfg, false)
+}
+
+fn nav_locator_with(
+    path: &Path,
+    bands: &BandSet,
+    structure: Option<&BandSet>,
+    pixel_m: Option<f64>,
+    cfg: LocateConfig,
+    read_prepared: bool,
+) -> Result<NavLocator, NavMapError> {
     if matcher_by_name(&cfg.matcher).is_none() {
         return Err(NavMapError::unknown_matcher(&cfg.matcher));
     }
     if pixel_m.is_none()
-        && let Some(nav) = windowed_locator(path, bands, structure, &cfg)?
+        && let Some(nav) = windowed_locator(path, bands, structure, &cfg, read_prepared)?
     {
         return Ok(nav);
+    }
+    if read_prepared && let Some(dir) = &cfg.prepared_levels {
+        tracing::warn!(
+            "{}: held whole, so the prepared levels in {} are not read",
+            path.display(),
+            dir.display()
+        );
     }
     let NavMaps { maps, file_crs } = open_nav_maps(path, bands, pixel_m)?;
     let structure = open_structure_maps(path, structure, pixel_m)?;
@@ -184,6 +215,7 @@ fn windowed_locator(
     bands: &BandSet,
     structure: Option<&BandSet>,
     cfg: &LocateConfig,
+    read_prepared: bool,
 ) -> Result<Option<NavLocator>, NavMapError> {
     let ext = path
         .extension()
@@ -231,17 +263,101 @@ fn windowed_locator(
         map.height(),
         cfg.map_cache_mb
     );
+    let prepared = if read_prepared {
+        prepared_levels(path, &map, &all, cfg)?
+    } else {
+        Vec::new()
+    };
     let file_crs = map.crs();
-    let locator =
-        Locator::new_windowed(Arc::new(map), bands.0.clone(), Some(structure), cfg.clone())
-            .map_err(|e| match e {
-                LocatorError::UnknownMatcher(name) => NavMapError::unknown_matcher(&name),
-                source => NavMapError::Locator {
-                    path: path.to_path_buf(),
-                    source,
-                },
-            })?;
+    let locator = Locator::new_windowed(
+        Arc::new(map),
+        bands.0.clone(),
+        Some(structure),
+        prepared,
+        cfg.clone(),
+    )
+    .map_err(|e| match e {
+        LocatorError::UnknownMatcher(name) => NavMapError::unknown_matcher(&name),
+        source => NavMapError::Locator {
+            path: path.to_path_buf(),
+            source,
+        },
+    })?;
     Ok(Some(NavLocator { locator, file_crs }))
+}
+
+/// The prepared levels of the map at `path`: those in `cfg.prepared_levels` (which must
+/// exist), else those in the folder beside the map ([`sidecar_dir`]) when there is one.
+fn prepared_levels(
+    path: &Path,
+    map: &WindowedMap,
+    convs: &[GrayConversion],
+    cfg: &LocateConfig,
+) -> Result<Vec<PreparedLevel>, NavMapError> {
+    let dir = match &cfg.prepared_levels {
+        Some(dir) => dir.clone(),
+        None => {
+            let dir = sidecar_dir(path);
+            if !dir.is_dir() {
+                return Ok(Vec::new());
+            }
+            dir
+        }
+    };
+    let levels = open_levels(&dir, map, convs, BLOCK_PX).map_err(NavMapError::map(path))?;
+    let factors: Vec<usize> = levels.iter().map(PreparedLevel::factor).collect();
+    if factors.is_empty() {
+        tracing::warn!("{}: no level file in {}", path.display(), dir.display());
+    } else {
+        tracing::info!(
+            "{}: prepared levels of factors {factors:?} from {}",
+            path.display(),
+            dir.display()
+        );
+    }
+    Ok(levels)
+}
+
+/// Prepares the levels of `factors` of the map `locator` reads by window into the folder
+/// `dir` (created), each file checked by opening it as a run would; `progress(factor, done,
+/// total)` is called after each block. A locator on a map held whole is refused: its levels
+/// are computed once when it is opened.
+pub fn prepare_levels(
+    locator: &Locator,
+    factors: &[usize],
+    dir: &Path,
+    progress: &mut dyn FnMut(usize, usize, usize),
+) -> Result<Vec<PreparedSummary>, MapError> {
+    let MapPixels::Windowed {
+        map,
+        bands,
+        structure,
+        ..
+    } = locator.pixels()
+    else {
+        return Err(MapError::Decode {
+            path: dir.to_path_buf(),
+            reason: "the map is held whole within map_cache_mb: prepared levels serve maps \
+                     read by window only"
+                .to_string(),
+        });
+    };
+    std::fs::create_dir_all(dir).map_err(|source| MapError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let convs = all_convs(bands, structure.as_deref());
+    let mut out = Vec::new();
+    for &f in factors {
+        let file = level_file(dir, f);
+        let summary =
+            crate::prepared::prepare_level(map, &convs, f, BLOCK_PX, &file, &mut |d, n| {
+                progress(f, d, n)
+            })?;
+        PreparedLevel::open(&file, map, &convs, BLOCK_PX)?;
+        out.push(summary);
+    }
+    Ok(out)
 }
 
 /// The bands of one map file on a UTM grid, coarsened to about `pixel_m` when given.

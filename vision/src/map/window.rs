@@ -119,6 +119,10 @@ struct Cache {
     decoded: u64,
 }
 
+/// Level rows read from a windowed map at once: bounds the full-resolution samples held while
+/// a large window (or a whole level) is box-averaged.
+const READ_ROWS_LEVEL_PX: usize = 32;
+
 /// A map read by window: opened by its headers, decoded chunk by chunk under the windows read,
 /// the decoded chunks kept in a least-recently-used cache bounded in bytes.
 pub struct WindowedMap {
@@ -466,6 +470,26 @@ impl WindowedMap {
         &self.path
     }
 
+    /// The files the map's pixels come from: the map file itself (a GeoTIFF or a VRT) and
+    /// every tile of a mosaic, in the mosaic's order.
+    pub fn source_files(&self) -> Vec<PathBuf> {
+        let mut files: Vec<PathBuf> = self
+            .path
+            .is_file()
+            .then(|| self.path.clone())
+            .into_iter()
+            .collect();
+        if let Ok(parts) = self.parts.lock() {
+            files.extend(
+                parts
+                    .iter()
+                    .map(|p| p.file.clone())
+                    .filter(|f| *f != self.path),
+            );
+        }
+        files
+    }
+
     /// CRS of the map coordinates.
     pub fn crs(&self) -> Crs {
         self.crs
@@ -510,6 +534,60 @@ impl WindowedMap {
     /// The cache budget, bytes.
     pub fn budget_bytes(&self) -> usize {
         self.budget_bytes
+    }
+
+    /// The samples of `rect` (pixels of the map box-averaged by `f`) of each band in `convs`,
+    /// each the mean of its `f × f` map pixels, and their validity (every map pixel of the
+    /// block valid); no fill.
+    pub fn box_averaged(
+        &self,
+        rect: PixelRect,
+        f: usize,
+        convs: &[GrayConversion],
+    ) -> Result<(Vec<Vec<f32>>, Vec<bool>), MapError> {
+        let map = self;
+        let n = rect.width * rect.height;
+        let mut bands = vec![vec![0f32; n]; convs.len()];
+        let mut valid = vec![true; n];
+        let inv = 1.0 / (f * f) as f32;
+        let mut y = 0;
+        while y < rect.height {
+            let rows = READ_ROWS_LEVEL_PX.min(rect.height - y);
+            let read = map.read(
+                PixelRect {
+                    x0: rect.x0 * f,
+                    y0: (rect.y0 + y) * f,
+                    width: rect.width * f,
+                    height: rows * f,
+                },
+                convs,
+            )?;
+            let mw = rect.width * f;
+            for (band, src) in bands.iter_mut().zip(&read.bands) {
+                for j in 0..rows {
+                    for i in 0..rect.width {
+                        let mut sum = 0f32;
+                        for yy in j * f..(j + 1) * f {
+                            sum += src[yy * mw + i * f..yy * mw + (i + 1) * f]
+                                .iter()
+                                .sum::<f32>();
+                        }
+                        band[(y + j) * rect.width + i] = sum * inv;
+                    }
+                }
+            }
+            if let Some(v) = &read.valid {
+                for j in 0..rows {
+                    for i in 0..rect.width {
+                        let ok = (j * f..(j + 1) * f)
+                            .all(|yy| v[yy * mw + i * f..yy * mw + (i + 1) * f].iter().all(|b| *b));
+                        valid[(y + j) * rect.width + i] = ok;
+                    }
+                }
+            }
+            y += rows;
+        }
+        Ok((bands, valid))
     }
 
     /// Reads `rect` (map pixels; the part outside the map is no-data) in each conversion of
