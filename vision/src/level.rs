@@ -290,10 +290,73 @@ pub(crate) fn level_read_raw(
     )
 }
 
+/// Visits the level blocks under `rect` (level pixels, inside the level) of a windowed map
+/// read in `convs`, each read from a prepared level, else computed, when first asked for and
+/// then cached (with `keep` false, blocks not cached are read through and not kept):
+/// `copy(block, src, dst, len)` for each row of a block's overlap with `rect`, `src` the index
+/// in the block, `dst` in `rect`, `len` pixels long.
+fn visit_blocks(
+    map: &WindowedMap,
+    blocks: &LevelBlocks,
+    convs: &[GrayConversion],
+    f: usize,
+    rect: WindowRect,
+    keep: bool,
+    mut copy: impl FnMut(&Block, usize, usize, usize),
+) -> Result<(), MapError> {
+    if rect.width == 0 || rect.height == 0 {
+        return Ok(());
+    }
+    let (lw, lh) = (map.width() / f, map.height() / f);
+    let mut cache = blocks.inner.lock().unwrap_or_else(|e| e.into_inner());
+    for by in rect.y0 / BLOCK_PX..=(rect.y0 + rect.height - 1) / BLOCK_PX {
+        for bx in rect.x0 / BLOCK_PX..=(rect.x0 + rect.width - 1) / BLOCK_PX {
+            let key = (f, bx, by);
+            let read;
+            let block = match cache.get(&key) {
+                Some(b) => b,
+                None => {
+                    let br = WindowRect {
+                        x0: bx * BLOCK_PX,
+                        y0: by * BLOCK_PX,
+                        width: BLOCK_PX.min(lw.saturating_sub(bx * BLOCK_PX)),
+                        height: BLOCK_PX.min(lh.saturating_sub(by * BLOCK_PX)),
+                    };
+                    let (bands, valid) = match blocks.prepared(f) {
+                        Some(p) => p.read_block(bx, by)?,
+                        None => level_read_raw(map, convs, f, br)?,
+                    };
+                    read = Block {
+                        rect: br,
+                        bands,
+                        valid,
+                    };
+                    if keep {
+                        let bytes = read.bytes();
+                        cache.insert(key, read, bytes, blocks.budget_bytes)
+                    } else {
+                        &read
+                    }
+                }
+            };
+            let br = block.rect;
+            let x0 = rect.x0.max(br.x0);
+            let x1 = (rect.x0 + rect.width).min(br.x0 + br.width);
+            let y0 = rect.y0.max(br.y0);
+            let y1 = (rect.y0 + rect.height).min(br.y0 + br.height);
+            for y in y0..y1 {
+                let src = (y - br.y0) * br.width + (x0 - br.x0);
+                let dst = (y - rect.y0) * rect.width + (x0 - rect.x0);
+                copy(block, src, dst, x1.saturating_sub(x0));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// The box-averaged samples of `rect` (level pixels, inside the level) of each band in
 /// `convs` of a windowed map and their validity, as [`level_window`] makes them of whole bands,
-/// assembled from the level blocks under it (read from a prepared level, else computed, when
-/// first asked for); with `keep` false, blocks not cached are read through and not kept.
+/// assembled from the level blocks under it ([`visit_blocks`]).
 fn level_window_read(
     map: &WindowedMap,
     blocks: &LevelBlocks,
@@ -305,61 +368,12 @@ fn level_window_read(
     let n = rect.width * rect.height;
     let mut bands = vec![vec![0f32; n]; convs.len()];
     let mut valid = vec![true; n];
-    if n > 0 {
-        let (lw, lh) = (map.width() / f, map.height() / f);
-        let mut cache = blocks.inner.lock().unwrap_or_else(|e| e.into_inner());
-        for by in rect.y0 / BLOCK_PX..=(rect.y0 + rect.height - 1) / BLOCK_PX {
-            for bx in rect.x0 / BLOCK_PX..=(rect.x0 + rect.width - 1) / BLOCK_PX {
-                let key = (f, bx, by);
-                let read;
-                let block = match cache.get(&key) {
-                    Some(b) => b,
-                    None => {
-                        let br = WindowRect {
-                            x0: bx * BLOCK_PX,
-                            y0: by * BLOCK_PX,
-                            width: BLOCK_PX.min(lw.saturating_sub(bx * BLOCK_PX)),
-                            height: BLOCK_PX.min(lh.saturating_sub(by * BLOCK_PX)),
-                        };
-                        let (b, v) = match blocks.prepared(f) {
-                            Some(p) => p.read_block(bx, by)?,
-                            None => level_read_raw(map, convs, f, br)?,
-                        };
-                        let block = Block {
-                            rect: br,
-                            bands: b,
-                            valid: v,
-                        };
-                        if keep {
-                            let bytes = block.bytes();
-                            cache.insert(key, block, bytes, blocks.budget_bytes);
-                            match cache.get(&key) {
-                                Some(b) => b,
-                                None => continue,
-                            }
-                        } else {
-                            read = block;
-                            &read
-                        }
-                    }
-                };
-                let br = block.rect;
-                let x0 = rect.x0.max(br.x0);
-                let x1 = (rect.x0 + rect.width).min(br.x0 + br.width);
-                let y0 = rect.y0.max(br.y0);
-                let y1 = (rect.y0 + rect.height).min(br.y0 + br.height);
-                for y in y0..y1 {
-                    let src = (y - br.y0) * br.width + (x0 - br.x0);
-                    let dst = (y - rect.y0) * rect.width + (x0 - rect.x0);
-                    let len = x1.saturating_sub(x0);
-                    for (out, b) in bands.iter_mut().zip(&block.bands) {
-                        out[dst..dst + len].copy_from_slice(&b[src..src + len]);
-                    }
-                    valid[dst..dst + len].copy_from_slice(&block.valid[src..src + len]);
-                }
-            }
+    visit_blocks(map, blocks, convs, f, rect, keep, |block, src, dst, len| {
+        for (out, b) in bands.iter_mut().zip(&block.bands) {
+            out[dst..dst + len].copy_from_slice(&b[src..src + len]);
         }
-    }
+        valid[dst..dst + len].copy_from_slice(&block.valid[src..src + len]);
+    })?;
     let valid = Some(valid).filter(|v| !v.iter().all(|b| *b));
     if let Some(v) = &valid {
         fill_nodata(&mut bands, v);
@@ -420,10 +434,11 @@ pub fn level_valid_count(
                 return Ok(rect.width * rect.height);
             }
             let convs = all_convs(bands, structure.as_deref());
-            let (_, valid) = level_window_read(map, blocks, &convs, f, rect, true)?;
-            Ok(valid.map_or(rect.width * rect.height, |v| {
-                v.iter().filter(|b| **b).count()
-            }))
+            let mut count = 0;
+            visit_blocks(map, blocks, &convs, f, rect, true, |block, src, _, len| {
+                count += block.valid[src..src + len].iter().filter(|b| **b).count();
+            })?;
+            Ok(count)
         }
     }
 }

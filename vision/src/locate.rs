@@ -424,7 +424,8 @@ pub struct Prepared {
 }
 
 impl Locator {
-    /// Builds a locator: indexes the map (gradients, edges, distance transform, orientation).
+    /// Builds a locator: indexes the map (gradients, orientation; edges and their distance
+    /// transform for a matcher that reads them).
     /// The map must have square pixels.
     pub fn new(map: Arc<GeoMap>, cfg: LocateConfig) -> Result<Self, LocatorError> {
         Self::new_bands(vec![map], cfg)
@@ -445,6 +446,8 @@ impl Locator {
             ));
         }
         let matcher = check_config(&cfg, map.crs, map.transform)?;
+        let mut cfg = cfg;
+        cfg.features.map_edges = matcher.needs_edges();
         let (w, h) = map.gray.dimensions();
         let whole_mb = f64::from(w) * f64::from(h) * INDEX_BYTES_PER_PX / (1024.0 * 1024.0);
         let index = if whole_mb <= cfg.map_cache_mb {
@@ -508,6 +511,8 @@ impl Locator {
         }
         let t = map.transform();
         let matcher = check_config(&cfg, map.crs(), t)?;
+        let mut cfg = cfg;
+        cfg.features.map_edges = matcher.needs_edges();
         Ok(Self {
             bands: bands.len(),
             grid_of_map: MapGrid {

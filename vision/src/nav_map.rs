@@ -205,7 +205,7 @@ fn nav_locator_with(
 /// Bytes a map pixel costs when the map is held whole: each band opened (4 bytes a band) and
 /// the matcher's rasters at the map's own pixel.
 const WHOLE_BYTES_PER_PX_BAND: f64 = 4.0;
-/// The matcher's rasters of one map pixel (gray, gradients, edges, distance, orientation).
+/// The matcher's rasters of one map pixel (gray, gradients, edges, distance, orientation), at most.
 const INDEX_BYTES_PER_PX: f64 = 25.0;
 
 /// A locator on the map at `path` read by window, when it is a projected GeoTIFF or mosaic

@@ -8,7 +8,7 @@
 //! on demand, bit for bit, so fixes do not depend on whether a map was prepared.
 //!
 //! A level file is `MAGIC`, the header's length (u64, little-endian), the header (TOML), one
-//! FNV-1a hash (u64) per block, then the blocks in row-major order, each its bands' samples
+//! hash (u64, FNV-1a over 64-bit words) per block, then the blocks in row-major order, each its bands' samples
 //! (f32, little-endian, row-major) then its pixels' validity (one byte each).
 
 use std::fs::File;
@@ -177,11 +177,18 @@ fn describe_sources(was: &[SourceFile], now: &[SourceFile]) -> String {
     format!("{} files then, {} now", was.len(), now.len())
 }
 
-/// FNV-1a, 64 bits: enough to find a corrupt block, with nothing to add to set-up.
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+/// FNV-1a over 64-bit little-endian words (the tail byte by byte): enough to find a corrupt
+/// block, eight times fewer steps than over bytes, and nothing to add to set-up.
+fn block_hash(bytes: &[u8]) -> u64 {
+    const PRIME: u64 = 0x0000_0100_0000_01b3;
+    let words = bytes.chunks_exact(8);
+    let tail = words.remainder();
+    let h = words.fold(0xcbf2_9ce4_8422_2325u64, |h, w| {
+        let w = u64::from_le_bytes([w[0], w[1], w[2], w[3], w[4], w[5], w[6], w[7]]);
+        (h ^ w).wrapping_mul(PRIME)
+    });
+    tail.iter()
+        .fold(h, |h, b| (h ^ u64::from(*b)).wrapping_mul(PRIME))
 }
 
 /// The bytes of a block as the file stores them.
@@ -357,7 +364,7 @@ impl PreparedLevel {
                 path: self.path.clone(),
                 source,
             })?;
-        if fnv1a(&raw) != self.hashes[i] {
+        if block_hash(&raw) != self.hashes[i] {
             return Err(refused(
                 &self.path,
                 format!("block ({bx}, {by}) is corrupt"),
@@ -442,7 +449,7 @@ pub fn prepare_level(
             };
             let (bands, valid) = map.box_averaged(rect, factor, convs)?;
             let bytes = encode_block(&bands, &valid);
-            hashes.push(fnv1a(&bytes));
+            hashes.push(block_hash(&bytes));
             w.write_all(&bytes).map_err(io(&tmp))?;
             progress(hashes.len(), n);
         }
@@ -528,7 +535,7 @@ mod tests {
         let mut bytes = std::fs::read(&file).unwrap();
         let v = f32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) + 1.0;
         bytes[at..at + 4].copy_from_slice(&v.to_le_bytes());
-        let hash = fnv1a(&bytes[at..at + len]);
+        let hash = block_hash(&bytes[at..at + len]);
         let table = level.offsets[0] as usize - nx * ny * 8;
         bytes[table + i * 8..table + i * 8 + 8].copy_from_slice(&hash.to_le_bytes());
         std::fs::write(&file, &bytes).unwrap();
@@ -546,7 +553,7 @@ mod tests {
         let a = encode_block(&[vec![1.0, 2.0]], &[true, false]);
         let mut b = a.clone();
         b[3] ^= 1;
-        assert_ne!(fnv1a(&a), fnv1a(&b));
+        assert_ne!(block_hash(&a), block_hash(&b));
         assert_eq!(a.len(), 2 * 4 + 2);
     }
 }

@@ -48,6 +48,10 @@ pub struct FeatureConfig {
     /// `eps` of the orientation image as a multiple of the median gradient magnitude: where
     /// a pixel's weight reaches one half (why 4: `docs/decisions/orientation-weight.md`).
     pub orientation_eps_rel: f32,
+    /// Whether a map index computes its edge map and their distance transform: only the
+    /// Hausdorff matcher reads them, and the distance transform is most of a search region's
+    /// rasters. A locator sets it from its matcher ([`Matcher::needs_edges`]).
+    pub map_edges: bool,
 }
 
 impl Default for FeatureConfig {
@@ -55,6 +59,7 @@ impl Default for FeatureConfig {
         Self {
             edge_quantile: 0.85,
             orientation_eps_rel: 4.0,
+            map_edges: true,
         }
     }
 }
@@ -106,9 +111,10 @@ pub struct MapIndex {
     pub gray: Vec<f32>,
     /// Sobel gradient magnitude.
     pub grad_mag: Vec<f32>,
-    /// Edge pixels (adaptive Sobel threshold over the whole map).
+    /// Edge pixels (adaptive Sobel threshold over the whole map); empty unless
+    /// [`FeatureConfig::map_edges`].
     pub edges: Vec<bool>,
-    /// Distance (pixels) to the nearest edge pixel.
+    /// Distance (pixels) to the nearest edge pixel; empty unless [`FeatureConfig::map_edges`].
     pub dist: Vec<f32>,
     /// Doubled-angle orientation image.
     pub orient: Vec<Complex32>,
@@ -200,9 +206,14 @@ impl MapIndex {
             return Err(MatchError::BadRaster { width, height, len });
         }
         let (orient, grad_mag) = map_orientation(&bands, valid, width, height, cfg);
-        let usable = valid.map(|v| features::erode_3x3(v, width, height, true));
-        let edges = features::edges(&grad_mag, usable.as_deref(), cfg.edge_quantile, 1e-6);
-        let dist = features::distance_transform(&edges, width, height);
+        let (edges, dist) = if cfg.map_edges {
+            let usable = valid.map(|v| features::erode_3x3(v, width, height, true));
+            let edges = features::edges(&grad_mag, usable.as_deref(), cfg.edge_quantile, 1e-6);
+            let dist = features::distance_transform(&edges, width, height);
+            (edges, dist)
+        } else {
+            (Vec::new(), Vec::new())
+        };
         let gray = if bands.len() == 1 {
             bands.swap_remove(0)
         } else {
@@ -444,7 +455,7 @@ impl Template {
 pub trait Matcher: Send + Sync {
     /// Short stable name (used in reports and configuration).
     fn name(&self) -> &str;
-    /// Whether the template needs its edge map and distance transform.
+    /// Whether the template and the map index need their edge maps and distance transforms.
     fn needs_edges(&self) -> bool {
         false
     }
