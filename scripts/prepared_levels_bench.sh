@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Frames on new ground with and without prepared levels: per-frame time, open time and peak
-# resident memory of scattered frames at 600 m above ground on one tile and on the 6 × 4
-# mosaic of 405 km², at 1 m and at 0.5 m, in interleaved rounds.
+# Frames with and without prepared levels: per-frame time, open time and peak resident memory
+# of frames at 600 m above ground, scattered (every frame on new ground) and along a track, on
+# one tile and on the 6 × 4 mosaic of 405 km², at 1 m and at 0.5 m, in interleaved rounds.
 #
 #   scripts/prepared_levels_bench.sh [WORK_DIR] [OUT_DIR]
 #
@@ -39,10 +39,11 @@ for res in 1 0.5; do
 done
 rm -f "$OUT/time.tmp" "$OUT/line.tmp"
 
-run() { # LEVELS MAP FRAMES
+run() { # LEVELS MAP FRAMES [--track]
   local levels=$1 map=$2 frames=$3
+  shift 3
   [ "$levels" = off ] && mv "$map.levels" "$map.levels.off"
-  line=$("$BIN" --n "$N" --agl "$AGL" --map "$map" --frames "$frames" 2>/dev/null) || true
+  line=$("$BIN" --n "$N" --agl "$AGL" --map "$map" --frames "$frames" "$@" 2>/dev/null) || true
   [ "$levels" = off ] && mv "$map.levels.off" "$map.levels"
   echo "${line%\}},\"levels\":\"$levels\"}" | tee -a "$OUT/runs.jsonl"
 }
@@ -50,9 +51,11 @@ run() { # LEVELS MAP FRAMES
 for ((round = 1; round <= ROUNDS; round++)); do
   for res in 1 0.5; do
     d=$WORK/r$res
-    for levels in off on; do
-      run $levels "$d/tiles/t_01.tif" "$d/frames_24.vrt"
-      run $levels "$d/nav_24.vrt" "$d/frames_24.vrt"
+    for track in "" --track; do
+      for levels in off on; do
+        run $levels "$d/tiles/t_01.tif" "$d/frames_24.vrt" $track
+        run $levels "$d/nav_24.vrt" "$d/frames_24.vrt" $track
+      done
     done
   done
 done
