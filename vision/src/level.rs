@@ -111,6 +111,8 @@ pub struct LevelBlocks {
     inner: Mutex<BlockCache>,
     /// Levels whose blocks are read from a file instead of computed ([`crate::prepared`]).
     prepared: Vec<PreparedLevel>,
+    /// Factors asked for that no prepared level holds, once said.
+    unprepared: Mutex<Vec<usize>>,
 }
 
 /// Blocks by (level factor, block column, block row).
@@ -144,6 +146,7 @@ impl LevelBlocks {
             budget_bytes: (budget_mb.max(0.0) * 1024.0 * 1024.0) as usize,
             inner: Mutex::new(BlockCache::default()),
             prepared: Vec::new(),
+            unprepared: Mutex::new(Vec::new()),
         }
     }
 
@@ -158,8 +161,23 @@ impl LevelBlocks {
         self.prepared.iter().map(PreparedLevel::factor).collect()
     }
 
+    /// The prepared level of `factor`; when there are prepared levels but not this one, says
+    /// so once: its blocks are then computed, at the cost prepared levels exist to spare.
     fn prepared(&self, factor: usize) -> Option<&PreparedLevel> {
-        self.prepared.iter().find(|p| p.factor() == factor)
+        let level = self.prepared.iter().find(|p| p.factor() == factor);
+        if level.is_none() && !self.prepared.is_empty() {
+            let mut said = self.unprepared.lock().unwrap_or_else(|e| e.into_inner());
+            if !said.contains(&factor) {
+                said.push(factor);
+                tracing::warn!(
+                    "frames matched at level factor {factor}, which is not prepared (prepared: \
+                     {:?}): its blocks are computed from the map; `orthonav map prepare \
+                     --factor {factor}` adds it",
+                    self.prepared_factors()
+                );
+            }
+        }
+        level
     }
 
     /// The budget, bytes.
