@@ -108,6 +108,11 @@ struct Args {
     /// the newest 1, 2, 4 … frames up to the length, the first accepted kept (mode `<mode>+grow`).
     #[arg(long)]
     grow: bool,
+    /// Prints each accepted fix 10 m or more from the truth to stderr, one JSON object a line
+    /// (its error, covariance, trust figures and told offset), to study what the trust test
+    /// let through.
+    #[arg(long)]
+    print_wrong: bool,
     /// Search half-widths (m), comma separated: each is the window of a prior with σ a third of
     /// it (60: σ 20 m, the window the trust thresholds were set on).
     #[arg(long, value_delimiter = ',', default_value = "60")]
@@ -389,6 +394,23 @@ fn main() -> Result<(), String> {
                             };
                             in3 += (m2 <= 11.83) as usize;
                             gross += (!good && m2 > 11.83) as usize;
+                            if args.print_wrong && !good {
+                                let last = &s.frames[n_max - 1].told;
+                                eprintln!(
+                                    "{}",
+                                    serde_json::json!({
+                                        "agl_m": agl, "sequence": len, "window_m": window_m,
+                                        "single_first": single_first, "grow": grow,
+                                        "error_m": err, "error_en_m": [de, dn], "mahalanobis2": m2,
+                                        "sigma_en_m": [c[0][0].sqrt(), c[1][1].sqrt()],
+                                        "peak_z": fix.peak_z, "peak_ratio": fix.peak_ratio,
+                                        "score": fix.score, "texture": fix.texture,
+                                        "truth_en_m": [s.truth_east_m, s.truth_north_m],
+                                        "told_offset_en_m": [last.east_m - s.truth_east_m,
+                                            last.north_m - s.truth_north_m],
+                                    })
+                                );
+                            }
                         }
                     }
                     let nf = seqs.len() as f64;
