@@ -38,8 +38,8 @@ pub enum MapCommand {
 pub struct PrepareArgs {
     /// The map: a GeoTIFF, a GDAL VRT mosaic or a folder of GeoTIFFs.
     pub map: PathBuf,
-    /// Service configuration (TOML): the camera's and the structure's bands and the matcher's
-    /// level size are read from `[vision]`; defaults for every field.
+    /// Service configuration (TOML): the camera's and the structure's bands and `map_cache_mb`
+    /// are read from `[vision]`, as a run reads them; defaults for every field.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Camera intrinsics (TOML: width, height, fx, fy, cx, cy in pixels), for `--agl-m`;
