@@ -621,11 +621,14 @@ pub fn rect_index(
             (all, sb, valid)
         }
     };
-    let mut index = MapIndex::new_bands(gray, valid.as_deref(), rect.width, rect.height, cfg)?;
-    if let Some(sb) = structure {
-        index.set_structure(&sb, valid.as_deref(), cfg)?;
-    }
-    Ok(index)
+    Ok(MapIndex::new_with_structure(
+        gray,
+        structure.as_deref(),
+        valid.as_deref(),
+        rect.width,
+        rect.height,
+        cfg,
+    )?)
 }
 
 #[cfg(test)]

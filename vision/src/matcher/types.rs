@@ -109,7 +109,8 @@ pub struct MapIndex {
     pub height: usize,
     /// Gray values as given.
     pub gray: Vec<f32>,
-    /// Sobel gradient magnitude.
+    /// Sobel gradient magnitude of the camera's bands; empty from
+    /// [`MapIndex::new_with_structure`] without edges.
     pub grad_mag: Vec<f32>,
     /// Edge pixels (adaptive Sobel threshold over the whole map); empty unless
     /// [`FeatureConfig::map_edges`].
@@ -227,6 +228,55 @@ impl MapIndex {
             grad_mag,
             edges,
             dist,
+            orient,
+            orient_energy,
+        })
+    }
+
+    /// [`MapIndex::new_bands`] with its orientation taken from the `structure` bands when given
+    /// ([`MapIndex::set_structure`]), the same rasters. Without edges
+    /// ([`FeatureConfig::map_edges`]) nothing else reads the camera's bands' gradient, so it
+    /// is not computed (`grad_mag` is empty): a search region's rasters cost one gradient, not
+    /// two.
+    pub fn new_with_structure(
+        mut bands: Vec<Vec<f32>>,
+        structure: Option<&[Vec<f32>]>,
+        valid: Option<&[bool]>,
+        width: usize,
+        height: usize,
+        cfg: &FeatureConfig,
+    ) -> Result<Self, MatchError> {
+        let Some(sb) = structure.filter(|_| !cfg.map_edges) else {
+            let mut index = Self::new_bands(bands, valid, width, height, cfg)?;
+            if let Some(sb) = structure {
+                index.set_structure(sb, valid, cfg)?;
+            }
+            return Ok(index);
+        };
+        let n = width * height;
+        let len = bands.first().map_or(0, Vec::len);
+        if n == 0
+            || bands.is_empty()
+            || sb.is_empty()
+            || bands.iter().chain(sb).any(|b| b.len() != n)
+            || valid.is_some_and(|v| v.len() != n)
+        {
+            return Err(MatchError::BadRaster { width, height, len });
+        }
+        let orient = map_orientation(sb, valid, width, height, cfg).0;
+        let gray = if bands.len() == 1 {
+            bands.swap_remove(0)
+        } else {
+            band_mean(&bands)
+        };
+        let orient_energy = orient.iter().map(|c| c.norm_sqr()).collect();
+        Ok(Self {
+            width,
+            height,
+            gray,
+            grad_mag: Vec::new(),
+            edges: Vec::new(),
+            dist: Vec::new(),
             orient,
             orient_energy,
         })
