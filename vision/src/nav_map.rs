@@ -67,6 +67,17 @@ impl NavMapError {
         }
     }
 
+    /// A locator's refusal of the map at `path`; an unknown matcher is said as such.
+    fn locator(path: &Path) -> impl FnOnce(LocatorError) -> NavMapError + '_ {
+        move |e| match e {
+            LocatorError::UnknownMatcher(name) => NavMapError::unknown_matcher(&name),
+            source => NavMapError::Locator {
+                path: path.to_path_buf(),
+                source,
+            },
+        }
+    }
+
     fn unknown_matcher(name: &str) -> NavMapError {
         NavMapError::UnknownMatcher {
             name: name.to_string(),
@@ -192,13 +203,7 @@ fn nav_locator_with(
     let arc = |m: Vec<GeoMap>| -> Vec<Arc<GeoMap>> { m.into_iter().map(Arc::new).collect() };
     let locator = Locator::new_bands(arc(maps), cfg)
         .and_then(|l| l.with_structure(&arc(structure)))
-        .map_err(|e| match e {
-            LocatorError::UnknownMatcher(name) => NavMapError::unknown_matcher(&name),
-            source => NavMapError::Locator {
-                path: path.to_path_buf(),
-                source,
-            },
-        })?;
+        .map_err(NavMapError::locator(path))?;
     Ok(NavLocator { locator, file_crs })
 }
 
@@ -276,13 +281,7 @@ fn windowed_locator(
         prepared,
         cfg.clone(),
     )
-    .map_err(|e| match e {
-        LocatorError::UnknownMatcher(name) => NavMapError::unknown_matcher(&name),
-        source => NavMapError::Locator {
-            path: path.to_path_buf(),
-            source,
-        },
-    })?;
+    .map_err(NavMapError::locator(path))?;
     Ok(Some(NavLocator { locator, file_crs }))
 }
 

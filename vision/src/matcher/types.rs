@@ -191,7 +191,7 @@ impl MapIndex {
     /// bands' RMS gradient, and `gray` is the bands' mean (for the intensity matchers). One band
     /// gives exactly the index of that raster alone. No-data as in [`MapIndex::new_masked`].
     pub fn new_bands(
-        mut bands: Vec<Vec<f32>>,
+        bands: Vec<Vec<f32>>,
         valid: Option<&[bool]>,
         width: usize,
         height: usize,
@@ -215,13 +215,31 @@ impl MapIndex {
         } else {
             (Vec::new(), Vec::new())
         };
+        Ok(Self::from_parts(
+            bands,
+            width,
+            height,
+            (grad_mag, edges, dist),
+            orient,
+        ))
+    }
+
+    /// The index of `bands` (their mean is the gray, one band itself) with the rasters given
+    /// and the orientation's energy.
+    fn from_parts(
+        mut bands: Vec<Vec<f32>>,
+        width: usize,
+        height: usize,
+        (grad_mag, edges, dist): (Vec<f32>, Vec<bool>, Vec<f32>),
+        orient: Vec<Complex32>,
+    ) -> Self {
         let gray = if bands.len() == 1 {
             bands.swap_remove(0)
         } else {
             band_mean(&bands)
         };
         let orient_energy = orient.iter().map(|c| c.norm_sqr()).collect();
-        Ok(Self {
+        Self {
             width,
             height,
             gray,
@@ -230,7 +248,7 @@ impl MapIndex {
             dist,
             orient,
             orient_energy,
-        })
+        }
     }
 
     /// [`MapIndex::new_bands`] with its orientation taken from the `structure` bands when given
@@ -239,7 +257,7 @@ impl MapIndex {
     /// is not computed (`grad_mag` is empty): a search region's rasters cost one gradient, not
     /// two.
     pub fn new_with_structure(
-        mut bands: Vec<Vec<f32>>,
+        bands: Vec<Vec<f32>>,
         structure: Option<&[Vec<f32>]>,
         valid: Option<&[bool]>,
         width: usize,
@@ -264,22 +282,8 @@ impl MapIndex {
             return Err(MatchError::BadRaster { width, height, len });
         }
         let orient = map_orientation(sb, valid, width, height, cfg).0;
-        let gray = if bands.len() == 1 {
-            bands.swap_remove(0)
-        } else {
-            band_mean(&bands)
-        };
-        let orient_energy = orient.iter().map(|c| c.norm_sqr()).collect();
-        Ok(Self {
-            width,
-            height,
-            gray,
-            grad_mag: Vec::new(),
-            edges: Vec::new(),
-            dist: Vec::new(),
-            orient,
-            orient_energy,
-        })
+        let none = (Vec::new(), Vec::new(), Vec::new());
+        Ok(Self::from_parts(bands, width, height, none, orient))
     }
 
     /// Replaces the orientation image by that of other co-registered bands of the same map
