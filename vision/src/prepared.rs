@@ -19,7 +19,6 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::map::{GrayConversion, MapError, PixelRect, WindowedMap};
-use crate::matcher::WindowRect;
 
 /// First bytes of a level file.
 const MAGIC: &[u8; 16] = b"ORTHONAV-LEVEL1\n";
@@ -115,11 +114,12 @@ impl Header {
         (w.div_ceil(self.block_px), h.div_ceil(self.block_px))
     }
 
-    /// The rectangle (level pixels) of block `(bx, by)`.
-    fn block_rect(&self, bx: usize, by: usize) -> WindowRect {
+    /// The rectangle (level pixels, as [`WindowedMap::box_averaged`] takes it) of block
+    /// `(bx, by)`.
+    fn block_rect(&self, bx: usize, by: usize) -> PixelRect {
         let (w, h) = self.level_size();
         let b = self.block_px;
-        WindowRect {
+        PixelRect {
             x0: bx * b,
             y0: by * b,
             width: b.min(w - bx * b),
@@ -127,7 +127,7 @@ impl Header {
         }
     }
 
-    fn block_bytes(&self, rect: WindowRect) -> u64 {
+    fn block_bytes(&self, rect: PixelRect) -> u64 {
         (rect.width * rect.height * (4 * self.bands.len() + 1)) as u64
     }
 
@@ -323,13 +323,7 @@ impl PreparedLevel {
         bx: usize,
         by: usize,
     ) -> Result<(), MapError> {
-        let r = self.header.block_rect(bx, by);
-        let rect = PixelRect {
-            x0: r.x0,
-            y0: r.y0,
-            width: r.width,
-            height: r.height,
-        };
+        let rect = self.header.block_rect(bx, by);
         let (bands, valid) = map.box_averaged(rect, self.header.factor, convs)?;
         let stored = self.read_block(bx, by)?;
         if stored != (bands, valid) {
@@ -440,13 +434,7 @@ pub fn prepare_level(
     let mut hashes = Vec::with_capacity(n);
     for by in 0..ny {
         for bx in 0..nx {
-            let r = header.block_rect(bx, by);
-            let rect = PixelRect {
-                x0: r.x0,
-                y0: r.y0,
-                width: r.width,
-                height: r.height,
-            };
+            let rect = header.block_rect(bx, by);
             let (bands, valid) = map.box_averaged(rect, factor, convs)?;
             let bytes = encode_block(&bands, &valid);
             hashes.push(block_hash(&bytes));
